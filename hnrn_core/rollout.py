@@ -8,9 +8,23 @@ from typing import Callable
 import numpy as np
 
 from hnrn_core.metrics import EpisodeMetrics, episode_metrics
-from hnrn_core.policies.base import Observation, Policy, observe, to_cmd_vel
+from hnrn_core.policies.base import Observation, Policy, to_cmd_vel
 from hnrn_core.scenarios import make_scenario
 from hnrn_core.world import World, WorldConfig
+
+
+def observe(world: World, scans: np.ndarray | None = None) -> Observation:
+    st = world.state
+    return Observation(
+        scan=world.scans() if scans is None else scans,
+        pose=st.pose(),
+        velocity=np.stack([st.v, st.w], axis=1),
+        goal=st.goal.copy(),
+        radius=st.radius.copy(),
+        active=~st.done,
+        range_max_m=world.config.lidar.range_max_m,
+        robot_ids=np.arange(st.n_robots),
+    )
 
 EVAL_CAP_S = 60.0
 """Evaluation step cap (SPEC 5): 60 s of simulated time."""

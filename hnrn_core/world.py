@@ -8,39 +8,13 @@ that collided or arrived stops where it is and stays visible to the others' lase
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from hnrn_core import geometry
+from hnrn_core import geometry, lidar
+from hnrn_core.config import LidarConfig, WorldConfig
 from hnrn_core.scenarios.base import Scenario
-
-
-@dataclass(frozen=True)
-class LidarConfig:
-    """A TurtleBot3 LDS-like 2D laser."""
-
-    n_beams: int = 360
-    """Beams over 360 degrees; beam 0 points straight ahead, then counter-clockwise."""
-    range_min_m: float = 0.12
-    """Hits nearer than this read this."""
-    range_max_m: float = 3.5
-    """Beams that see nothing read this."""
-
-
-@dataclass(frozen=True)
-class WorldConfig:
-    """Physical parameters shared by every backend."""
-
-    dt_s: float = 0.1
-    """Control period (Table 1: 0.1 s)."""
-    v_max_mps: float = 1.0
-    """Forward speed limit; commands are clipped to [-v_max, v_max]."""
-    w_max_rps: float = 1.0
-    """Turn rate limit; commands are clipped to [-w_max, w_max]."""
-    goal_tolerance_m: float = 0.3
-    """A robot this close to its target has arrived (the released platform's threshold)."""
-    lidar: LidarConfig = field(default_factory=LidarConfig)
 
 
 @dataclass
@@ -198,7 +172,7 @@ class World:
         st = self.state
         lid = self.config.lidar
         mask = np.ones(self.n_robots, bool) if which is None else np.asarray(which, bool)
-        geometry.cast_scans(
+        lidar.cast_scans(
             st.x, st.y, st.yaw, st.radius, mask, self._circles, self._segments,
             lid.n_beams, lid.range_min_m, lid.range_max_m, self._scan_buffer,
         )

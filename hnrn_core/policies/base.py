@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from hnrn_core.world import World, WorldConfig
+from hnrn_core.config import WorldConfig
 
 
 @dataclass(frozen=True)
@@ -41,20 +41,6 @@ class Policy(Protocol):
 
     def act(self, obs: Observation) -> np.ndarray:
         """Normalized actions (N, 2) in [-1, 1]."""
-
-
-def observe(world: World, scans: np.ndarray | None = None) -> Observation:
-    st = world.state
-    return Observation(
-        scan=world.scans() if scans is None else scans,
-        pose=st.pose(),
-        velocity=np.stack([st.v, st.w], axis=1),
-        goal=st.goal.copy(),
-        radius=st.radius.copy(),
-        active=~st.done,
-        range_max_m=world.config.lidar.range_max_m,
-        robot_ids=np.arange(st.n_robots),
-    )
 
 
 def to_cmd_vel(action: np.ndarray, config: WorldConfig) -> np.ndarray:
