@@ -1,0 +1,153 @@
+"""Hazard evaluator (SPEC 2.3): a ranked Gaussian HMM over down-sampled laser scans, and the
+per-robot online forward filter that turns each new scan into a hazard coefficient lambda_s.
+
+numpy only: the HMM is fitted with hmmlearn offline (`hnrn_core.training.hmm_fit`), but the
+agents only need its parameters. The filter is the forward algorithm, one update per step, and
+gives exactly hmmlearn's filtered posterior (tests/core/test_hazard.py checks it to 1e-9).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hnrn_core.errors import MissingWeights, UserError
+from hnrn_core.policies.numpy_actor import actor_input
+
+HAZARD_BEAMS = 36
+"""Design choice (ours): the HMM sees 36 min-pooled sectors of 10 degrees, normalized to [0, 1].
+Fewer dimensions than the actor: the hazard is a coarse 'how cluttered' judgement, and a 36-D
+diagonal Gaussian per state fits reliably from a few minutes of roll-outs."""
+
+FORMAT_VERSION = 1
+
+
+def hazard_features(scan_m: np.ndarray, range_max_m: float, beams: int = HAZARD_BEAMS) -> np.ndarray:
+    """(N, beams) float64 features of the HMM: min-pooled scan / max range."""
+    return actor_input(scan_m, range_max_m, beams).astype(np.float64)
+
+
+@dataclass
+class HazardModel:
+    """Diagonal Gaussian HMM parameters plus the ranking of its states (1 = most open)."""
+
+    startprob: np.ndarray  # (K,)
+    transmat: np.ndarray  # (K, K)
+    means: np.ndarray  # (K, F)
+    covars: np.ndarray  # (K, F) diagonal variances
+    rank: np.ndarray  # (K,) int in 1..K: rank[state]
+    state_reward: np.ndarray  # (K,) mean eq-5 reward of the training scans of each state
+    beams: int = HAZARD_BEAMS
+    version: str = "0"
+
+    def __post_init__(self):
+        self.startprob = np.asarray(self.startprob, float)
+        self.transmat = np.asarray(self.transmat, float)
+        self.means = np.asarray(self.means, float)
+        self.covars = np.asarray(self.covars, float)
+        self.rank = np.asarray(self.rank, int)
+        self.state_reward = np.asarray(self.state_reward, float)
+        k, f = self.means.shape
+        if self.transmat.shape != (k, k) or self.startprob.shape != (k,) or self.covars.shape != (k, f) or self.rank.shape != (k,):
+            raise UserError(f"hazard model arrays disagree: {k} states x {f} features expected")
+        if sorted(self.rank.tolist()) != list(range(1, k + 1)):
+            raise UserError(f"hazard model ranking must be a permutation of 1..{k}, got {self.rank.tolist()}")
+
+    @property
+    def n_states(self) -> int:
+        return int(self.means.shape[0])
+
+    @property
+    def n_features(self) -> int:
+        return int(self.means.shape[1])
+
+    def log_emission(self, x: np.ndarray) -> np.ndarray:
+        """(N, K) log N(x | mean_k, diag covar_k), the same expression as hmmlearn's diag model."""
+        x = np.asarray(x, float)
+        if x.ndim != 2 or x.shape[1] != self.n_features:
+            raise ValueError(f"hazard features must have shape (N, {self.n_features}), got {x.shape}")
+        # hmmlearn _log_multivariate_normal_density_diag
+        lpr = -0.5 * (self.n_features * np.log(2 * np.pi) + np.sum(np.log(self.covars), 1)
+                      + np.sum((self.means ** 2) / self.covars, 1)
+                      - 2 * np.dot(x, (self.means / self.covars).T)
+                      + np.dot(x ** 2, (1.0 / self.covars).T))
+        return lpr
+
+    def save(self, path) -> None:
+        np.savez(path, startprob=self.startprob, transmat=self.transmat, means=self.means, covars=self.covars,
+                 rank=self.rank, state_reward=self.state_reward, beams=np.int64(self.beams),
+                 version=np.array(self.version), format_version=np.int64(FORMAT_VERSION))
+
+    @classmethod
+    def load(cls, path) -> "HazardModel":
+        path = Path(path)
+        if not path.exists():
+            raise MissingWeights(f"hazard model {path} not found: run `hnrn train hmm` or pass --weights-dir")
+        with np.load(path) as d:
+            fv = int(d["format_version"]) if "format_version" in d.files else -1
+            if fv != FORMAT_VERSION:
+                raise UserError(f"hazard model {path} has format version {fv}, this build reads {FORMAT_VERSION}: retrain with `hnrn train hmm`")
+            return cls(startprob=d["startprob"], transmat=d["transmat"], means=d["means"], covars=d["covars"],
+                       rank=d["rank"], state_reward=d["state_reward"], beams=int(d["beams"]), version=str(d["version"]))
+
+
+def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
+    m = np.max(a, axis=axis, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    return (m + np.log(np.sum(np.exp(a - m), axis=axis, keepdims=True))).squeeze(axis)
+
+
+LAMBDA_MODES = ("rank", "expected")
+
+
+class HazardFilter:
+    """One forward-filter state per robot. `update` does one step of the forward algorithm in
+    log space (as hmmlearn does) and maps the filtered posterior to lambda_s:
+    'rank' = rank of the most probable state; 'expected' = expected rank under the posterior."""
+
+    def __init__(self, model: HazardModel, n_robots: int, mode: str = "rank"):
+        if mode not in LAMBDA_MODES:
+            raise UserError(f"unknown lambda mode {mode!r}: use one of {', '.join(LAMBDA_MODES)}")
+        self.model = model
+        self.n_robots = int(n_robots)
+        self.mode = mode
+        self._log_start = np.log(np.maximum(model.startprob, 1e-300))
+        self._log_trans = np.log(np.maximum(model.transmat, 1e-300))
+        self.reset()
+
+    def reset(self) -> None:
+        self.log_posterior = np.zeros((self.n_robots, self.model.n_states))
+        self.started = np.zeros(self.n_robots, bool)
+        self.hazard = np.ones(self.n_robots)
+
+    @property
+    def posterior(self) -> np.ndarray:
+        """(N, K) filtered state probabilities P(z_t | x_1..t)."""
+        return np.exp(self.log_posterior)
+
+    def update(self, obs_features: np.ndarray, active: np.ndarray | None = None) -> np.ndarray:
+        """One forward step for the active robots; returns hazard coefficients (N,) in [1, K]."""
+        x = np.asarray(obs_features, float)
+        if x.shape[0] != self.n_robots:
+            raise ValueError(f"hazard filter has {self.n_robots} robots, got features for {x.shape[0]}")
+        act = np.ones(self.n_robots, bool) if active is None else np.asarray(active, bool)
+        if not act.any():
+            return self.hazard.copy()
+        le = self.model.log_emission(x[act])
+        prev = self.log_posterior[act]
+        # alpha_t(j) = b_j(x_t) * sum_i alpha_{t-1}(i) a_ij, started with pi_j b_j(x_1).
+        pred = _logsumexp(prev[:, :, None] + self._log_trans[None, :, :], axis=1)
+        pred = np.where(self.started[act][:, None], pred, self._log_start[None, :])
+        la = pred + le
+        la -= _logsumexp(la, axis=1)[:, None]
+        self.log_posterior[act] = la
+        self.started[act] = True
+        rank = self.model.rank.astype(float)
+        if self.mode == "rank":
+            h = rank[np.argmax(la, axis=1)]
+        else:
+            h = np.exp(la) @ rank
+        self.hazard[act] = h
+        return self.hazard.copy()

@@ -1,0 +1,124 @@
+"""The HNRN policy (SPEC 2): target controller + DDPG collision actor + HMM hazard, fused by eq 9.
+
+    v = clip(lambda1 * v_target + lambda2 * lambda_s * v_collision, -1, 1),  lambda1 = 1, lambda2 = 0.4
+
+numpy only (no torch, no numba): this is what a deployed agent runs. Weights come from
+`hnrn_core/weights/` (actor.npz, hmm.npz) unless `weights_dir` says otherwise.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hnrn_core.errors import UserError
+from hnrn_core.policies.base import Observation
+from hnrn_core.policies.hazard import HazardFilter, HazardModel, hazard_features
+from hnrn_core.policies.numpy_actor import NumpyActor, actor_input
+from hnrn_core.policies.target import target_velocity
+
+WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
+LAMBDA1 = 1.0
+LAMBDA2 = 0.4
+LAMBDA_MODES = ("rank", "expected", "fixed")
+
+
+def fuse(v_target: np.ndarray, v_collision: np.ndarray, hazard: np.ndarray,
+         lambda1: float = LAMBDA1, lambda2: float = LAMBDA2) -> np.ndarray:
+    """Eq 9, clipped per component to [-1, 1]."""
+    h = np.asarray(hazard, float).reshape(-1, 1)
+    return np.clip(lambda1 * np.asarray(v_target, float) + lambda2 * h * np.asarray(v_collision, float), -1.0, 1.0)
+
+
+class HNRNPolicy:
+    """All robots of a batch at once; per-robot hazard filters keep their state between calls."""
+
+    name = "hnrn"
+
+    def __init__(self, actor: NumpyActor, hazard_model: HazardModel | None, lambda_mode: str = "rank",
+                 fixed_lambda: float | None = None, exploration_noise: float = 0.0, seed: int = 0,
+                 lambda1: float = LAMBDA1, lambda2: float = LAMBDA2, actor_version: int = 0):
+        if lambda_mode not in LAMBDA_MODES:
+            raise UserError(f"unknown lambda mode {lambda_mode!r}: use one of {', '.join(LAMBDA_MODES)}")
+        if lambda_mode == "fixed" and fixed_lambda is None:
+            raise UserError("lambda mode 'fixed' needs a value: pass --fixed-lambda X (e.g. 5)")
+        if lambda_mode != "fixed" and hazard_model is None:
+            raise UserError(f"lambda mode {lambda_mode!r} needs the HMM (hmm.npz): run `hnrn train hmm`")
+        self.actor = actor
+        self.hazard_model = hazard_model
+        self.lambda_mode = lambda_mode
+        self.fixed_lambda = None if fixed_lambda is None else float(fixed_lambda)
+        self.exploration_noise = float(exploration_noise)
+        self.lambda1, self.lambda2 = float(lambda1), float(lambda2)
+        self.actor_version = actor_version
+        self._seed = seed
+        self.reset(1, seed)
+
+    def reset(self, n_robots: int, seed: int = 0) -> None:
+        self.rng = np.random.default_rng(seed)
+        self._filter = None
+        self._n = int(n_robots)
+        self.last_collision_action = np.zeros((n_robots, 2))
+        self.last_hazard = np.ones(n_robots)
+        self.last_actor_input = None
+
+    def set_actor_params(self, params: dict[str, np.ndarray], version: int) -> None:
+        """Swap the actor between steps (the learner publishes new versions); filters are kept."""
+        self.actor = NumpyActor.from_params(params)
+        self.actor_version = version
+
+    def _hazard(self, obs: Observation) -> np.ndarray:
+        if self.lambda_mode == "fixed":
+            return np.full(obs.n_robots, self.fixed_lambda)
+        if self._filter is None or self._filter.n_robots != obs.n_robots:
+            self._filter = HazardFilter(self.hazard_model, obs.n_robots, mode=self.lambda_mode)
+        feats = hazard_features(obs.scan, obs.range_max_m, self.hazard_model.beams)
+        return self._filter.update(feats, obs.active)
+
+    def collision_action(self, obs: Observation) -> np.ndarray:
+        """The DDPG action (with exploration noise when training), in [-1, 1]."""
+        x = actor_input(obs.scan, obs.range_max_m)
+        self.last_actor_input = x
+        a = self.actor(x)
+        if self.exploration_noise > 0:
+            a = np.clip(a + self.rng.normal(0.0, self.exploration_noise, a.shape), -1.0, 1.0)
+        return a
+
+    def act(self, obs: Observation) -> np.ndarray:
+        a_col = self.collision_action(obs)
+        hazard = self._hazard(obs)
+        self.last_collision_action = a_col
+        self.last_hazard = hazard
+        return fuse(target_velocity(obs.pose, obs.goal), a_col, hazard, self.lambda1, self.lambda2)
+
+
+class ActorOnlyPolicy(HNRNPolicy):
+    """Ablation 'ddpg': the collision actor alone, no target, no hazard (it only avoids)."""
+
+    name = "ddpg"
+
+    def __init__(self, actor: NumpyActor, exploration_noise: float = 0.0, seed: int = 0):
+        super().__init__(actor, None, lambda_mode="fixed", fixed_lambda=1.0, exploration_noise=exploration_noise, seed=seed)
+
+    def act(self, obs: Observation) -> np.ndarray:
+        a = self.collision_action(obs)
+        self.last_collision_action = a
+        return a
+
+
+def _dir(weights_dir) -> Path:
+    return WEIGHTS_DIR if weights_dir is None else Path(weights_dir)
+
+
+def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
+              fixed_lambda: float | None = None, **kw) -> HNRNPolicy:
+    d = _dir(weights_dir)
+    actor = NumpyActor.from_npz(d / "actor.npz")
+    hmm = None if lambda_mode == "fixed" else HazardModel.load(d / "hmm.npz")
+    return HNRNPolicy(actor, hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
+                      exploration_noise=exploration_noise, seed=seed, **kw)
+
+
+def make_ddpg_only(weights_dir=None, exploration_noise: float = 0.0, seed: int = 0, **_ignored) -> ActorOnlyPolicy:
+    return ActorOnlyPolicy(NumpyActor.from_npz(_dir(weights_dir) / "actor.npz"), exploration_noise, seed)

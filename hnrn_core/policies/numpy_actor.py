@@ -1,0 +1,89 @@
+"""Torch-free inference of the collision-avoidance actor (SPEC 2.2), for agent processes.
+
+The trained torch actor is exported as plain arrays (npz); this module evaluates the same MLP
+with numpy so that an agent starts fast and stays small. It must never import torch.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hnrn_core.errors import MissingWeights, UserError
+
+ACTOR_BEAMS = 60
+"""Design choice (ours): the 360-beam scan is min-pooled to 60 sectors of 6 degrees. Min-pooling
+keeps the nearest return of each sector, so a thin obstacle is never averaged away; 60 sectors
+keep a robot at 3 m (0.45 m wide, ~8.6 degrees) visible in at least one sector."""
+
+
+def actor_input(scan_m: np.ndarray, range_max_m: float, beams: int = ACTOR_BEAMS) -> np.ndarray:
+    """The ONE preprocessing of a laser scan for the actor: min-pool to `beams` sectors centred
+    on the beams' directions (sector 0 straight ahead), divide by the max range -> [0, 1] float32."""
+    scan = np.asarray(scan_m, dtype=np.float64)
+    if scan.ndim == 1:
+        scan = scan[None, :]
+    if scan.ndim != 2:
+        raise ValueError(f"scan must have shape (N, beams), got {scan.shape}")
+    n_in = scan.shape[1]
+    if n_in == beams:
+        pooled = scan
+    elif n_in % beams == 0:
+        k = n_in // beams
+        # Roll so that sector 0 covers beams [-k/2, k/2): centred straight ahead.
+        pooled = np.roll(scan, k // 2, axis=1).reshape(scan.shape[0], beams, k).min(axis=2)
+    else:
+        raise ValueError(f"scan has {n_in} beams, which is not a multiple of the actor's {beams} sectors")
+    return (np.clip(pooled, 0.0, range_max_m) / range_max_m).astype(np.float32)
+
+
+class NumpyActor:
+    """MLP `x -> relu(W0 x + b0) -> ... -> tanh(Wk h + bk)`; params named w0, b0, w1, b1, ...
+    (torch nn.Linear layout: w has shape (out, in))."""
+
+    def __init__(self, params: dict[str, np.ndarray]):
+        n = sum(1 for k in params if k.startswith("w") and k[1:].isdigit())
+        if n == 0:
+            raise UserError("actor parameters have no layers (expected keys w0, b0, w1, b1, ...)")
+        self._w = [np.asarray(params[f"w{i}"], dtype=np.float64) for i in range(n)]
+        self._b = [np.asarray(params[f"b{i}"], dtype=np.float64) for i in range(n)]
+        for i in range(1, n):
+            if self._w[i].shape[1] != self._w[i - 1].shape[0]:
+                raise UserError(f"actor layer {i} expects {self._w[i].shape[1]} inputs, layer {i-1} gives {self._w[i-1].shape[0]}")
+        self._raw = {k: np.asarray(v) for k, v in params.items()}
+
+    @classmethod
+    def from_params(cls, params: dict[str, np.ndarray]) -> "NumpyActor":
+        return cls(params)
+
+    @classmethod
+    def from_npz(cls, path) -> "NumpyActor":
+        path = Path(path)
+        if not path.exists():
+            raise MissingWeights(f"actor weights {path} not found: run `hnrn train ddpg` or pass --weights-dir")
+        with np.load(path) as data:
+            return cls({k: data[k] for k in data.files})
+
+    def save_npz(self, path) -> None:
+        np.savez(path, **self._raw)
+
+    @property
+    def params(self) -> dict[str, np.ndarray]:
+        return dict(self._raw)
+
+    @property
+    def input_dim(self) -> int:
+        return int(self._w[0].shape[1])
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        h = np.asarray(x, dtype=np.float64)
+        if h.ndim == 1:
+            h = h[None, :]
+        if h.shape[1] != self.input_dim:
+            raise ValueError(f"actor input must have {self.input_dim} columns, got {h.shape[1]}")
+        last = len(self._w) - 1
+        for i, (w, b) in enumerate(zip(self._w, self._b)):
+            h = h @ w.T + b
+            h = np.tanh(h) if i == last else np.maximum(h, 0.0)
+        return h
