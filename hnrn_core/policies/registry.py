@@ -15,6 +15,7 @@ from hnrn_core.errors import UserError
 METHODS: dict[str, str] = {
     "target": "hnrn_core.policies.target:TargetPolicy",
     "hnrn": "hnrn_core.policies.hnrn:make_hnrn",
+    "ddpg": "hnrn_core.policies.hnrn:make_ddpg_only",
     "orca-paper": "hnrn_core.policies.orca:make_orca_paper",
     "orca-tuned": "hnrn_core.policies.orca:make_orca_tuned",
     "supervised": "hnrn_core.policies.supervised:make_supervised",
