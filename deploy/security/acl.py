@@ -1,0 +1,112 @@
+"""Zenoh access control for a multi-host HNRN deployment, built from the list of roles.
+
+Every process except the router is a Zenoh *client* of one router, so every message crosses the
+router and its ACL; a stranger cannot bypass it by connecting to a peer. The router's default is
+`deny`; each role gets exactly the keys SPEC section 8 gives it:
+
+- agent of robot R: publishes only `hnrn/<w>/R/cmd_vel` and `hnrn/<w>/R/experience`, holds its
+  liveliness token under `hnrn/<w>/R/...`, subscribes only to its own scan/pose/goal, the clock and
+  the actor weights;
+- world: the only publisher of scans, poses, goals, the clock and its events/diagnostics;
+  subscribes to the commands and the agents' liveliness;
+- learner: the only publisher of actor weights; subscribes to experience;
+- recorder: subscribes to everything, publishes nothing.
+
+Identities are usernames (user/password authentication) or TLS certificate common names (mutual
+TLS); the same names serve both, see `make_credentials.py`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+PUT = ["put"]
+SUB = ["declare_subscriber"]
+TOKEN = ["liveliness_token"]
+LIVE_SUB = ["declare_liveliness_subscriber", "liveliness_query"]
+
+# Keys published by the world per robot and per world (SPEC section 8).  Kept here, in one table,
+# so the ACL follows the key layout of `services/messages.py` when it grows.
+WORLD_ROBOT_KEYS = ("scan", "pose", "goal")
+WORLD_KEYS = ("clock", "events", "metrics", "diagnostics", "world/**")
+AGENT_PUBLISHES = ("cmd_vel", "experience")
+LEARNER_KEY = "learner/actor"
+LEARNER_EXTRA = ("learner/**",)
+
+
+@dataclass(frozen=True)
+class Deployment:
+    """Who is in the deployment: worlds, robots per world, and the names of the infrastructure roles."""
+
+    worlds: tuple[str, ...] = ("w0",)
+    robots: tuple[str, ...] = ("robot0",)
+    world_user: str = "world"
+    learner_user: str = "learner"
+    recorder_user: str = "recorder"
+    agent_prefix: str = "agent-"
+    extra: dict = field(default_factory=dict)
+
+    def agent_user(self, world: str, robot: str) -> str:
+        """One identity per (world, robot): a stolen agent credential drives at most one robot."""
+        return f"{self.agent_prefix}{world}-{robot}" if len(self.worlds) > 1 else f"{self.agent_prefix}{robot}"
+
+    def users(self) -> list[str]:
+        agents = [self.agent_user(w, r) for w in self.worlds for r in self.robots]
+        return [self.world_user, self.learner_user, self.recorder_user, *agents]
+
+
+def _rule(rule_id: str, flow: str, messages: list[str], keys: list[str]) -> dict:
+    return {"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": keys}
+
+
+def build_acl(dep: Deployment, identity: str = "usernames") -> dict:
+    """The router's `access_control` section. `identity` is "usernames" or "cert_common_names".
+
+    Ingress rules say what a subject may send into the router (puts, declarations); egress rules
+    say what the router may deliver to it. Both are needed: a denied egress stops a subscriber
+    from receiving keys it managed to declare through a wider expression.
+    """
+    if identity not in ("usernames", "cert_common_names"):
+        raise ValueError(f"identity must be usernames or cert_common_names, not {identity!r}")
+    rules: list[dict] = []
+    subjects: list[dict] = []
+    policies: list[dict] = []
+
+    def grant(user: str, user_rules: list[dict]) -> None:
+        subjects.append({"id": f"subject:{user}", identity: [user]})
+        rules.extend(user_rules)
+        policies.append({"id": f"policy:{user}", "rules": [r["id"] for r in user_rules], "subjects": [f"subject:{user}"]})
+
+    ws = dep.worlds
+    world_pub = [f"hnrn/{w}/*/{k}" for w in ws for k in WORLD_ROBOT_KEYS] + [f"hnrn/{w}/{k}" for w in ws for k in WORLD_KEYS]
+    cmd_keys = [f"hnrn/{w}/*/cmd_vel" for w in ws]
+    live_keys = [f"hnrn/{w}/*/**" for w in ws]
+    grant(dep.world_user, [
+        _rule("world:publish", "ingress", PUT, world_pub),
+        _rule("world:subscribe", "ingress", SUB + LIVE_SUB, cmd_keys + live_keys),
+        _rule("world:receive", "egress", PUT, cmd_keys),
+        _rule("world:liveliness", "egress", TOKEN + ["reply"], live_keys),
+    ])
+    actor_keys = [f"hnrn/{w}/{LEARNER_KEY}" for w in ws]
+    learner_pub = actor_keys + [f"hnrn/{w}/{k}" for w in ws for k in LEARNER_EXTRA]
+    exp_keys = [f"hnrn/{w}/*/experience" for w in ws]
+    grant(dep.learner_user, [
+        _rule("learner:publish", "ingress", PUT, learner_pub),
+        _rule("learner:subscribe", "ingress", SUB, exp_keys),
+        _rule("learner:receive", "egress", PUT, exp_keys),
+    ])
+    grant(dep.recorder_user, [
+        _rule("recorder:subscribe", "ingress", SUB + LIVE_SUB, ["hnrn/**"]),
+        _rule("recorder:receive", "egress", PUT + TOKEN + ["reply"], ["hnrn/**"]),
+    ])
+    for w in ws:
+        for r in dep.robots:
+            user = dep.agent_user(w, r)
+            own_in = [f"hnrn/{w}/{r}/{k}" for k in WORLD_ROBOT_KEYS] + [f"hnrn/{w}/clock", f"hnrn/{w}/{LEARNER_KEY}"]
+            grant(user, [
+                _rule(f"{user}:publish", "ingress", PUT, [f"hnrn/{w}/{r}/{k}" for k in AGENT_PUBLISHES]),
+                _rule(f"{user}:token", "ingress", TOKEN, [f"hnrn/{w}/{r}/**"]),
+                _rule(f"{user}:subscribe", "ingress", SUB, own_in),
+                _rule(f"{user}:receive", "egress", PUT, own_in),
+            ])
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
