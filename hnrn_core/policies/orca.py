@@ -1,0 +1,242 @@
+"""ORCA baselines (RVO2 through pyrvo), turned into differential-drive commands.
+
+ORCA is holonomic and centralized in what it sees: every robot knows the true positions and
+velocities of the others (as in the paper). Each control step we write the robots' true
+state into an RVO2 simulator, let RVO2 compute each robot's collision-free velocity, and
+steer the differential drive towards it (`holonomic_to_action`). Static obstacles and the
+arena walls come from the scenario (`set_scenario`, which `run_episode` calls when present).
+
+Two configurations: `make_orca_paper` (the paper's Table 1) and `make_orca_tuned` (a time
+horizon that anticipates, each robot's own radius plus a margin, stopped robots as obstacles).
+Note: never print a `pyrvo.Vector2` (it crashed the interpreter); read `.x`/`.y`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from hnrn_core.config import WorldConfig
+from hnrn_core.geometry import box_corners, wrap_angle
+from hnrn_core.policies.base import Observation
+from hnrn_core.scenarios.base import ARENA_HALF_M, Obstacles, Scenario
+
+CIRCLE_POLYGON_SIDES = 12
+FEASIBLE_TOL_MPS = 1e-4
+
+
+@dataclass(frozen=True)
+class OrcaConfig:
+    """RVO2 agent parameters and the (v, w) conversion."""
+
+    max_speed_mps: float = 1.0
+    """RVO2 max speed; also the preferred speed towards the target."""
+    max_neighbors: int = 10
+    neighbor_dist_m: float = 2.0
+    radius_m: float | None = 0.5
+    """RVO2 agent radius for every robot; None: each robot's own radius + `radius_margin_m`."""
+    radius_margin_m: float = 0.0
+    time_horizon_s: float = 0.1
+    time_horizon_obst_s: float = 0.1
+    heading_gain: float = 2.0
+    """w = heading_gain * heading error (rad/s per rad), then clipped to w_max."""
+    stopped_as_obstacles: bool = False
+    """Robots that arrived or collided become static polygons (ORCA otherwise expects them to
+    take half of the avoidance, which a stopped robot never does)."""
+    walls: bool = True
+    """The arena border as an RVO2 bounding polygon."""
+    pref_perturbation_mps: float = 0.0
+    """Random perturbation (uniform direction, uniform size up to this) added to the preferred
+    velocity each step, as RVO2's own examples do: it breaks the perfect symmetries of
+    circle-N in which reciprocal agents only slow down towards the centre."""
+    pref_bias_rad: float = 0.0
+    """Turn every preferred velocity by this angle (a "keep right" convention; 0 = none)."""
+    feasible_forward: bool = False
+    """Forward speed = the largest speed along the heading that satisfies this robot's ORCA
+    half-planes (a differential drive cannot move sideways; the plain projection of ORCA's
+    velocity on the heading may leave the collision-free set). False: the plain projection."""
+
+
+PAPER = OrcaConfig()
+"""Table 1: max speed 1, max neighbors 10, neighbor distance 2, radius 0.1 + protect radius 0.4,
+time horizon 0.1 s (the paper gives no obstacle horizon; we use the same 0.1 s)."""
+
+TUNED = OrcaConfig(radius_m=None, radius_margin_m=0.05, time_horizon_s=2.0, time_horizon_obst_s=1.0,
+                   neighbor_dist_m=4.0, max_neighbors=16, heading_gain=3.0, stopped_as_obstacles=True,
+                   pref_bias_rad=-0.2, feasible_forward=True)
+"""Chosen with `python -m tools.tune_orca` on seeds 1000+ (never the evaluation seeds 0..E-1)."""
+
+
+def holonomic_to_action(velocity_xy: np.ndarray, yaw: np.ndarray, config: WorldConfig,
+                        heading_gain: float) -> np.ndarray:
+    """Holonomic velocities (N, 2) world frame -> normalized (v, w) actions (N, 2) in [-1, 1].
+
+    Forward speed is the projection of the desired velocity on the heading, never negative
+    (no reverse: the laser-based methods do not reverse either); the turn rate is proportional
+    to the heading error. A robot asked to stand still (|u| ~ 0) stands still.
+    """
+    u = np.asarray(velocity_xy, dtype=np.float64).reshape(-1, 2)
+    speed = np.hypot(u[:, 0], u[:, 1])
+    still = speed < 1e-6
+    err = np.where(still, 0.0, wrap_angle(np.arctan2(u[:, 1], u[:, 0]) - np.asarray(yaw, dtype=np.float64)))
+    v = np.clip(speed * np.maximum(np.cos(err), 0.0), 0.0, config.v_max_mps)
+    w = np.clip(heading_gain * err, -config.w_max_rps, config.w_max_rps)
+    return np.stack([v / config.v_max_mps, w / config.w_max_rps], axis=1)
+
+
+def feasible_forward_speed(lines: list[tuple[tuple[float, float], tuple[float, float]]], heading: np.ndarray,
+                           speed_max: float) -> float:
+    """Largest s in [0, speed_max] with s * heading inside every ORCA half-plane.
+
+    A line is (direction, point) as pyrvo returns it; velocity u is allowed when
+    det(direction, point - u) <= 0 (RVO2's convention). When no s is allowed, the s in
+    [0, speed_max] that violates the worst half-plane least (the spirit of RVO2's fallback LP).
+    """
+    hx, hy = float(heading[0]), float(heading[1])
+    if not lines or speed_max <= 0.0:
+        return max(speed_max, 0.0)
+    d = np.array([ln[0] for ln in lines], dtype=np.float64)
+    p = np.array([ln[1] for ln in lines], dtype=np.float64)
+    # violation(s) = det(d, p - s h) = a - s * b; RVO2 works in float32, so allow FEASIBLE_TOL
+    a = d[:, 0] * p[:, 1] - d[:, 1] * p[:, 0] - FEASIBLE_TOL_MPS
+    b = d[:, 0] * hy - d[:, 1] * hx
+    lo, hi = 0.0, float(speed_max)
+    pos, neg, par = b > 1e-9, b < -1e-9, np.abs(b) <= 1e-9
+    if pos.any():
+        lo = max(lo, float(np.max(a[pos] / b[pos])))
+    if neg.any():
+        hi = min(hi, float(np.min(a[neg] / b[neg])))
+    if lo <= hi and not np.any(a[par] > 0.0):
+        return hi
+    candidates = np.unique(np.clip(np.concatenate([[0.0, speed_max], a[~par] / b[~par]]), 0.0, speed_max))
+    worst = np.max(a[None, :] - candidates[:, None] * b[None, :], axis=1)
+    best = np.flatnonzero(worst <= worst.min() + 1e-9)
+    return float(candidates[best[-1]])
+
+
+def circle_polygon(x: float, y: float, r: float, sides: int = CIRCLE_POLYGON_SIDES) -> list[tuple[float, float]]:
+    """Counter-clockwise regular polygon that contains the circle (circumscribed)."""
+    rr = r / math.cos(math.pi / sides)
+    return [(x + rr * math.cos(2 * math.pi * k / sides), y + rr * math.sin(2 * math.pi * k / sides)) for k in range(sides)]
+
+
+def obstacle_polygons(obstacles: Obstacles, arena_half_m: float | None) -> list[list[tuple[float, float]]]:
+    """RVO2 polygons: boxes and circles counter-clockwise, the arena border clockwise (a bound)."""
+    polys = [[(float(px), float(py)) for px, py in corners] for corners in box_corners(obstacles.boxes)]
+    polys += [circle_polygon(float(cx), float(cy), float(r)) for cx, cy, r in obstacles.circles]
+    if arena_half_m is not None:
+        h = float(arena_half_m)
+        polys.append([(h, h), (h, -h), (-h, -h), (-h, h)])  # clockwise: the outside is solid
+    return polys
+
+
+class OrcaPolicy:
+    """ORCA for all robots of one world, from their true states."""
+
+    def __init__(self, config: OrcaConfig, name: str, world_config: WorldConfig | None = None):
+        import pyrvo  # imported here: only ORCA needs the RVO2 extension
+
+        self._pyrvo = pyrvo
+        self.config = config
+        self.name = name
+        self.world_config = world_config or WorldConfig()
+        self._obstacles = Obstacles()
+        self._arena_half_m = ARENA_HALF_M
+        self._sim = None
+        self._stopped_key: bytes | None = None
+        self._rng = np.random.default_rng(0)
+        self._lines: dict[int, list] = {}
+
+    def reset(self, n_robots: int, seed: int = 0) -> None:
+        self._sim = None
+        self._stopped_key = None
+        self._rng = np.random.default_rng([int(seed), 7])
+
+    def set_scenario(self, scenario: Scenario) -> None:
+        """Static obstacles and walls of the episode about to run (true map, as ORCA assumes)."""
+        self._obstacles = scenario.obstacles
+        self._arena_half_m = scenario.arena_half_m
+        self._sim = None
+
+    def _radii(self, obs: Observation) -> np.ndarray:
+        c = self.config
+        if c.radius_m is not None:
+            return np.full(obs.n_robots, c.radius_m)
+        return np.asarray(obs.radius, dtype=np.float64) + c.radius_margin_m
+
+    def _build(self, obs: Observation, stopped: np.ndarray) -> None:
+        """A fresh RVO2 simulator: static polygons (+ stopped robots) and one agent per moving robot."""
+        c = self.config
+        sim = self._pyrvo.RVOSimulator(self.world_config.dt_s, c.neighbor_dist_m, c.max_neighbors, c.time_horizon_s,
+                                       c.time_horizon_obst_s, 0.5, c.max_speed_mps)
+        polys = obstacle_polygons(self._obstacles, self._arena_half_m if c.walls else None)
+        radii = self._radii(obs)
+        agent_rows = np.flatnonzero(~stopped) if c.stopped_as_obstacles else np.arange(obs.n_robots)
+        if c.stopped_as_obstacles:
+            for i in np.flatnonzero(stopped):
+                polys.append(circle_polygon(float(obs.pose[i, 0]), float(obs.pose[i, 1]), float(obs.radius[i]), 8))
+        for poly in polys:
+            sim.add_obstacle(poly)
+        if polys:
+            sim.process_obstacles()
+        for i in agent_rows:
+            sim.add_agent((float(obs.pose[i, 0]), float(obs.pose[i, 1])), c.neighbor_dist_m, c.max_neighbors,
+                          c.time_horizon_s, c.time_horizon_obst_s, float(radii[i]), c.max_speed_mps, (0.0, 0.0))
+        self._sim = sim
+        self._agent_rows = agent_rows
+
+    def holonomic_velocities(self, obs: Observation) -> np.ndarray:
+        """ORCA's new velocity (N, 2) for every robot (zeros for robots that are done)."""
+        stopped = ~np.asarray(obs.active, bool)
+        key = stopped.tobytes() if self.config.stopped_as_obstacles else b""
+        if self._sim is None or key != self._stopped_key:
+            self._build(obs, stopped)
+            self._stopped_key = key
+        sim, rows = self._sim, self._agent_rows
+        pose, vel = obs.pose, obs.velocity
+        heading = np.stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])], axis=1) * vel[:, :1]
+        to_goal = obs.goal - pose[:, :2]
+        c = self.config
+        ang = np.arctan2(to_goal[:, 1], to_goal[:, 0]) + c.pref_bias_rad
+        pref = np.stack([np.cos(ang), np.sin(ang)], axis=1) * c.max_speed_mps
+        if c.pref_perturbation_mps > 0.0:
+            phi = self._rng.uniform(0.0, 2 * np.pi, obs.n_robots)
+            size = self._rng.uniform(0.0, c.pref_perturbation_mps, obs.n_robots)
+            pref += np.stack([np.cos(phi), np.sin(phi)], axis=1) * size[:, None]
+        pref[stopped] = 0.0
+        for agent, i in enumerate(rows):
+            sim.set_agent_position(agent, (float(pose[i, 0]), float(pose[i, 1])))
+            sim.set_agent_velocity(agent, (float(heading[i, 0]), float(heading[i, 1])))
+            sim.set_agent_pref_velocity(agent, (float(pref[i, 0]), float(pref[i, 1])))
+        sim.do_step()
+        out = np.zeros((obs.n_robots, 2))
+        self._lines = {}
+        for agent, i in enumerate(rows):
+            v = sim.get_agent_velocity(agent)
+            out[i] = (v.x, v.y)
+            if c.feasible_forward:
+                self._lines[i] = [sim.get_agent_orca_line(agent, k) for k in range(sim.get_agent_num_orca_lines(agent))]
+        out[stopped] = 0.0
+        return out
+
+    def act(self, obs: Observation) -> np.ndarray:
+        u = self.holonomic_velocities(obs)
+        action = holonomic_to_action(u, obs.pose[:, 2], self.world_config, self.config.heading_gain)
+        if self.config.feasible_forward:
+            vmax = self.world_config.v_max_mps
+            for i, lines in self._lines.items():
+                heading = np.array([math.cos(obs.pose[i, 2]), math.sin(obs.pose[i, 2])])
+                action[i, 0] = feasible_forward_speed(lines, heading, action[i, 0] * vmax) / vmax
+        return action
+
+
+def make_orca_paper(world_config: WorldConfig | None = None, **overrides) -> OrcaPolicy:
+    """ORCA with the paper's Table 1 parameters (radius 0.1 + protect radius 0.4 = 0.5 m)."""
+    return OrcaPolicy(replace(PAPER, **overrides), "orca-paper", world_config)
+
+
+def make_orca_tuned(world_config: WorldConfig | None = None, **overrides) -> OrcaPolicy:
+    """ORCA tuned for this world: 2 s horizon, true radii + margin, stopped robots as obstacles."""
+    return OrcaPolicy(replace(TUNED, **overrides), "orca-tuned", world_config)
