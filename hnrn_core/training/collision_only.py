@@ -1,0 +1,254 @@
+"""The collision-only training regime used inside HNRN (SPEC 3 (c)), in-process.
+
+Several multi-robot worlds are stepped at once through `World.step` (the one way to step); every
+robot runs the HNRN policy with exploration noise on its collision action, all robots share one
+actor, and each step adds one transition per active robot: (actor input, collision action,
+eq-5 coverage + collision penalty, next actor input, terminated, truncated). Collision =
+terminated (no bootstrap); the 30-step cap (Table 1) and arrival = truncated (bootstrap: the
+collision-only reward has no target term, so arriving does not end the value of a state).
+
+Design choices (ours, within the SPEC):
+- Behaviour is the fused HNRN policy (target + noisy actor weighted by the HMM's lambda_s), so the
+  actor learns in the situations it meets when deployed: robots driving to targets through each
+  other. `behaviour="actor"` trains on the actor alone instead (pure avoidance roll-outs).
+- Scenario mix: besides the registry's random-N, dense layouts built here: robots on a small
+  circle (1.2-3 m) crossing to the opposite point, and random layouts packed in a smaller square,
+  so that 30-step episodes are full of encounters (a 5 m circle needs ~50 steps to first meet).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from hnrn_core.metrics import aggregate
+from hnrn_core.policies.base import to_cmd_vel
+from hnrn_core.policies.hazard import HazardModel
+from hnrn_core.policies.hnrn import ActorOnlyPolicy, HNRNPolicy
+from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, NumpyActor, actor_input
+from hnrn_core.rollout import observe, run_episode
+from hnrn_core.scenarios import make_scenario
+from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Obstacles, Scenario
+from hnrn_core.scenarios.sampling import sample_points
+from hnrn_core.training.ddpg import DDPG, DDPGConfig
+from hnrn_core.training.rewards import collision_reward
+from hnrn_core.world import World
+
+
+@dataclass
+class TrainConfig:
+    seed: int = 0
+    updates: int = 60_000
+    """Stop after this many gradient steps."""
+    max_wall_s: float = 1800.0
+    """...or after this much wall time (the 30-minute budget), whichever comes first."""
+    worlds: int = 4
+    """Worlds stepped side by side."""
+    episode_steps: int = 30
+    """Training episode cap (Table 1)."""
+    scenario_mix: tuple[str, ...] = ("random-24", "random-32", "dense-16", "ring-12", "ring-8", "obstacles-16")
+    """Registry names, plus `ring-N` (N robots on a 1.2-3 m circle) and `dense-N` (random in a 6-8 m square)."""
+    behaviour: str = "hnrn"
+    """'hnrn' (fused, as deployed) or 'actor' (actor alone)."""
+    lambda_mode: str = "rank"
+    noise: float = 0.3
+    """Std of the Gaussian exploration noise on the collision action."""
+    noise_final: float = 0.1
+    """Noise decays linearly to this over the run."""
+    learning_starts: int = 5_000
+    """Transitions gathered before the first update."""
+    updates_per_step: int = 1
+    """Gradient steps per step of all worlds."""
+    sync_every: int = 10
+    """Steps between actor weight pushes to the behaviour policies (as the learner publishes)."""
+    log_every: int = 500
+    """Updates between CSV rows."""
+    eval_every: int = 5_000
+    """Updates between evaluations of the full HNRN policy."""
+    eval_scenario: str = "random-20"
+    eval_episodes: int = 5
+    checkpoint_every: int = 5_000
+    ddpg: DDPGConfig = field(default_factory=DDPGConfig)
+
+
+def training_scenario(name: str, seed: int) -> Scenario:
+    """A registry scenario, or one of the dense training layouts `ring-N` / `dense-N`."""
+    family, _, count = name.rpartition("-")
+    n = int(count)
+    rng = np.random.default_rng(seed)
+    radii = np.full(n, DEFAULT_RADIUS_M)
+    if family == "ring":
+        r = rng.uniform(max(1.2, 0.6 * n / np.pi), 3.0)
+        ang = rng.uniform(0, 2 * np.pi) + 2 * np.pi * np.arange(n) / n
+        starts = r * np.stack([np.cos(ang), np.sin(ang)], 1) + rng.uniform(-2, 2, 2)
+        yaws = ang + np.pi + rng.uniform(-0.5, 0.5, n)
+        return Scenario(name=name, seed=seed, starts=starts, yaws=yaws, goals=2 * starts.mean(0) - starts, radii=radii)
+    if family == "dense":
+        half = rng.uniform(3.0, 4.0)
+        low, high = np.full(2, -half), np.full(2, half)
+        starts = sample_points(rng, radii, low, high, 0.5, Obstacles())
+        goals = sample_points(rng, radii, low, high, 0.5, Obstacles(), avoid=starts, avoid_min_m=0.5)
+        return Scenario(name=name, seed=seed, starts=starts, yaws=rng.uniform(-np.pi, np.pi, n), goals=goals, radii=radii)
+    return make_scenario(name, seed)
+
+
+class Trainer:
+    """Holds the DDPG agent, the worlds and their policies; `run()` trains, resumable."""
+
+    def __init__(self, cfg: TrainConfig, hazard: HazardModel | None, run_dir: Path, log=None, eval_fn: Callable | None = None):
+        self.cfg = cfg
+        self.hazard = hazard
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.agent = DDPG(ACTOR_BEAMS, 2, cfg.ddpg, cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed + 7)
+        self.log = log
+        self.eval_fn = eval_fn
+        self.steps = 0
+        self.episodes = 0
+        self.wall_offset = 0.0
+        self.best = (-1.0, -1)
+        self.history: list[dict] = []
+        self._slots = [self._new_slot(k) for k in range(cfg.worlds)]
+
+    # --- worlds -----------------------------------------------------------------------------
+    def _policy(self, seed: int):
+        actor = NumpyActor.from_params(self.agent.actor_params())
+        if self.cfg.behaviour == "actor":
+            return ActorOnlyPolicy(actor, self.cfg.noise, seed)
+        return HNRNPolicy(actor, self.hazard, lambda_mode=self.cfg.lambda_mode, exploration_noise=self.cfg.noise, seed=seed)
+
+    def _new_slot(self, k: int) -> dict:
+        seed = int(self.rng.integers(0, 2**31))
+        name = self.cfg.scenario_mix[int(self.rng.integers(len(self.cfg.scenario_mix)))]
+        world = World(training_scenario(name, seed))
+        policy = self._policy(seed)
+        policy.reset(world.n_robots, seed)
+        self.episodes += 1
+        return {"world": world, "policy": policy, "t": 0, "obs": observe(world)}
+
+    def _noise(self) -> float:
+        frac = min(1.0, self.agent.updates / max(1, self.cfg.updates))
+        return self.cfg.noise + (self.cfg.noise_final - self.cfg.noise) * frac
+
+    def step_worlds(self) -> float:
+        """One step of every world; returns the mean reward of the rows added."""
+        rewards = []
+        sync = self.steps % self.cfg.sync_every == 0
+        params = self.agent.actor_params() if sync else None
+        for k, slot in enumerate(self._slots):
+            world, policy, obs = slot["world"], slot["policy"], slot["obs"]
+            if sync:
+                policy.set_actor_params(params, self.agent.updates)
+            policy.exploration_noise = self._noise()
+            action = policy.act(obs)
+            x = policy.last_actor_input
+            a_col = policy.last_collision_action
+            cmd = to_cmd_vel(action, world.config)
+            active = obs.active
+            cmd[~active] = 0.0
+            ev = world.step(cmd)
+            slot["t"] += 1
+            scans = world.scans()
+            nobs = observe(world, scans)
+            hit = np.zeros(world.n_robots, bool)
+            hit[ev.collided] = True
+            arrived = np.zeros(world.n_robots, bool)
+            arrived[ev.arrived] = True
+            r = collision_reward(scans, hit, nobs.range_max_m)
+            cap = slot["t"] >= self.cfg.episode_steps
+            terminated = hit
+            truncated = (arrived | cap) & ~hit
+            a = active
+            self.agent.add(x[a], a_col[a], r[a], actor_input(scans, nobs.range_max_m)[a], terminated[a], truncated[a])
+            rewards.append(r[a])
+            if cap or world.all_done:
+                self._slots[k] = self._new_slot(k)
+            else:
+                slot["obs"] = nobs
+        self.steps += 1
+        return float(np.concatenate(rewards).mean()) if rewards else float("nan")
+
+    # --- loop -------------------------------------------------------------------------------
+    def evaluate(self) -> float:
+        if self.eval_fn is None:
+            return float("nan")
+        return float(self.eval_fn(NumpyActor.from_params(self.agent.actor_params())))
+
+    def checkpoint(self, wall_s: float) -> None:
+        extra = {"steps": self.steps, "episodes": self.episodes, "wall_s": wall_s, "best": list(self.best),
+                 "rng": self.rng.bit_generator.state, "train_config": asdict(self.cfg)}
+        self.agent.save(self.run_dir / "checkpoint.pt", extra)
+
+    def resume(self) -> bool:
+        path = self.run_dir / "checkpoint.pt"
+        if not path.exists():
+            return False
+        extra = self.agent.load(path)
+        self.steps = int(extra.get("steps", 0))
+        self.episodes = int(extra.get("episodes", 0))
+        self.wall_offset = float(extra.get("wall_s", 0.0))
+        self.best = tuple(extra.get("best", (-1.0, -1)))
+        if "rng" in extra:
+            self.rng.bit_generator.state = extra["rng"]
+        self._slots = [self._new_slot(k) for k in range(self.cfg.worlds)]
+        return True
+
+    def run(self, progress=None) -> dict:
+        cfg = self.cfg
+        t0 = time.time() - self.wall_offset
+        losses: list[dict] = []
+        rewards: list[float] = []
+        last_log = self.agent.updates
+        while self.agent.updates < cfg.updates and time.time() - t0 < cfg.max_wall_s:
+            rewards.append(self.step_worlds())
+            if len(self.agent.buffer) < max(cfg.learning_starts, cfg.ddpg.batch_size):
+                continue
+            before = self.agent.updates
+            losses.append(self.agent.update(cfg.updates_per_step))
+            u = self.agent.updates
+            if progress is not None:
+                progress.update(u - before)
+            wall = time.time() - t0
+            ev = float("nan")
+            if cfg.eval_every and (u // cfg.eval_every) > (before // cfg.eval_every):
+                ev = self.evaluate()
+                if ev >= self.best[0]:
+                    self.best = (ev, u)
+                    NumpyActor.from_params(self.agent.actor_params()).save_npz(self.run_dir / "actor_best.npz")
+            if u - last_log >= cfg.log_every or np.isfinite(ev):
+                row = {"update": u, "wall_s": wall,
+                       "actor_loss": float(np.mean([l["actor_loss"] for l in losses])) if losses else float("nan"),
+                       "critic_loss": float(np.mean([l["critic_loss"] for l in losses])) if losses else float("nan"),
+                       "reward": float(np.nanmean(rewards)) if rewards else float("nan"),
+                       "eval_success_rate": ev}
+                self.history.append(row)
+                if self.log is not None:
+                    self.log.write(**row)
+                if progress is not None:
+                    progress.set_postfix(actor=f"{row['actor_loss']:.3f}", critic=f"{row['critic_loss']:.4f}",
+                                         reward=f"{row['reward']:.3f}", best=f"{self.best[0]:.2f}")
+                losses, rewards, last_log = [], [], u
+            if cfg.checkpoint_every and (u // cfg.checkpoint_every) > (before // cfg.checkpoint_every):
+                self.checkpoint(wall)
+        wall = time.time() - t0
+        self.checkpoint(wall)
+        NumpyActor.from_params(self.agent.actor_params()).save_npz(self.run_dir / "actor_final.npz")
+        return {"updates": self.agent.updates, "wall_s": wall, "steps": self.steps, "best": self.best,
+                "transitions": self.agent.buffer.added}
+
+
+def make_eval_fn(hazard: HazardModel | None, scenario: str, episodes: int, seed: int = 10_000,
+                 lambda_mode: str = "rank") -> Callable[[NumpyActor], float]:
+    """Success rate of the full HNRN policy with a given actor (seeds distinct from the final evaluation's)."""
+
+    def fn(actor: NumpyActor) -> float:
+        pol = HNRNPolicy(actor, hazard, lambda_mode=lambda_mode)
+        eps = [run_episode(World(make_scenario(scenario, seed + e)), pol, seed=seed + e).metrics for e in range(episodes)]
+        return aggregate(eps)["success_rate"]
+
+    return fn

@@ -1,0 +1,52 @@
+"""Fit the hazard evaluator (SPEC 2.3): hmmlearn GaussianHMM, 10 states, diagonal covariances,
+on per-robot laser sequences; then rank the states by the mean eq-5 reward of the scans each
+state explains (Viterbi assignment): the most open state gets rank 1, the most cluttered 10."""
+
+from __future__ import annotations
+
+import numpy as np
+from hmmlearn.hmm import GaussianHMM
+
+from hnrn_core.policies.hazard import HazardModel
+
+N_STATES = 10
+
+
+def fit_gaussian_hmm(features: np.ndarray, lengths: np.ndarray, n_states: int = N_STATES, seed: int = 0,
+                     n_iter: int = 50) -> GaussianHMM:
+    model = GaussianHMM(n_components=n_states, covariance_type="diag", n_iter=n_iter, random_state=seed,
+                        min_covar=1e-4, tol=1e-3)
+    model.fit(features, lengths)
+    return model
+
+
+def rank_states(model: GaussianHMM, features: np.ndarray, lengths: np.ndarray, coverage: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rank (K,), state_reward (K,)): rank 1 = highest mean eq-5 reward (most open)."""
+    states = model.predict(features, lengths)
+    k = model.n_components
+    reward = np.empty(k)
+    for s in range(k):
+        sel = states == s
+        # A state that explains no training scan is judged by its mean scan (features are l/L_max).
+        reward[s] = coverage[sel].mean() if sel.any() else float(np.mean(model.means_[s] - 1.0))
+    order = np.argsort(-reward, kind="stable")  # most open first
+    rank = np.empty(k, int)
+    rank[order] = np.arange(1, k + 1)
+    return rank, reward
+
+
+def to_hazard_model(model: GaussianHMM, rank: np.ndarray, state_reward: np.ndarray, beams: int, version: str) -> HazardModel:
+    covars = np.array([np.diag(c) for c in model.covars_])  # covars_ is (K, F, F) for diag models
+    return HazardModel(startprob=model.startprob_, transmat=model.transmat_, means=model.means_, covars=covars,
+                       rank=rank, state_reward=state_reward, beams=beams, version=version)
+
+
+def to_gaussian_hmm(hm: HazardModel) -> GaussianHMM:
+    """The hmmlearn model with the same parameters (for reference decoding in tests and benches)."""
+    m = GaussianHMM(n_components=hm.n_states, covariance_type="diag")
+    m.n_features = hm.n_features
+    m.startprob_ = hm.startprob
+    m.transmat_ = hm.transmat
+    m.means_ = hm.means
+    m.covars_ = hm.covars
+    return m

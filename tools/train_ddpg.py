@@ -1,0 +1,109 @@
+"""`hnrn train ddpg`: train HNRN's collision-avoidance actor in-process (collision-only regime),
+with a progress bar, CSV + PNG curves, periodic checkpoints (`--resume`), and export of the
+actor (npz) and checkpoint (pt) to the weights directory. `--regime hybrid|two-stage` hands over
+to the comparison regimes of SPEC 3 (hnrn_core.training.regimes)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+
+def add_arguments(p) -> None:
+    from hnrn_core.training.collision_only import TrainConfig
+
+    d = TrainConfig()
+    p.add_argument("--regime", choices=["collision-only", "hybrid", "two-stage"], default="collision-only",
+                   help="collision-only: the reward inside HNRN (default); hybrid / two-stage: the Fig 4 comparisons")
+    p.add_argument("--seed", type=int, default=d.seed, help="seed of everything (default: %(default)s)")
+    p.add_argument("--updates", type=int, default=d.updates, help="gradient steps (default: %(default)s)")
+    p.add_argument("--max-wall-s", type=float, default=d.max_wall_s, help="wall-time budget in s (default: %(default)s)")
+    p.add_argument("--worlds", type=int, default=d.worlds, help="worlds stepped side by side (default: %(default)s)")
+    p.add_argument("--episode-steps", type=int, default=d.episode_steps, help="training episode cap (Table 1: 30)")
+    p.add_argument("--scenarios", default=",".join(d.scenario_mix),
+                   help="scenario mix: registry names, ring-N, dense-N (default: %(default)s)")
+    p.add_argument("--behaviour", choices=["hnrn", "actor"], default=d.behaviour,
+                   help="roll-outs with the fused HNRN policy (default) or the actor alone")
+    p.add_argument("--noise", type=float, default=d.noise, help="initial exploration noise std (default: %(default)s)")
+    p.add_argument("--noise-final", type=float, default=d.noise_final, help="final exploration noise std (default: %(default)s)")
+    p.add_argument("--learning-starts", type=int, default=d.learning_starts, help="transitions before updating")
+    p.add_argument("--updates-per-step", type=int, default=d.updates_per_step, help="gradient steps per world step")
+    p.add_argument("--actor-lr", type=float, default=d.ddpg.actor_lr, help="Table 1: 1e-4")
+    p.add_argument("--critic-lr", type=float, default=d.ddpg.critic_lr, help="Table 1: 1e-5")
+    p.add_argument("--tau", type=float, default=d.ddpg.tau, help="soft update (Table 1's swapped gamma): 0.001")
+    p.add_argument("--gamma", type=float, default=d.ddpg.gamma, help="discount (Table 1's swapped tau): 0.99")
+    p.add_argument("--hidden", default=",".join(map(str, d.ddpg.hidden)), help="hidden layer sizes (default: %(default)s)")
+    p.add_argument("--eval-every", type=int, default=d.eval_every, help="updates between HNRN evaluations on random-20")
+    p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="episodes per periodic evaluation")
+    p.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, help="updates between checkpoints")
+    p.add_argument("--select", choices=["best", "final"], default="best",
+                   help="which actor to export: best periodic evaluation (default) or the last")
+    p.add_argument("--run-dir", default="runs/ddpg", help="checkpoint, CSV and PNG go here (default: %(default)s)")
+    p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt")
+    p.add_argument("--out", default=None, help="weights directory (default: hnrn_core/weights); 'none' to skip export")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
+
+
+def run(args) -> int:
+    from hnrn_core.errors import UserError
+
+    if args.regime != "collision-only":
+        try:
+            from hnrn_core.training.regimes import train_regime
+        except ModuleNotFoundError as exc:
+            raise UserError(f"regime {args.regime!r} needs hnrn_core.training.regimes, not in this build ({exc.name} missing)") from exc
+        return int(train_regime(args) or 0)
+
+    import torch
+    from threadpoolctl import threadpool_limits
+    from tqdm import tqdm
+
+    from hnrn_core.policies.hazard import HazardModel
+    from hnrn_core.policies.hnrn import WEIGHTS_DIR
+    from hnrn_core.policies.numpy_actor import NumpyActor
+    from hnrn_core.training.collision_only import Trainer, TrainConfig, make_eval_fn, training_scenario
+    from hnrn_core.training.ddpg import DDPGConfig
+    from hnrn_core.training.logs import CsvLog, plot_curves, record_manifest
+
+    torch.set_num_threads(args.threads)
+    # numpy's BLAS spinning on 2 threads next to torch on a shared 2-core machine is 20x slower.
+    threadpool_limits(args.threads)
+    out = None if (args.out or "").lower() == "none" else (Path(args.out) if args.out else WEIGHTS_DIR)
+    hmm_dir = out or WEIGHTS_DIR
+    hazard = HazardModel.load(hmm_dir / "hmm.npz") if args.behaviour == "hnrn" or args.eval_every else None
+    mix = tuple(s.strip() for s in args.scenarios.split(",") if s.strip())
+    for s in mix:
+        try:
+            training_scenario(s, 0)
+        except (ValueError, UserError) as exc:
+            raise UserError(f"bad training scenario {s!r}: {exc}") from None
+    hidden = tuple(int(h) for h in args.hidden.split(","))
+    cfg = TrainConfig(seed=args.seed, updates=args.updates, max_wall_s=args.max_wall_s, worlds=args.worlds,
+                      episode_steps=args.episode_steps, scenario_mix=mix, behaviour=args.behaviour, noise=args.noise,
+                      noise_final=args.noise_final, learning_starts=args.learning_starts,
+                      updates_per_step=args.updates_per_step, eval_every=args.eval_every,
+                      eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,
+                      ddpg=DDPGConfig(actor_lr=args.actor_lr, critic_lr=args.critic_lr, tau=args.tau, gamma=args.gamma, hidden=hidden))
+    run_dir = Path(args.run_dir)
+    eval_fn = make_eval_fn(hazard, cfg.eval_scenario, cfg.eval_episodes) if args.eval_every else None
+    log = CsvLog(run_dir / "train.csv", resume=args.resume)
+    trainer = Trainer(cfg, hazard, run_dir, log, eval_fn)
+    if args.resume:
+        if not trainer.resume():
+            raise UserError(f"--resume: no checkpoint in {run_dir}: start without --resume")
+        print(f"resumed from {run_dir / 'checkpoint.pt'} at update {trainer.agent.updates}")
+    with tqdm(total=cfg.updates, initial=trainer.agent.updates, desc="ddpg", unit="upd", mininterval=5.0) as bar:
+        result = trainer.run(bar)
+    plot_curves(run_dir / "train.csv", run_dir / "train.png", f"HNRN collision-only DDPG (seed {cfg.seed})")
+    print(json.dumps({k: (list(v) if isinstance(v, tuple) else v) for k, v in result.items()}))
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        src = run_dir / ("actor_best.npz" if args.select == "best" and (run_dir / "actor_best.npz").exists() else "actor_final.npz")
+        NumpyActor.from_npz(src).save_npz(out / "actor.npz")
+        trainer.agent.save(out / "ddpg.pt", {"note": "final DDPG state; actor.npz is " + src.name})
+        record_manifest(out, ["actor.npz", "ddpg.pt"], cfg.seed, result["wall_s"],
+                        {"updates": result["updates"], "transitions": result["transitions"], "selected": src.name,
+                         "best_eval": list(result["best"])})
+        print(f"wrote {out / 'actor.npz'} (from {src.name}) and {out / 'ddpg.pt'}")
+    return 0
