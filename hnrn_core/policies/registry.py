@@ -21,6 +21,7 @@ METHODS: dict[str, str] = {
     "supervised": "hnrn_core.policies.supervised:make_supervised",
     "e2e-rl": "hnrn_core.policies.e2e_rl:make_e2e_rl",
     "two-stage": "hnrn_core.policies.two_stage:make_two_stage",
+    "ddpg-hybrid": "hnrn_core.policies.two_stage:make_ddpg_hybrid",
 }
 
 
