@@ -56,6 +56,9 @@ def add_arguments(p) -> None:
     p.add_argument("--weights-dir", default=None, help="weights directory (default: the shipped hnrn_core/weights)")
     p.add_argument("--max-steps", type=int, default=None, help="step cap (default: 60 s = 600 steps, SPEC 5)")
     p.add_argument("--table", action="store_true", help="run the whole Table 2 sweep instead (tools.table)")
+    from tools.table import add_table_arguments  # --methods, --scenarios, --beyond, --out-dir, ... (D1)
+
+    add_table_arguments(p)
 
 
 def run(args) -> int:

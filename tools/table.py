@@ -1,0 +1,272 @@
+"""`hnrn evaluate --table`: the paper's Table 2 (or the beyond-paper scenarios) in one command.
+
+Every (method, scenario) pair is one task for `tools.evaluate.evaluate_method` on the same
+seeds S..S+E-1; tasks run on a spawn-context process pool (largest first) with a progress bar.
+Outputs: `<out-dir>/<name>.csv` (one row per method x scenario, every aggregate column),
+`<out-dir>/<name>.md` (the paper's layout, mean/std per cell, + time ratio against ORCA),
+`--json` prints {"rows": [...]} on stdout, `--doc FILE` rewrites the generated block of FILE.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import multiprocessing as mp
+import os
+import sys
+import time
+from pathlib import Path
+
+PAPER_METHODS = ("orca-paper", "orca-tuned", "supervised", "e2e-rl", "two-stage", "hnrn")
+LEARNED = ("hnrn", "ddpg", "supervised", "e2e-rl", "two-stage")
+PAPER_SCENARIOS = ("circle-2", "circle-4", "circle-8", "circle-16", "random-20", "random-32")
+BEYOND_SCENARIOS = ("obstacles-8", "obstacles-16", "hetero-8", "hetero-16", "doorway-8", "doorway-16")
+
+CELLS = (("success_rate", "Success rate"), ("collision_rate", "Collision rate"), ("timeout_rate", "Timeout rate"),
+         ("time_spent_s", "Time spent (s)"), ("path_length_m", "Trajectory length (m)"))
+ROW_KEYS = ("method", "scenario", "n_robots", "episodes", "seed", "status", "success_rate", "success_rate_std",
+            "collision_rate", "collision_rate_std", "timeout_rate", "timeout_rate_std", "robot_success_rate",
+            "robot_success_rate_std", "time_spent_s", "time_spent_s_std", "path_length_m", "path_length_m_std",
+            "extra_time_s", "extra_time_s_std", "mean_speed_mps", "mean_speed_mps_std", "wall_s", "error")
+
+# The paper's Table 2 (mean; SPEC 7), by N = 2, 4, 8, 16, 20, 32; None where the paper has no row.
+PAPER_TABLE2 = {
+    "success_rate": {"ORCA": (1.000, 1.000, 0.982, 0.971, 0.850, 0.724),
+                     "Supervised": (1.000, 0.951, 0.882, 0.722, 0.512, 0.190),
+                     "RL (Long)": (1.000, 1.000, 1.000, 1.000, 0.867, 0.817),
+                     "HNRN": (1.000, 1.000, 1.000, 1.000, 0.941, 0.842)},
+    "collision_rate": {"ORCA": (0.000, 0.000, 0.000, 0.000, 0.041, 0.133),
+                       "Supervised": (0.000, 0.021, 0.102, 0.332, 0.332, 0.490),
+                       "RL (Long)": (0.000, 0.000, 0.000, 0.000, 0.023, 0.143),
+                       "HNRN": (0.000, 0.000, 0.000, 0.000, 0.036, 0.110)},
+    "time_spent_s": {"ORCA": (2.419, 5.435, 8.354, 15.357, 20.132, 31.592),
+                     "Supervised": (3.232, 6.642, 13.731, 26.238, 32.346, 43.310),
+                     "RL (Long)": (2.123, 4.145, 6.919, 10.312, 16.145, 25.490),
+                     "HNRN": (2.087, 4.731, 6.242, 11.248, 14.467, 20.421)},
+    "path_length_m": {"ORCA": (5.231, 8.562, 15.978, 26.562, 37.134, 47.294),
+                      "Supervised": (6.125, 11.396, 17.432, 33.432, 40.031, 57.445),
+                      "RL (Long)": (5.037, 6.332, 9.379, 15.334, 20.332, 30.198),
+                      "HNRN": (5.128, 7.242, 8.931, 12.837, 16.332, 25.460)},
+}
+PAPER_N = (2, 4, 8, 16, 20, 32)
+
+
+def add_table_arguments(p) -> None:
+    """Options of `hnrn evaluate --table` (the shared ones, --episodes --seed --json, are evaluate's)."""
+    g = p.add_argument_group("--table options")
+    g.add_argument("--methods", default=None, help=f"comma-separated methods (default: {','.join(PAPER_METHODS)})")
+    g.add_argument("--scenarios", default=None, help=f"comma-separated scenarios (default: {','.join(PAPER_SCENARIOS)})")
+    g.add_argument("--beyond", action="store_true", help=f"the beyond-paper scenarios instead: {','.join(BEYOND_SCENARIOS)}")
+    g.add_argument("--out-dir", default="runs/table", help="where the CSV and Markdown go (default: %(default)s)")
+    g.add_argument("--name", default=None, help="file stem of the outputs (default: table2, or beyond with --beyond)")
+    g.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    g.add_argument("--allow-missing", action="store_true", help="report methods without weights as missing instead of failing")
+    g.add_argument("--doc", default=None, help="also rewrite the generated block <!-- table:NAME --> of this Markdown file")
+
+
+def _task(job: tuple) -> dict:
+    """One (method, scenario) cell, in a worker process."""
+    method, scenario, episodes, seed, max_steps, options = job
+    from hnrn_core.errors import UserError
+    from tools.evaluate import evaluate_method
+
+    t = time.time()
+    try:
+        res = evaluate_method(method, scenario, episodes, seed, max_steps=max_steps, **options)
+        res["status"] = "ok"
+    except UserError as exc:
+        res = {"method": method, "scenario": scenario, "status": "error", "error": str(exc)}
+    res["wall_s"] = round(time.time() - t, 2)
+    return res
+
+
+def _cost(job: tuple) -> float:
+    """Rough work estimate (robots x steps) to start the largest tasks first."""
+    from hnrn_core.scenarios import parse_name
+
+    _, n = parse_name(job[1])
+    slow = {"hnrn": 2.0, "e2e-rl": 2.0, "two-stage": 1.5, "supervised": 1.5}.get(job[0], 1.0)
+    return n * (1 + n / 8) * slow
+
+
+def method_options(method: str, options: dict) -> dict:
+    """The options a method's factory takes: weights for the learned ones, lambda mode for HNRN."""
+    keep = {"weights_dir"} if method in LEARNED else set()
+    if method == "hnrn":
+        keep |= {"lambda_mode", "fixed_lambda"}
+    return {k: v for k, v in options.items() if k in keep and v is not None}
+
+
+def check_methods(methods: list[str], options: dict, allow_missing: bool) -> dict[str, str]:
+    """Load each method once here, so that a missing weights file is one clear line, not a
+    traceback from a worker. Returns {method: reason} for the missing ones (allow_missing)."""
+    from hnrn_core.errors import UserError
+    from hnrn_core.policies.registry import make_policy
+
+    missing = {}
+    for m in methods:
+        try:
+            make_policy(m, **method_options(m, options))
+        except UserError as exc:
+            if not allow_missing:
+                raise UserError(f"method {m}: {exc} (or pass --allow-missing to report it as missing)") from None
+            missing[m] = str(exc)
+    return missing
+
+
+def run_sweep(methods: list[str], scenarios: list[str], episodes: int, seed: int, workers: int,
+              max_steps: int | None = None, options: dict | None = None, missing: dict | None = None,
+              progress: bool = True) -> list[dict]:
+    from tqdm import tqdm
+
+    options = {k: v for k, v in (options or {}).items() if v is not None}
+    missing = missing or {}
+    jobs = [(m, s, episodes, seed, max_steps, method_options(m, options)) for m in methods if m not in missing for s in scenarios]
+    jobs.sort(key=_cost, reverse=True)
+    rows = [{"method": m, "scenario": s, "status": "missing", "error": missing[m]} for m in missing for s in scenarios]
+    bar = tqdm(total=len(jobs), desc=f"table ({episodes} episodes/cell)", unit="cell", disable=not progress, file=sys.stderr)
+    if workers <= 1:
+        for job in jobs:
+            rows.append(_task(job))
+            bar.update(1)
+    else:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for res in pool.imap_unordered(_task, jobs):
+                rows.append(res)
+                bar.update(1)
+                bar.set_postfix_str(f"{res['method']} {res['scenario']}")
+    bar.close()
+    order = {(m, s): i for i, (m, s) in enumerate((m, s) for m in methods for s in scenarios)}
+    rows.sort(key=lambda r: order[(r["method"], r["scenario"])])
+    for r in rows:
+        r.setdefault("episodes", episodes)
+        r.setdefault("seed", seed)
+    return rows
+
+
+def _num(v) -> float:
+    return float("nan") if v is None or v == "" else float(v)
+
+
+def _cell(row: dict, key: str) -> str:
+    if row.get("status") != "ok":
+        return row.get("status", "missing")
+    mean, std = _num(row.get(key)), _num(row.get(key + "_std"))
+    if math.isnan(mean):
+        return "n/a (no success)" if key == "time_spent_s" else "n/a"
+    return f"{mean:.3f}/{std:.3f}"
+
+
+def markdown_table(rows: list[dict], methods: list[str], scenarios: list[str]) -> str:
+    """The paper's Table 2 layout: one block per metric, a row per method, a column per scenario."""
+    by = {(r["method"], r["scenario"]): r for r in rows}
+    lines = ["| Metric | Method | " + " | ".join(scenarios) + " |", "|---|---|" + "---|" * len(scenarios)]
+    for key, label in CELLS:
+        for i, m in enumerate(methods):
+            cells = [_cell(by.get((m, s), {}), key) for s in scenarios]
+            lines.append(f"| {label if i == 0 else ''} | {m} | " + " | ".join(cells) + " |")
+    ratio_ref = [m for m in ("orca-paper", "orca-tuned") if m in methods]
+    for ref in ratio_ref:
+        lines.append(f"| Time / {ref} time | (ratio of means) | " + " | ".join("" for _ in scenarios) + " |")
+        for m in methods:
+            cells = []
+            for s in scenarios:
+                a, b = by.get((m, s), {}), by.get((ref, s), {})
+                ta, tb = _num(a.get("time_spent_s")), _num(b.get("time_spent_s"))
+                cells.append("n/a" if math.isnan(ta) or math.isnan(tb) or tb == 0 else f"{ta / tb:.3f}")
+            lines.append(f"| | {m} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def paper_markdown() -> str:
+    """The paper's own Table 2 means and its time ratios against its ORCA (SPEC 7)."""
+    head = "| Metric | Method | " + " | ".join(f"N={n}" for n in PAPER_N) + " |"
+    lines = [head, "|---|---|" + "---|" * len(PAPER_N)]
+    labels = dict(CELLS)
+    for key, methods in PAPER_TABLE2.items():
+        for i, (m, vals) in enumerate(methods.items()):
+            lines.append(f"| {labels[key] if i == 0 else ''} | {m} | " + " | ".join(f"{v:.3f}" for v in vals) + " |")
+    orca = PAPER_TABLE2["time_spent_s"]["ORCA"]
+    lines.append("| Time / ORCA time | (ratio of means) | " + " | ".join("" for _ in PAPER_N) + " |")
+    for m, vals in PAPER_TABLE2["time_spent_s"].items():
+        lines.append(f"| | {m} | " + " | ".join(f"{v / o:.3f}" for v, o in zip(vals, orca)) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=ROW_KEYS, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if isinstance(r.get(k), float) and math.isnan(r[k]) else r.get(k, "")) for k in ROW_KEYS})
+
+
+def read_csv(path: Path) -> list[dict]:
+    with Path(path).open() as f:
+        return list(csv.DictReader(f))
+
+
+def replace_block(doc: Path, name: str, content: str) -> None:
+    """Replace the text between `<!-- table:NAME -->` and `<!-- /table:NAME -->` (appended if absent)."""
+    start, end = f"<!-- table:{name} -->", f"<!-- /table:{name} -->"
+    text = doc.read_text() if doc.exists() else ""
+    block = f"{start}\n{content.rstrip()}\n{end}"
+    if start in text and end in text:
+        text = text[:text.index(start)] + block + text[text.index(end) + len(end):]
+    else:
+        text = text.rstrip() + "\n\n" + block + "\n"
+    doc.write_text(text)
+
+
+def _clean(v):
+    return None if isinstance(v, float) and math.isnan(v) else v
+
+
+def run_table(args) -> int:
+    from hnrn_core.errors import UserError
+    from hnrn_core.scenarios import make_scenario
+
+    methods = [m.strip() for m in (getattr(args, "methods", None) or ",".join(PAPER_METHODS)).split(",") if m.strip()]
+    default_sc = BEYOND_SCENARIOS if getattr(args, "beyond", False) else PAPER_SCENARIOS
+    scenarios = [s.strip() for s in (getattr(args, "scenarios", None) or ",".join(default_sc)).split(",") if s.strip()]
+    if not methods or not scenarios:
+        raise UserError("--methods and --scenarios need at least one name each")
+    if args.episodes < 1:
+        raise UserError(f"--episodes must be at least 1, got {args.episodes}")
+    for s in scenarios:
+        make_scenario(s, args.seed)
+    name = getattr(args, "name", None) or ("beyond" if getattr(args, "beyond", False) else "table2")
+    out_dir = Path(getattr(args, "out_dir", None) or "runs/table")
+    workers = getattr(args, "workers", None) or os.cpu_count() or 1
+    options = {"weights_dir": getattr(args, "weights_dir", None), "lambda_mode": getattr(args, "lambda_mode", None)}
+    options = {k: v for k, v in options.items() if v is not None}
+    missing = check_methods(methods, options, getattr(args, "allow_missing", False))
+
+    t0 = time.time()
+    rows = run_sweep(methods, scenarios, args.episodes, args.seed, workers, getattr(args, "max_steps", None),
+                     options, missing, progress=True)
+    wall = time.time() - t0
+    errors = [r for r in rows if r.get("status") == "error"]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_csv(out_dir / f"{name}.csv", rows)
+    header = (f"`hnrn evaluate --table --episodes {args.episodes} --seed {args.seed}"
+              f"{' --beyond' if getattr(args, 'beyond', False) else ''}` (seeds {args.seed}..{args.seed + args.episodes - 1}; "
+              f"{len(methods)} methods x {len(scenarios)} scenarios; wall time {wall:.0f} s on {workers} workers; "
+              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})\n\n")
+    md = header + markdown_table(rows, methods, scenarios)
+    (out_dir / f"{name}.md").write_text(md)
+    (out_dir / f"{name}.meta.json").write_text(json.dumps({"wall_s": round(wall, 1), "workers": workers, "episodes": args.episodes,
+                                                          "seed": args.seed, "methods": methods, "scenarios": scenarios}) + "\n")
+    if getattr(args, "doc", None):
+        replace_block(Path(args.doc), name, md)
+    if args.json:
+        print(json.dumps({"rows": [{k: _clean(r.get(k)) for k in ROW_KEYS if k in r} for r in rows],
+                          "wall_s": round(wall, 1), "workers": workers}, sort_keys=True))
+    else:
+        print(md)
+        print(f"wrote {out_dir / (name + '.csv')} and {out_dir / (name + '.md')} ({wall:.1f} s)")
+    for r in errors:
+        print(f"hnrn: error: {r['method']} on {r['scenario']}: {r['error']}", file=sys.stderr)
+    return 2 if errors else 0
