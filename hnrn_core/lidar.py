@@ -137,7 +137,12 @@ def cast_scans(px, py, yaw, radius, cast_mask, circles, segments, n_beams, range
             if span < 0.0:
                 a1 = a2
                 span = -span
-            k0, count = _beam_window(a1, span, yaw[i], n_beams)
+            if span >= math.pi - 1e-9:
+                # the robot's centre is on the segment: every beam can meet it at t = 0
+                k0 = 0
+                count = n_beams
+            else:
+                k0, count = _beam_window(a1, span, yaw[i], n_beams)
             for m in range(count):
                 k = (k0 + m) % n_beams
                 t = _ray_segment(ox, oy, cos_tab[k], sin_tab[k], x1, y1, x2, y2)
@@ -153,7 +158,7 @@ def brute_force_scans(px, py, yaw, radius, circles, segments, n_beams, range_min
     """Reference cast: every beam against every shape in plain numpy. For tests only."""
     px, py, yaw, radius = (np.asarray(a, dtype=np.float64) for a in (px, py, yaw, radius))
     n = px.shape[0]
-    ang = yaw[:, None] + TWO_PI * np.arange(n_beams)[None, :] / n_beams
+    ang = yaw[:, None] + (TWO_PI / n_beams) * np.arange(n_beams)[None, :]  # the kernel's own arithmetic
     ux, uy = np.cos(ang), np.sin(ang)
     best = np.full((n, n_beams), np.inf)
     shapes = [(px[j], py[j], radius[j], j) for j in range(n)]
@@ -173,7 +178,7 @@ def brute_force_scans(px, py, yaw, radius, circles, segments, n_beams, range_min
     for x1, y1, x2, y2 in np.asarray(segments).reshape(-1, 4):
         ex, ey = x2 - x1, y2 - y1
         den = ux * ey - uy * ex
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             wx, wy = x1 - px[:, None], y1 - py[:, None]
             t = (wx * ey - wy * ex) / den
             s = (wx * uy - wy * ux) / den
