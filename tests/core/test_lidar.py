@@ -145,3 +145,10 @@ def test_scan_is_within_range_limits(cfg):
     (px, py, yaw, radius), circles, boxes, n_beams = cfg
     out, _ = cast(px, py, yaw, radius, circles, boxes, n_beams=n_beams)
     assert np.all(out >= LID.range_min_m) and np.all(out <= LID.range_max_m)
+
+
+def test_centre_on_a_box_edge_sees_it_in_every_direction():
+    """Regression: a centre exactly on a segment used to get only half the beam window."""
+    out, ref = cast([0.0], [0.0], [0.0], [0.25], boxes=[[0.0, 1.0, 1.0, 1.0, 0.0]])
+    np.testing.assert_allclose(out, ref, rtol=0, atol=1e-6)
+    assert out[0, 270] == LID.range_min_m  # pointing away from the box, still on its edge
