@@ -66,6 +66,12 @@ class Critic(nn.Module):
         return self.net(torch.cat([x, a], dim=1)).squeeze(1)
 
 
+def td_target(reward: torch.Tensor, terminated: torch.Tensor, next_q: torch.Tensor, gamma: float) -> torch.Tensor:
+    """r + gamma * (1 - terminated) * Q'(s', mu'(s')): a truncated row (cap, arrival) bootstraps,
+    a terminated row (collision) does not. `truncated` never enters: it only says 'not terminal'."""
+    return reward + gamma * (1.0 - terminated) * next_q
+
+
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     with torch.no_grad():
         for tp, p in zip(target.parameters(), source.parameters()):
@@ -114,7 +120,7 @@ class DDPG:
             b = self.buffer.sample(c.batch_size, self.rng)
             obs, act, rew, nxt, term = (torch.as_tensor(x) for x in (b.obs, b.action, b.reward, b.next_obs, b.terminated))
             with torch.no_grad():
-                target = rew + c.gamma * (1.0 - term) * self.critic_target(nxt, self.actor_target(nxt))
+                target = td_target(rew, term, self.critic_target(nxt, self.actor_target(nxt)), c.gamma)
             q = self.critic(obs, act)
             critic_loss = F.mse_loss(q, target)
             self.critic_opt.zero_grad()

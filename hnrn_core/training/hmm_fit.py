@@ -14,9 +14,20 @@ N_STATES = 10
 
 def fit_gaussian_hmm(features: np.ndarray, lengths: np.ndarray, n_states: int = N_STATES, seed: int = 0,
                      n_iter: int = 50) -> GaussianHMM:
+    """Baum-Welch from a k-means start. hmmlearn's own start puts every state's variance at the
+    variance of all the data, from which EM can collapse all states onto the global mean (it does
+    on three well separated clusters); starting each state at its cluster's own variance does not."""
+    from sklearn.cluster import KMeans
+
+    x = np.asarray(features, float)
+    km = KMeans(n_clusters=n_states, random_state=seed, n_init=3).fit(x)
+    covars = np.array([x[km.labels_ == k].var(axis=0) if np.sum(km.labels_ == k) > 1 else x.var(axis=0)
+                       for k in range(n_states)]) + 1e-3
     model = GaussianHMM(n_components=n_states, covariance_type="diag", n_iter=n_iter, random_state=seed,
-                        min_covar=1e-4, tol=1e-3)
-    model.fit(features, lengths)
+                        min_covar=1e-4, tol=1e-3, init_params="st")
+    model.means_ = km.cluster_centers_
+    model.covars_ = covars
+    model.fit(x, lengths)
     return model
 
 

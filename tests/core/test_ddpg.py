@@ -1,0 +1,84 @@
+"""DDPG: updates change the actor; terminated rows do not bootstrap, truncated rows do;
+a checkpoint restores the exact state (an update after resume equals one without the break)."""
+
+import numpy as np
+import pytest
+import torch
+
+from hnrn_core.errors import UserError
+from hnrn_core.training.ddpg import DDPG, DDPGConfig, td_target
+from hnrn_core.training.replay import ReplayBuffer
+from hnrn_core.training.rewards import COLLISION_PENALTY, collision_reward, coverage_reward
+
+
+def test_td_target_bootstraps_on_truncation_not_on_termination():
+    r = torch.tensor([1.0, 1.0])
+    term = torch.tensor([1.0, 0.0])  # row 0 collided, row 1 truncated by the cap
+    q = torch.tensor([5.0, 5.0])
+    np.testing.assert_allclose(td_target(r, term, q, 0.99).numpy(), [1.0, 1.0 + 0.99 * 5.0], rtol=1e-6)
+
+
+def fill(agent, terminated: float, truncated: float, n=256):
+    rng = np.random.default_rng(0)
+    obs = rng.random((n, agent.obs_dim)).astype(np.float32)
+    agent.add(obs, rng.uniform(-1, 1, (n, 2)), np.ones(n), obs, np.full(n, terminated), np.full(n, truncated))
+    return obs
+
+
+def test_update_changes_actor_and_keeps_terminated_apart_from_truncated():
+    cfg = DDPGConfig(critic_lr=3e-3, actor_lr=1e-3, tau=0.05, gamma=0.9, batch_size=64, hidden=(32, 32), buffer_size=1000)
+    q = {}
+    for kind, (term, trunc) in {"terminated": (1.0, 0.0), "truncated": (0.0, 1.0)}.items():
+        agent = DDPG(8, 2, cfg, seed=0)
+        with pytest.raises(UserError):
+            agent.update(1)
+        obs = fill(agent, term, trunc)
+        before = agent.act(obs)
+        losses = agent.update(400)
+        assert set(losses) == {"actor_loss", "critic_loss"} and agent.updates == 400
+        assert np.abs(agent.act(obs) - before).max() > 1e-3
+        with torch.no_grad():
+            q[kind] = float(agent.critic(torch.as_tensor(obs), torch.as_tensor(agent.act(obs))).mean())
+        assert agent.buffer.truncated.sum() == 256 * trunc and agent.buffer.terminated.sum() == 256 * term
+    # reward 1 per step: Q -> 1 without bootstrap, towards 1 / (1 - 0.9) = 10 with it
+    assert q["terminated"] == pytest.approx(1.0, abs=0.3)
+    assert q["truncated"] > 2.0
+
+
+def test_checkpoint_round_trip(tmp_path):
+    cfg = DDPGConfig(batch_size=32, hidden=(16,), buffer_size=500)
+    a = DDPG(6, 2, cfg, seed=1)
+    fill(a, 0.0, 1.0, n=100)
+    a.update(5)
+    a.save(tmp_path / "ck.pt", {"steps": 7})
+    b = DDPG(6, 2, cfg, seed=99)
+    assert b.load(tmp_path / "ck.pt") == {"steps": 7}
+    assert b.updates == 5 and b.buffer.added == 100
+    for k, v in a.actor_params().items():
+        np.testing.assert_array_equal(b.actor_params()[k], v)
+    # same buffer rows + restored nets, optimizers and sampler -> the same next update
+    fill(b, 0.0, 1.0, n=100)
+    b.buffer.added = a.buffer.added
+    la, lb = a.update(3), b.update(3)
+    assert la == pytest.approx(lb, rel=1e-6)
+    for k, v in a.actor_params().items():
+        np.testing.assert_allclose(b.actor_params()[k], v, atol=1e-7)
+    c = DDPG.from_checkpoint(tmp_path / "ck.pt")
+    assert c.updates == 5
+
+
+def test_replay_ring_wraps_and_rejects_nan():
+    buf = ReplayBuffer(3, 2, capacity=5)
+    for i in range(3):
+        buf.add(np.full((2, 3), i), np.zeros((2, 2)), np.full(2, i), np.zeros((2, 3)), [0, 1], [1, 0])
+    assert len(buf) == 5 and buf.added == 6 and buf.pos == 1
+    assert buf.reward.tolist() == [2, 0, 1, 1, 2]
+    with pytest.raises(ValueError, match="reward"):
+        buf.add(np.zeros((1, 3)), np.zeros((1, 2)), [np.nan], np.zeros((1, 3)), [0], [0])
+
+
+def test_rewards_eq5_normalized_plus_penalty():
+    scan = np.full((2, 4), 3.5)
+    scan[1] = [0.0, 3.5, 1.75, 3.5]
+    np.testing.assert_allclose(coverage_reward(scan, 3.5), [0.0, -(3.5 + 1.75) / 14])
+    np.testing.assert_allclose(collision_reward(scan, [True, False], 3.5), [COLLISION_PENALTY, -(3.5 + 1.75) / 14])
