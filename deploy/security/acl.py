@@ -25,13 +25,15 @@ SUB = ["declare_subscriber"]
 TOKEN = ["liveliness_token"]
 LIVE_SUB = ["declare_liveliness_subscriber", "liveliness_query"]
 
-# Keys published by the world per robot and per world (SPEC section 8).  Kept here, in one table,
-# so the ACL follows the key layout of `services/messages.py` when it grows.
-WORLD_ROBOT_KEYS = ("scan", "pose", "goal")
-WORLD_KEYS = ("clock", "events", "metrics", "diagnostics", "world/**")
+# Who publishes which topic of `services/messages.py` (SPEC section 8); a test checks that every
+# topic there has its publisher here.
+WORLD_ROBOT_KEYS = ("scan", "pose", "goal", "state")
+WORLD_KEYS = ("clock", "events", "scene", "diagnostics")
 AGENT_PUBLISHES = ("cmd_vel", "experience")
+AGENT_SUBSCRIBES = ("scan", "pose", "goal", "state")
 LEARNER_KEY = "learner/actor"
-LEARNER_EXTRA = ("learner/**",)
+ALIVE = "alive"
+"""Liveliness tokens: `hnrn/<w>/<robot>/alive`, `hnrn/<w>/learner/alive`, `hnrn/<w>/recorder/alive`."""
 
 
 @dataclass(frozen=True)
@@ -80,7 +82,7 @@ def build_acl(dep: Deployment, identity: str = "usernames") -> dict:
     ws = dep.worlds
     world_pub = [f"hnrn/{w}/*/{k}" for w in ws for k in WORLD_ROBOT_KEYS] + [f"hnrn/{w}/{k}" for w in ws for k in WORLD_KEYS]
     cmd_keys = [f"hnrn/{w}/*/cmd_vel" for w in ws]
-    live_keys = [f"hnrn/{w}/*/**" for w in ws]
+    live_keys = [f"hnrn/{w}/*/{ALIVE}" for w in ws]
     grant(dep.world_user, [
         _rule("world:publish", "ingress", PUT, world_pub),
         _rule("world:subscribe", "ingress", SUB + LIVE_SUB, cmd_keys + live_keys),
@@ -88,24 +90,25 @@ def build_acl(dep: Deployment, identity: str = "usernames") -> dict:
         _rule("world:liveliness", "egress", TOKEN + ["reply"], live_keys),
     ])
     actor_keys = [f"hnrn/{w}/{LEARNER_KEY}" for w in ws]
-    learner_pub = actor_keys + [f"hnrn/{w}/{k}" for w in ws for k in LEARNER_EXTRA]
     exp_keys = [f"hnrn/{w}/*/experience" for w in ws]
     grant(dep.learner_user, [
-        _rule("learner:publish", "ingress", PUT, learner_pub),
+        _rule("learner:publish", "ingress", PUT, actor_keys),
+        _rule("learner:token", "ingress", TOKEN, [f"hnrn/{w}/learner/{ALIVE}" for w in ws]),
         _rule("learner:subscribe", "ingress", SUB, exp_keys),
         _rule("learner:receive", "egress", PUT, exp_keys),
     ])
     grant(dep.recorder_user, [
+        _rule("recorder:token", "ingress", TOKEN, [f"hnrn/{w}/recorder/{ALIVE}" for w in ws]),
         _rule("recorder:subscribe", "ingress", SUB + LIVE_SUB, ["hnrn/**"]),
         _rule("recorder:receive", "egress", PUT + TOKEN + ["reply"], ["hnrn/**"]),
     ])
     for w in ws:
         for r in dep.robots:
             user = dep.agent_user(w, r)
-            own_in = [f"hnrn/{w}/{r}/{k}" for k in WORLD_ROBOT_KEYS] + [f"hnrn/{w}/clock", f"hnrn/{w}/{LEARNER_KEY}"]
+            own_in = [f"hnrn/{w}/{r}/{k}" for k in AGENT_SUBSCRIBES] + [f"hnrn/{w}/clock", f"hnrn/{w}/{LEARNER_KEY}"]
             grant(user, [
                 _rule(f"{user}:publish", "ingress", PUT, [f"hnrn/{w}/{r}/{k}" for k in AGENT_PUBLISHES]),
-                _rule(f"{user}:token", "ingress", TOKEN, [f"hnrn/{w}/{r}/**"]),
+                _rule(f"{user}:token", "ingress", TOKEN, [f"hnrn/{w}/{r}/{ALIVE}"]),
                 _rule(f"{user}:subscribe", "ingress", SUB, own_in),
                 _rule(f"{user}:receive", "egress", PUT, own_in),
             ])

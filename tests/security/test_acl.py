@@ -110,3 +110,17 @@ def test_bad_password_is_refused(tmp_path):
     with zenoh.open(_conf(paths["router"])):
         with pytest.raises(zenoh.ZError):
             zenoh.open(conf)
+
+
+def test_every_topic_of_the_message_module_has_exactly_one_publishing_role():
+    from services import messages as msg
+
+    acl = build_acl(DEP)
+    keys = [msg.robot_key("w0", "robot1", t) for t in msg.ROBOT_TOPICS] + [msg.world_key("w0", t) for t in msg.WORLD_TOPICS]
+    keys.append(msg.actor_key("w0"))
+    for key in keys:
+        assert len([u for u in DEP.users() if _may(acl, u, "ingress", "put", key)]) == 1, key
+    for who in ("robot0", "learner", "recorder"):
+        key = msg.alive_key("w0", who)
+        owners = [u for u in DEP.users() if _may(acl, u, "ingress", "liveliness_token", key)]
+        assert owners == [{"robot0": DEP.agent_user("w0", "robot0")}.get(who, who)]
