@@ -1,0 +1,236 @@
+"""The agent service: one process per robot, running the same policy object as in-process.
+
+It subscribes to its own `state` and `scan` only, builds a one-robot `Observation` once both of
+step k have arrived, calls `policy.act`, and answers with `cmd_vel` for step k (nothing for the
+episode's final observation). With `learn`, it turns consecutive observations into transitions
+(actor input, the DDPG action actually used, collision reward, next input, terminated vs
+truncated) and publishes them in batches on `experience`. Actor weights from the learner are
+checked (version, layout, sha256) and swapped in between steps; every command reports the
+version it was computed with.
+
+No torch, no numba: this process imports numpy, zenoh, protobuf and the numpy policy only.
+"""
+
+from __future__ import annotations
+
+import queue
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hnrn_core.config import WorldConfig
+from hnrn_core.policies.base import Observation, to_cmd_vel
+from hnrn_core.policies.registry import make_policy
+from services import messages as msg
+from services.input_guard import InputGuard
+from services.transport import ZenohConfig, open_session, stop_on_signals
+from services.weights_verify import WeightsGate
+
+
+@dataclass
+class AgentConfig:
+    world: str = "w0"
+    robot: str = "robot0"
+    policy: str = "hnrn"
+    """A method of `hnrn_core.policies.registry` (HNRN by default)."""
+    policy_options: dict = field(default_factory=dict)
+    learn: bool = False
+    """Publish transitions on `experience` for the learner."""
+    experience_batch: int = 10
+    """Transitions per experience message (and always at an episode's end)."""
+    n_beams: int = 360
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+
+
+def robot_seed(seed: int, index: int) -> int:
+    """Each robot's generator comes from the run seed and its index (STYLE 6)."""
+    return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
+
+
+class Agent:
+    def __init__(self, config: AgentConfig, session, stop):
+        self.cfg = config
+        self.session = session
+        self.stop = stop
+        self.index = msg.robot_index(config.robot)
+        self.world_config = WorldConfig()
+        self.policy = make_policy(config.policy, **config.policy_options)
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.guard = InputGuard(f"agent {config.robot}")
+        actor = getattr(self.policy, "actor", None)
+        self.gate = WeightsGate(reference=getattr(actor, "params", None), version=None)
+        self.weight_version = int(getattr(self.policy, "actor_version", 0) or 0)
+        self._weights = None  # latest ActorWeights message, swapped in between steps
+        self.episode = -1
+        self.steps_answered = 0
+        self._pending: dict[tuple[int, int], dict] = {}
+        self._prev = None  # (actor input, action, active) of the last step, for experience
+        self._rows: list[tuple] = []
+        self._declare()
+
+    def _declare(self) -> None:
+        import zenoh
+
+        w, r = self.cfg.world, self.cfg.robot
+        block = zenoh.CongestionControl.BLOCK
+        self.cmd_pub = self.session.declare_publisher(
+            msg.robot_key(w, r, "cmd_vel"), encoding=zenoh.Encoding(msg.MESSAGE_TYPES["cmd_vel"].zenoh_encoding),
+            congestion_control=block, express=True)
+        self.exp_pub = self.session.declare_publisher(
+            msg.robot_key(w, r, "experience"), encoding=zenoh.Encoding(msg.MESSAGE_TYPES["experience"].zenoh_encoding),
+            congestion_control=block)
+        self.subs = [
+            self.session.declare_subscriber(msg.robot_key(w, r, "state"), self._on_state),
+            self.session.declare_subscriber(msg.robot_key(w, r, "scan"), self._on_scan),
+            self.session.declare_subscriber(msg.actor_key(w), self._on_actor),
+        ]
+        # Declared last: once the world sees the token, our subscribers are already in place.
+        self.token = self.session.liveliness().declare_token(msg.alive_key(w, r))
+
+    # Callbacks decode and hand over; the main thread acts (never block in a callback).
+    def _on_state(self, sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            s = msg.decode_state(sample.payload.to_bytes(), key, robot=self.cfg.robot)
+        except msg.DecodeError as exc:
+            self.guard.reject(exc.reason, key, exc.detail)
+            return
+        self.inbox.put(("state", s))
+
+    def _on_scan(self, sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            s = msg.decode_scan(sample.payload.to_bytes(), key, n_beams=self.cfg.n_beams)
+        except msg.DecodeError as exc:
+            self.guard.reject(exc.reason, key, exc.detail)
+            return
+        att = msg.decode_attachment(sample.attachment.to_bytes() if sample.attachment is not None else None)
+        if att is None:
+            self.guard.reject("schema", key, "scan without the (stamp, step, episode) attachment")
+            return
+        self.inbox.put(("scan", (att, s)))
+
+    def _on_actor(self, sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            self._weights = msg.decode_actor(sample.payload.to_bytes(), key)
+        except msg.DecodeError as exc:
+            self.guard.reject(exc.reason, key, exc.detail)
+
+    # -- main thread ---------------------------------------------------------------------
+    def _maybe_swap_weights(self) -> None:
+        w, self._weights = self._weights, None
+        if w is None or not hasattr(self.policy, "set_actor_params"):
+            return
+        problem = self.gate.offer(w.params, w.version, w.sha256)
+        if problem is not None:
+            self.guard.reject("weights", msg.actor_key(self.cfg.world), problem)
+            return
+        self.policy.set_actor_params(w.params, w.version)
+        self.weight_version = int(w.version)
+
+    def _act(self, state: msg.RobotState, scan: msg.Scan) -> None:
+        if state.episode != self.episode:
+            self._flush_experience(state)
+            self.episode = state.episode
+            self.policy.reset(1, robot_seed(state.seed, self.index))
+            self._prev = None
+        self._maybe_swap_weights()
+        obs = Observation(
+            scan=scan.ranges[None, :], pose=np.array([[state.x, state.y, state.yaw]]),
+            velocity=np.array([[state.v_mps, state.w_rps]]), goal=np.array([[state.goal_x, state.goal_y]]),
+            radius=np.array([state.radius_m]), active=np.array([state.active]), range_max_m=state.range_max_m,
+            robot_ids=np.array([self.index]),
+        )
+        if self.cfg.learn:
+            self._record(state, obs)
+        if state.final:
+            self._flush_experience(state)
+            return
+        t0 = time.perf_counter_ns()
+        action = self.policy.act(obs)
+        cmd = to_cmd_vel(action, self.world_config)[0]
+        if not state.active:
+            cmd = np.zeros(2)
+        compute_us = (time.perf_counter_ns() - t0) // 1000
+        self.cmd_pub.put(msg.encode_cmd_vel(msg.CmdVel(state.stamp_ns, state.step, state.episode, self.cfg.robot,
+                                                       float(cmd[0]), float(cmd[1]), self.weight_version, compute_us)),
+                         attachment=msg.encode_attachment(state.stamp_ns, state.step, state.episode))
+        self.steps_answered += 1
+        if self.cfg.learn and state.active:
+            self._prev = (self._actor_input(obs), self._collision_action(action), state)
+
+    # -- experience ----------------------------------------------------------------------
+    def _actor_input(self, obs: Observation) -> np.ndarray:
+        x = getattr(self.policy, "last_actor_input", None)
+        if x is None:
+            from hnrn_core.policies.numpy_actor import actor_input
+
+            x = actor_input(obs.scan, obs.range_max_m)
+        return np.asarray(x, np.float32).reshape(-1)
+
+    def _collision_action(self, action: np.ndarray) -> np.ndarray:
+        a = getattr(self.policy, "last_collision_action", None)
+        return np.asarray(action if a is None else a, np.float32).reshape(-1)
+
+    def _record(self, state: msg.RobotState, obs: Observation) -> None:
+        if self._prev is None:
+            return
+        from hnrn_core.policies.numpy_actor import actor_input
+        from hnrn_core.training.rewards import collision_reward
+
+        x0, a0, _ = self._prev
+        self._prev = None
+        x1 = actor_input(obs.scan, obs.range_max_m).reshape(-1)
+        collided = state.status == msg.STATUS_COLLIDED
+        reward = float(collision_reward(obs.scan, np.array([collided]), obs.range_max_m)[0])
+        terminated = collided
+        truncated = not terminated and (state.status != msg.STATUS_ACTIVE or state.final)
+        self._rows.append((x0, a0, reward, x1, terminated, truncated))
+        if len(self._rows) >= self.cfg.experience_batch:
+            self._flush_experience(state)
+
+    def _flush_experience(self, state: msg.RobotState) -> None:
+        if not self._rows:
+            return
+        rows, self._rows = self._rows, []
+        e = msg.Experience(
+            state.stamp_ns, state.step, state.episode, self.cfg.robot, self.cfg.world, self.weight_version,
+            obs=np.stack([r[0] for r in rows]), action=np.stack([r[1] for r in rows]),
+            reward=np.array([r[2] for r in rows], np.float32), next_obs=np.stack([r[3] for r in rows]),
+            terminated=np.array([r[4] for r in rows]), truncated=np.array([r[5] for r in rows]))
+        self.exp_pub.put(msg.encode_experience(e), attachment=msg.encode_attachment(state.stamp_ns, state.step, state.episode))
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            try:
+                kind, item = self.inbox.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if kind == "state":
+                key = (item.episode, item.step)
+                self._pending.setdefault(key, {})["state"] = item
+            else:
+                att, scan = item
+                key = (att[2], att[1])
+                self._pending.setdefault(key, {})["scan"] = scan
+            slot = self._pending.get(key)
+            if slot is not None and "state" in slot and "scan" in slot:
+                del self._pending[key]
+                # Anything older than a step we just answered can never complete: drop it.
+                for old in [k for k in self._pending if k < key]:
+                    del self._pending[old]
+                self._act(slot["state"], slot["scan"])
+
+
+def main(config: AgentConfig) -> int:
+    stop = stop_on_signals()
+    with open_session(config.zenoh) as session:
+        agent = Agent(config, session, stop)
+        agent.run()
+    rejected = agent.guard.snapshot()["rejected"]
+    if rejected:
+        print(f"agent {config.robot}: rejected input {rejected}", file=sys.stderr)
+    return 0

@@ -1,0 +1,152 @@
+"""`hnrn serve ROLE ...` (also `python -m services.main ROLE ...`): run one service here.
+
+Argument parsing lives only here; each service gets one config dataclass and one
+`main(config)`. The launcher starts children with `python -m services.main` so an agent imports
+nothing but its own service (no torch, no numba). The Zenoh layer is layered: an optional json5
+file (`--zenoh-config`), then `--mode/--connect/--listen`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from hnrn_core.errors import UserError
+
+ROLES = ("router", "world", "agent", "learner", "recorder")
+
+
+def _zenoh_args(p: argparse.ArgumentParser, mode: str, listen: bool = False) -> None:
+    g = p.add_argument_group("zenoh")
+    g.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable; default the local router)")
+    if listen:
+        g.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                       help="endpoint to listen on (default tcp/127.0.0.1:7447)")
+    g.add_argument("--zenoh-mode", default=mode, choices=("client", "peer", "router"), help=f"session mode (default {mode})")
+    g.add_argument("--zenoh-config", default=None, metavar="FILE", help="a zenoh json5 config used as the base")
+
+
+def _zenoh_from(args, listen_default=None):
+    from services.transport import DEFAULT_PORT, ZenohConfig
+
+    connect = args.connect if args.connect is not None else ([] if args.zenoh_mode == "router" else [f"tcp/127.0.0.1:{DEFAULT_PORT}"])
+    listen = getattr(args, "listen", None) or (listen_default or [])
+    return ZenohConfig(mode=args.zenoh_mode, connect=connect, listen=listen, config_file=args.zenoh_config)
+
+
+def _positive(kind):
+    def parse(text):
+        value = kind(text)
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+        return value
+    return parse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="role", metavar="ROLE", required=True)
+
+    p = sub.add_parser("router", help="the Zenoh router every other service connects to")
+    _zenoh_args(p, "router", listen=True)
+
+    p = sub.add_parser("world", help="owns the simulation: publishes scans/poses, applies cmd_vel")
+    p.add_argument("--world", default="w0", help="the <world> key segment")
+    p.add_argument("--scenario", default="circle-4", help="scenario name, e.g. circle-16 (see `hnrn scenarios`)")
+    p.add_argument("--seed", type=_positive(int), default=0)
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--episodes", type=_positive(int), default=1, help="episodes to run (0 = until stopped)")
+    p.add_argument("--max-steps", type=_positive(int), default=None, help="step cap per episode (default 600 = 60 s)")
+    p.add_argument("--backend", choices=("fast", "pybullet"), default="fast")
+    p.add_argument("--wait-for", action="append", default=[], metavar="WHO",
+                   help="also wait for this liveliness token before step 0 (e.g. recorder)")
+    p.add_argument("--lockstep-timeout", type=float, default=2.0, help="lockstep: seconds to wait for commands")
+    p.add_argument("--startup-timeout", type=float, default=60.0, help="seconds to wait for all agents")
+    p.add_argument("--result", default=None, metavar="FILE", help="write metrics and timings as JSON here")
+    _zenoh_args(p, "client")
+
+    p = sub.add_parser("agent", help="one robot's controller (the HNRN policy by default)")
+    p.add_argument("--world", default="w0")
+    p.add_argument("--robot", required=True, help="robot id, e.g. robot3")
+    p.add_argument("--policy", default="hnrn", help="method name (hnrn, target, ...)")
+    p.add_argument("--policy-options", default="{}", help="JSON dict of policy options, e.g. '{\"exploration_noise\": 0.1}'")
+    p.add_argument("--learn", action="store_true", help="publish experience for the learner")
+    p.add_argument("--experience-batch", type=int, default=10)
+    _zenoh_args(p, "client")
+
+    p = sub.add_parser("learner", help="DDPG on the experience of every agent of every world")
+    p.add_argument("--worlds", default="*", help="comma-separated worlds to learn from (default all: hnrn/*/*/experience)")
+    p.add_argument("--checkpoint-dir", default=None, help="resume from / save checkpoints here")
+    p.add_argument("--publish-every", type=float, default=1.0, help="seconds between weight publications")
+    p.add_argument("--updates-per-batch", type=float, default=1.0, help="DDPG updates per received transition")
+    p.add_argument("--seed", type=_positive(int), default=0)
+    p.add_argument("--init-actor", default=None, metavar="NPZ", help="start from these actor weights")
+    p.add_argument("--max-updates", type=_positive(int), default=0, help="stop after this many updates (0 = never)")
+    p.add_argument("--log", default=None, metavar="CSV", help="training log")
+    _zenoh_args(p, "client")
+
+    p = sub.add_parser("recorder", help="write every hnrn/** message to MCAP")
+    p.add_argument("--output", required=True, metavar="FILE.mcap")
+    p.add_argument("--key", default="hnrn/**")
+    p.add_argument("--world", default="w0", help="its liveliness token lives under this world")
+    p.add_argument("--flush-every", type=float, default=1.0, help="seconds between forced chunk flushes")
+    _zenoh_args(p, "client")
+
+
+def run(args) -> int:
+    from services.transport import apply_launcher_environment
+
+    apply_launcher_environment()
+    role = args.role
+    if role == "router":
+        from services.router import RouterConfig, main
+
+        return main(RouterConfig(zenoh=_zenoh_from(args, ["tcp/127.0.0.1:7447"])))
+    if role == "world":
+        from services.world import WorldServiceConfig, main
+
+        return main(WorldServiceConfig(
+            world=args.world, scenario=args.scenario, seed=args.seed, mode=args.mode, episodes=args.episodes,
+            max_steps=args.max_steps, backend=args.backend, wait_for=args.wait_for,
+            lockstep_timeout_s=args.lockstep_timeout, startup_timeout_s=args.startup_timeout,
+            result_file=args.result, zenoh=_zenoh_from(args)))
+    if role == "agent":
+        from services.agent import AgentConfig, main
+
+        try:
+            options = json.loads(args.policy_options)
+        except json.JSONDecodeError as exc:
+            raise UserError(f"--policy-options is not JSON ({exc}): pass e.g. '{{\"exploration_noise\": 0.1}}'") from None
+        return main(AgentConfig(world=args.world, robot=args.robot, policy=args.policy, policy_options=options,
+                                learn=args.learn, experience_batch=args.experience_batch, zenoh=_zenoh_from(args)))
+    if role == "learner":
+        from services.learner import LearnerConfig, main
+
+        return main(LearnerConfig(
+            worlds=args.worlds, checkpoint_dir=args.checkpoint_dir, publish_every_s=args.publish_every,
+            updates_per_transition=args.updates_per_batch, seed=args.seed, init_actor=args.init_actor,
+            max_updates=args.max_updates, log_csv=args.log, zenoh=_zenoh_from(args)))
+    if role == "recorder":
+        from services.recorder import RecorderConfig, main
+
+        return main(RecorderConfig(output=args.output, key=args.key, world=args.world,
+                                   flush_every_s=args.flush_every, zenoh=_zenoh_from(args)))
+    raise UserError(f"unknown role {role!r}: use one of {', '.join(ROLES)}")
+
+
+def cli(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m services.main", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return int(run(args) or 0)
+    except UserError as exc:
+        print(f"hnrn serve {args.role}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

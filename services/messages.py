@@ -1,0 +1,684 @@
+"""Every message of the distributed system: key builders, schemas, encode/decode.
+
+The wire payload is what the recorder stores, so each key maps to exactly one message type
+(`message_type_for_key`) whose schema the recorder registers in the MCAP file. Where a Foxglove
+well-known schema fits it is used as is (LaserScan, PoseInFrame, SceneUpdate), so Foxglove draws
+the run; the rest are small protobuf messages of our own (package `hnrn`, declared below as a
+descriptor, no protoc needed), versioned by their full name (`hnrn.v1.*`).
+
+Time: every message carries the simulation time `stamp_ns` (= tick * dt, an exact integer) and
+the in-episode `step`; the Zenoh attachment repeats (stamp_ns, step, episode) in 16 bytes so the
+recorder can set the MCAP publish_time/sequence without decoding payloads.
+
+Decoding validates (schema, array sizes, finiteness, ranges, robot id) and raises `DecodeError`
+with a short `reason` (the kinds of `services.input_guard`: truncated, schema, size, nonfinite,
+range, unknown_robot, wrong_key, oversize), so a bad message is rejected and counted, never applied.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from google.protobuf.message import DecodeError as _PbDecodeError
+
+from foxglove_schemas_protobuf.LaserScan_pb2 import LaserScan
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+from services.weights_verify import params_sha256
+
+SCHEMA_VERSION = 1
+WORLD_FRAME = "world"
+MAX_PAYLOAD_BYTES = 8 * 1024 * 1024
+"""Anything larger is rejected before parsing (actor weights are well below this)."""
+MAX_ABS_VALUE = 1e6
+"""Coordinates, velocities and rewards beyond this are nonsense, not data."""
+
+STATUS_ACTIVE, STATUS_ARRIVED, STATUS_COLLIDED, STATUS_LOST = 0, 1, 2, 3
+STATUS_NAMES = ("active", "arrived", "collided", "lost")
+
+
+class DecodeError(ValueError):
+    """A payload that must not be applied; `reason` is a short kind for counting."""
+
+    def __init__(self, reason: str, detail: str, key: str = ""):
+        self.reason = reason
+        self.detail = detail
+        self.key = key
+        super().__init__(f"{key + ': ' if key else ''}{reason}: {detail}")
+
+
+# --------------------------------------------------------------------------------------------
+# Keys (SPEC 8): hnrn/<world>/<robot>/{scan,pose,goal,state,cmd_vel,experience,alive},
+# hnrn/<world>/{clock,events,scene}, hnrn/<world>/learner/actor.
+
+ROBOT_TOPICS = ("scan", "pose", "goal", "state", "cmd_vel", "experience")
+WORLD_TOPICS = ("clock", "events", "scene")
+
+
+def robot_name(index: int) -> str:
+    return f"robot{int(index)}"
+
+
+def robot_index(name: str) -> int:
+    """Index of `robotK`; raises DecodeError("unknown_robot") for anything else."""
+    if not name.startswith("robot") or not name[5:].isdigit() or (len(name) > 6 and name[5] == "0"):
+        raise DecodeError("unknown_robot", f"{name!r} is not a robot id (robot0, robot1, ...)")
+    return int(name[5:])
+
+
+def _check_name(kind: str, name: str) -> str:
+    if not name or any(c in name for c in "/*$?#"):
+        raise ValueError(f"{kind} name {name!r} must be non-empty without / * $ ? #")
+    return name
+
+
+def robot_key(world: str, robot: str, topic: str) -> str:
+    if topic not in ROBOT_TOPICS and topic != "alive":
+        raise ValueError(f"unknown robot topic {topic!r}")
+    return f"hnrn/{_check_name('world', world)}/{_check_name('robot', robot)}/{topic}"
+
+
+def world_key(world: str, topic: str) -> str:
+    if topic not in WORLD_TOPICS:
+        raise ValueError(f"unknown world topic {topic!r}")
+    return f"hnrn/{_check_name('world', world)}/{topic}"
+
+
+def actor_key(world: str) -> str:
+    return f"hnrn/{_check_name('world', world)}/learner/actor"
+
+
+def alive_key(world: str, who: str) -> str:
+    """Liveliness token key: `who` is a robot id (agents) or `recorder` / `learner`."""
+    return f"hnrn/{_check_name('world', world)}/{_check_name('role', who)}/alive"
+
+
+def parse_key(key: str) -> tuple[str, str | None, str]:
+    """`hnrn/w/robot3/scan` -> ("w", "robot3", "scan"); `hnrn/w/clock` -> ("w", None, "clock")."""
+    parts = str(key).split("/")
+    if len(parts) == 3 and parts[0] == "hnrn":
+        return parts[1], None, parts[2]
+    if len(parts) == 4 and parts[0] == "hnrn":
+        return parts[1], parts[2], parts[3]
+    raise DecodeError("wrong_key", f"{key!r} is not an hnrn key")
+
+
+# --------------------------------------------------------------------------------------------
+# Our own schemas, declared as a protobuf descriptor (the recorder stores it in the MCAP file).
+
+_D = descriptor_pb2.FieldDescriptorProto
+_OWN = {
+    "RobotState": [
+        ("stamp_ns", _D.TYPE_UINT64), ("step", _D.TYPE_UINT32), ("episode", _D.TYPE_UINT32),
+        ("robot", _D.TYPE_STRING), ("x", _D.TYPE_DOUBLE), ("y", _D.TYPE_DOUBLE), ("yaw", _D.TYPE_DOUBLE),
+        ("v_mps", _D.TYPE_DOUBLE), ("w_rps", _D.TYPE_DOUBLE), ("goal_x", _D.TYPE_DOUBLE),
+        ("goal_y", _D.TYPE_DOUBLE), ("radius_m", _D.TYPE_DOUBLE), ("status", _D.TYPE_UINT32),
+        ("range_max_m", _D.TYPE_DOUBLE), ("final", _D.TYPE_BOOL), ("seed", _D.TYPE_UINT64),
+        ("schema_version", _D.TYPE_UINT32),
+    ],
+    "CmdVel": [
+        ("stamp_ns", _D.TYPE_UINT64), ("step", _D.TYPE_UINT32), ("episode", _D.TYPE_UINT32),
+        ("robot", _D.TYPE_STRING), ("v_mps", _D.TYPE_DOUBLE), ("w_rps", _D.TYPE_DOUBLE),
+        ("weight_version", _D.TYPE_UINT64), ("compute_us", _D.TYPE_UINT32), ("schema_version", _D.TYPE_UINT32),
+    ],
+    "Clock": [
+        ("stamp_ns", _D.TYPE_UINT64), ("step", _D.TYPE_UINT32), ("episode", _D.TYPE_UINT32),
+        ("mode", _D.TYPE_STRING), ("n_robots", _D.TYPE_UINT32), ("live_robots", _D.TYPE_UINT32),
+        ("done", _D.TYPE_BOOL), ("wall_ns", _D.TYPE_UINT64), ("schema_version", _D.TYPE_UINT32),
+    ],
+    "Event": [
+        ("stamp_ns", _D.TYPE_UINT64), ("step", _D.TYPE_UINT32), ("episode", _D.TYPE_UINT32),
+        ("kind", _D.TYPE_STRING), ("robot", _D.TYPE_STRING), ("detail_json", _D.TYPE_STRING),
+        ("schema_version", _D.TYPE_UINT32),
+    ],
+    "Experience": [
+        ("stamp_ns", _D.TYPE_UINT64), ("step", _D.TYPE_UINT32), ("episode", _D.TYPE_UINT32),
+        ("robot", _D.TYPE_STRING), ("world", _D.TYPE_STRING), ("weight_version", _D.TYPE_UINT64),
+        ("rows", _D.TYPE_UINT32), ("obs_dim", _D.TYPE_UINT32), ("action_dim", _D.TYPE_UINT32),
+        ("obs", _D.TYPE_BYTES), ("action", _D.TYPE_BYTES), ("reward", _D.TYPE_BYTES),
+        ("next_obs", _D.TYPE_BYTES), ("terminated", _D.TYPE_BYTES), ("truncated", _D.TYPE_BYTES),
+        ("schema_version", _D.TYPE_UINT32),
+    ],
+    "Tensor": [
+        ("name", _D.TYPE_STRING), ("shape", _D.TYPE_UINT32, "repeated"), ("dtype", _D.TYPE_STRING),
+        ("data", _D.TYPE_BYTES),
+    ],
+    "ActorWeights": [
+        ("stamp_ns", _D.TYPE_UINT64), ("version", _D.TYPE_UINT64), ("sha256", _D.TYPE_STRING),
+        ("updates", _D.TYPE_UINT64), ("tensors", ".hnrn.v1.Tensor", "repeated"), ("learner", _D.TYPE_STRING),
+        ("schema_version", _D.TYPE_UINT32),
+    ],
+}
+"""Arrays in Experience are little-endian float32 (rows x dim), flags uint8 (rows)."""
+
+
+def _build_own() -> dict[str, type]:
+    fdp = descriptor_pb2.FileDescriptorProto(name="hnrn/v1/messages.proto", package="hnrn.v1", syntax="proto3")
+    for msg_name, fields in _OWN.items():
+        mp = fdp.message_type.add(name=msg_name)
+        for number, spec in enumerate(fields, start=1):
+            fname, ftype = spec[0], spec[1]
+            repeated = len(spec) > 2
+            f = mp.field.add(name=fname, number=number,
+                             label=_D.LABEL_REPEATED if repeated else _D.LABEL_OPTIONAL)
+            if isinstance(ftype, str):
+                f.type = _D.TYPE_MESSAGE
+                f.type_name = ftype
+            else:
+                f.type = ftype
+    pool = descriptor_pool.Default()
+    try:
+        fd = pool.FindFileByName(fdp.name)
+    except KeyError:
+        fd = pool.Add(fdp) and pool.FindFileByName(fdp.name)
+    return {name: message_factory.GetMessageClass(fd.message_types_by_name[name]) for name in _OWN}
+
+
+_CLASSES = _build_own()
+RobotStatePb = _CLASSES["RobotState"]
+CmdVelPb = _CLASSES["CmdVel"]
+ClockPb = _CLASSES["Clock"]
+EventPb = _CLASSES["Event"]
+ExperiencePb = _CLASSES["Experience"]
+ActorWeightsPb = _CLASSES["ActorWeights"]
+
+
+def file_descriptor_set(message_class) -> bytes:
+    """The protobuf schema blob MCAP stores for a channel (message file + its dependencies)."""
+    fds = descriptor_pb2.FileDescriptorSet()
+    seen: set[str] = set()
+
+    def add(fd):
+        for dep in fd.dependencies:
+            if dep.name not in seen:
+                seen.add(dep.name)
+                add(dep)
+        fd.CopyToProto(fds.file.add())
+
+    add(message_class.DESCRIPTOR.file)
+    return fds.SerializeToString()
+
+
+@dataclass(frozen=True)
+class MessageType:
+    topic: str
+    pb_class: type
+    zenoh_encoding: str
+
+    @property
+    def schema_name(self) -> str:
+        return self.pb_class.DESCRIPTOR.full_name
+
+    @property
+    def schema_data(self) -> bytes:
+        return file_descriptor_set(self.pb_class)
+
+
+MESSAGE_TYPES: dict[str, MessageType] = {
+    t: MessageType(t, cls, f"application/protobuf;{cls.DESCRIPTOR.full_name}")
+    for t, cls in (("scan", LaserScan), ("pose", PoseInFrame), ("goal", PoseInFrame), ("state", RobotStatePb),
+                   ("cmd_vel", CmdVelPb), ("experience", ExperiencePb), ("clock", ClockPb), ("events", EventPb),
+                   ("scene", SceneUpdate), ("actor", ActorWeightsPb))
+}
+
+
+def message_type_for_key(key: str) -> MessageType | None:
+    """The one message type a key carries, or None for a key outside the system."""
+    try:
+        world, robot, topic = parse_key(key)
+    except DecodeError:
+        return None
+    if robot is None:
+        return MESSAGE_TYPES.get(topic) if topic in WORLD_TOPICS else None
+    if robot == "learner":
+        return MESSAGE_TYPES["actor"] if topic == "actor" else None
+    return MESSAGE_TYPES.get(topic) if topic in ROBOT_TOPICS else None
+
+
+# --------------------------------------------------------------------------------------------
+# Attachment and time helpers.
+
+_ATTACHMENT = struct.Struct("<QII")
+
+
+def stamp_ns(tick: int, dt_s: float) -> int:
+    """Simulation time of a tick in integer nanoseconds (exact: tick * round(dt * 1e9))."""
+    return int(tick) * int(round(dt_s * 1e9))
+
+
+def encode_attachment(stamp: int, step: int, episode: int) -> bytes:
+    return _ATTACHMENT.pack(int(stamp), int(step), int(episode))
+
+
+def decode_attachment(data: bytes | None) -> tuple[int, int, int] | None:
+    """(stamp_ns, step, episode) or None when absent or malformed."""
+    if data is None or len(data) != _ATTACHMENT.size:
+        return None
+    return _ATTACHMENT.unpack(data)
+
+
+def _parse(cls, payload, key: str):
+    data = bytes(payload)
+    if len(data) > MAX_PAYLOAD_BYTES:
+        raise DecodeError("oversize", f"{len(data)} bytes > {MAX_PAYLOAD_BYTES}", key)
+    msg = cls()
+    try:
+        msg.ParseFromString(data)
+    except (_PbDecodeError, RuntimeError, ValueError) as exc:
+        raise DecodeError("truncated", f"not a {cls.DESCRIPTOR.full_name}: {exc}", key) from None
+    if hasattr(msg, "schema_version") and msg.schema_version != SCHEMA_VERSION:
+        raise DecodeError("schema", f"{cls.DESCRIPTOR.full_name} schema_version {msg.schema_version} != {SCHEMA_VERSION}", key)
+    return msg
+
+
+def _finite(name: str, values, key: str, bound: float = MAX_ABS_VALUE) -> None:
+    arr = np.asarray(values, dtype=np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise DecodeError("nonfinite", f"{name} has NaN or infinite values", key)
+    if arr.size and float(np.max(np.abs(arr))) > bound:
+        raise DecodeError("range", f"{name} beyond +-{bound:g}", key)
+
+
+def _check_robot(msg_robot: str, expected: str | None, key: str) -> None:
+    if not msg_robot:
+        raise DecodeError("truncated", "robot id missing", key)
+    try:
+        robot_index(msg_robot)
+    except DecodeError as exc:
+        raise DecodeError(exc.reason, exc.detail, key) from None
+    if expected is not None and msg_robot != expected:
+        raise DecodeError("wrong_key", f"message for {msg_robot!r} on {expected!r}'s key", key)
+
+
+def _yaw_quaternion(pose_pb, yaw: float) -> None:
+    pose_pb.orientation.z = math.sin(yaw / 2.0)
+    pose_pb.orientation.w = math.cos(yaw / 2.0)
+
+
+def _quaternion_yaw(q) -> float:
+    return 2.0 * math.atan2(q.z, q.w)
+
+
+# --------------------------------------------------------------------------------------------
+# scan: foxglove.LaserScan in the world frame (pose = robot pose), ranges in metres.
+
+@dataclass(frozen=True)
+class Scan:
+    stamp_ns: int
+    robot: str
+    ranges: np.ndarray  # (B,) float64 metres
+    pose: tuple[float, float, float]  # x, y, yaw of the laser (quaternion round trip)
+
+
+def encode_scan(stamp: int, robot: str, ranges: np.ndarray, x: float, y: float, yaw: float) -> bytes:
+    msg = LaserScan(frame_id=f"{WORLD_FRAME}", start_angle=0.0, end_angle=2.0 * math.pi)
+    msg.timestamp.FromNanoseconds(int(stamp))
+    msg.pose.position.x = float(x)
+    msg.pose.position.y = float(y)
+    _yaw_quaternion(msg.pose, float(yaw))
+    msg.ranges.extend(np.asarray(ranges, dtype=np.float64).tolist())
+    return msg.SerializeToString()
+
+
+def decode_scan(payload, key: str = "", n_beams: int | None = None, range_max_m: float | None = None) -> Scan:
+    msg = _parse(LaserScan, payload, key)
+    ranges = np.array(msg.ranges, dtype=np.float64)
+    if n_beams is not None and ranges.shape != (n_beams,):
+        raise DecodeError("size", f"scan has {ranges.size} beams, expected {n_beams}", key)
+    if ranges.size == 0:
+        raise DecodeError("size", "scan has no beams", key)
+    _finite("scan ranges", ranges, key)
+    if np.any(ranges < 0.0) or (range_max_m is not None and np.any(ranges > range_max_m + 1e-9)):
+        raise DecodeError("range", f"scan ranges outside [0, {range_max_m}] m", key)
+    p = msg.pose.position
+    _finite("scan pose", [p.x, p.y], key)
+    robot = parse_key(key)[1] if key else ""
+    return Scan(msg.timestamp.ToNanoseconds(), robot or "", ranges, (p.x, p.y, _quaternion_yaw(msg.pose.orientation)))
+
+
+# --------------------------------------------------------------------------------------------
+# pose and goal: foxglove.PoseInFrame in the world frame.
+
+def encode_pose(stamp: int, x: float, y: float, yaw: float = 0.0) -> bytes:
+    msg = PoseInFrame(frame_id=WORLD_FRAME)
+    msg.timestamp.FromNanoseconds(int(stamp))
+    msg.pose.position.x = float(x)
+    msg.pose.position.y = float(y)
+    _yaw_quaternion(msg.pose, float(yaw))
+    return msg.SerializeToString()
+
+
+def decode_pose(payload, key: str = "") -> tuple[int, float, float, float]:
+    """(stamp_ns, x, y, yaw)."""
+    msg = _parse(PoseInFrame, payload, key)
+    p, q = msg.pose.position, msg.pose.orientation
+    _finite("pose", [p.x, p.y, q.z, q.w], key)
+    return msg.timestamp.ToNanoseconds(), p.x, p.y, _quaternion_yaw(q)
+
+
+# --------------------------------------------------------------------------------------------
+# state: what an agent needs besides its scan, exact float64 (the lockstep equality needs it).
+
+@dataclass(frozen=True)
+class RobotState:
+    stamp_ns: int
+    step: int
+    episode: int
+    robot: str
+    x: float
+    y: float
+    yaw: float
+    v_mps: float
+    w_rps: float
+    goal_x: float
+    goal_y: float
+    radius_m: float
+    status: int
+    range_max_m: float
+    final: bool
+    """The episode ended at this step: no command wanted (the observation closes the last transition)."""
+    seed: int
+
+    @property
+    def active(self) -> bool:
+        return self.status == STATUS_ACTIVE
+
+
+def encode_state(s: RobotState) -> bytes:
+    return RobotStatePb(
+        stamp_ns=s.stamp_ns, step=s.step, episode=s.episode, robot=s.robot, x=s.x, y=s.y, yaw=s.yaw,
+        v_mps=s.v_mps, w_rps=s.w_rps, goal_x=s.goal_x, goal_y=s.goal_y, radius_m=s.radius_m,
+        status=s.status, range_max_m=s.range_max_m, final=s.final, seed=s.seed, schema_version=SCHEMA_VERSION,
+    ).SerializeToString()
+
+
+def decode_state(payload, key: str = "", robot: str | None = None) -> RobotState:
+    m = _parse(RobotStatePb, payload, key)
+    _check_robot(m.robot, robot, key)
+    _finite("state", [m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x, m.goal_y, m.radius_m, m.range_max_m], key)
+    if m.status >= len(STATUS_NAMES):
+        raise DecodeError("range", f"status {m.status}", key)
+    if not (m.radius_m > 0 and m.range_max_m > 0):
+        raise DecodeError("range", "radius and range_max must be positive", key)
+    return RobotState(m.stamp_ns, m.step, m.episode, m.robot, m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x,
+                      m.goal_y, m.radius_m, m.status, m.range_max_m, m.final, m.seed)
+
+
+# --------------------------------------------------------------------------------------------
+# cmd_vel: the agent's answer for (episode, step).
+
+@dataclass(frozen=True)
+class CmdVel:
+    stamp_ns: int
+    step: int
+    episode: int
+    robot: str
+    v_mps: float
+    w_rps: float
+    weight_version: int = 0
+    compute_us: int = 0
+
+
+CMD_BOUND = 100.0
+"""|v|, |w| above this are rejected as garbage (the world clips sane values to its limits)."""
+
+
+def encode_cmd_vel(c: CmdVel) -> bytes:
+    return CmdVelPb(stamp_ns=c.stamp_ns, step=c.step, episode=c.episode, robot=c.robot, v_mps=c.v_mps,
+                    w_rps=c.w_rps, weight_version=c.weight_version, compute_us=min(int(c.compute_us), 2**32 - 1),
+                    schema_version=SCHEMA_VERSION).SerializeToString()
+
+
+def decode_cmd_vel(payload, key: str = "", robot: str | None = None) -> CmdVel:
+    m = _parse(CmdVelPb, payload, key)
+    _check_robot(m.robot, robot, key)
+    _finite("cmd_vel", [m.v_mps, m.w_rps], key, bound=CMD_BOUND)
+    return CmdVel(m.stamp_ns, m.step, m.episode, m.robot, m.v_mps, m.w_rps, m.weight_version, m.compute_us)
+
+
+# --------------------------------------------------------------------------------------------
+# clock and events (world level).
+
+@dataclass(frozen=True)
+class Clock:
+    stamp_ns: int
+    step: int
+    episode: int
+    mode: str
+    n_robots: int
+    live_robots: int
+    done: bool
+    wall_ns: int
+
+
+def encode_clock(c: Clock) -> bytes:
+    return ClockPb(stamp_ns=c.stamp_ns, step=c.step, episode=c.episode, mode=c.mode, n_robots=c.n_robots,
+                   live_robots=c.live_robots, done=c.done, wall_ns=c.wall_ns, schema_version=SCHEMA_VERSION).SerializeToString()
+
+
+def decode_clock(payload, key: str = "") -> Clock:
+    m = _parse(ClockPb, payload, key)
+    return Clock(m.stamp_ns, m.step, m.episode, m.mode, m.n_robots, m.live_robots, m.done, m.wall_ns)
+
+
+EVENT_KINDS = ("episode_start", "episode_end", "arrived", "collided", "lost", "joined", "deadline_miss", "rejected", "metrics")
+
+
+@dataclass(frozen=True)
+class Event:
+    stamp_ns: int
+    step: int
+    episode: int
+    kind: str
+    robot: str = ""
+    detail: dict = field(default_factory=dict)
+
+
+def encode_event(e: Event) -> bytes:
+    return EventPb(stamp_ns=e.stamp_ns, step=e.step, episode=e.episode, kind=e.kind, robot=e.robot,
+                   detail_json=json.dumps(e.detail, sort_keys=True, allow_nan=True),
+                   schema_version=SCHEMA_VERSION).SerializeToString()
+
+
+def decode_event(payload, key: str = "") -> Event:
+    m = _parse(EventPb, payload, key)
+    if m.kind not in EVENT_KINDS:
+        raise DecodeError("schema", f"unknown event kind {m.kind!r}", key)
+    try:
+        detail = json.loads(m.detail_json) if m.detail_json else {}
+    except json.JSONDecodeError as exc:
+        raise DecodeError("truncated", f"event detail is not JSON: {exc}", key) from None
+    return Event(m.stamp_ns, m.step, m.episode, m.kind, m.robot, detail)
+
+
+# --------------------------------------------------------------------------------------------
+# experience: a batch of transitions (CONTRACT: actor_input obs, action, reward, next obs,
+# terminated, truncated), float32 rows.
+
+@dataclass(frozen=True)
+class Experience:
+    stamp_ns: int
+    step: int
+    episode: int
+    robot: str
+    world: str
+    weight_version: int
+    obs: np.ndarray  # (R, D) float32
+    action: np.ndarray  # (R, A)
+    reward: np.ndarray  # (R,)
+    next_obs: np.ndarray  # (R, D)
+    terminated: np.ndarray  # (R,) bool
+    truncated: np.ndarray  # (R,) bool
+
+    @property
+    def rows(self) -> int:
+        return int(self.obs.shape[0])
+
+
+def encode_experience(e: Experience) -> bytes:
+    obs = np.ascontiguousarray(e.obs, dtype="<f4")
+    rows, dim = obs.shape
+    act = np.ascontiguousarray(e.action, dtype="<f4").reshape(rows, -1)
+    return ExperiencePb(
+        stamp_ns=e.stamp_ns, step=e.step, episode=e.episode, robot=e.robot, world=e.world,
+        weight_version=e.weight_version, rows=rows, obs_dim=dim, action_dim=act.shape[1],
+        obs=obs.tobytes(), action=act.tobytes(), reward=np.ascontiguousarray(e.reward, dtype="<f4").tobytes(),
+        next_obs=np.ascontiguousarray(e.next_obs, dtype="<f4").reshape(rows, dim).tobytes(),
+        terminated=np.asarray(e.terminated, dtype=np.uint8).tobytes(),
+        truncated=np.asarray(e.truncated, dtype=np.uint8).tobytes(), schema_version=SCHEMA_VERSION,
+    ).SerializeToString()
+
+
+def decode_experience(payload, key: str = "", obs_dim: int | None = None) -> Experience:
+    m = _parse(ExperiencePb, payload, key)
+    _check_robot(m.robot, parse_key(key)[1] if key else None, key)
+    r, d, a = m.rows, m.obs_dim, m.action_dim
+    if r == 0 or d == 0 or a == 0:
+        raise DecodeError("size", f"experience rows={r} obs_dim={d} action_dim={a}", key)
+    if obs_dim is not None and d != obs_dim:
+        raise DecodeError("size", f"experience obs_dim {d}, learner expects {obs_dim}", key)
+    sizes = {"obs": 4 * r * d, "next_obs": 4 * r * d, "action": 4 * r * a, "reward": 4 * r, "terminated": r, "truncated": r}
+    for name, size in sizes.items():
+        if len(getattr(m, name)) != size:
+            raise DecodeError("size", f"experience {name} has {len(getattr(m, name))} bytes, expected {size}", key)
+    obs = np.frombuffer(m.obs, "<f4").reshape(r, d)
+    nxt = np.frombuffer(m.next_obs, "<f4").reshape(r, d)
+    act = np.frombuffer(m.action, "<f4").reshape(r, a)
+    rew = np.frombuffer(m.reward, "<f4")
+    for name, arr in (("obs", obs), ("next_obs", nxt), ("action", act), ("reward", rew)):
+        _finite(f"experience {name}", arr, key)
+    if np.any(np.abs(act) > 1.0 + 1e-6):
+        raise DecodeError("range", "experience actions outside [-1, 1]", key)
+    return Experience(m.stamp_ns, m.step, m.episode, m.robot, m.world, m.weight_version, obs, act, rew, nxt,
+                      np.frombuffer(m.terminated, np.uint8).astype(bool), np.frombuffer(m.truncated, np.uint8).astype(bool))
+
+
+# --------------------------------------------------------------------------------------------
+# actor weights: versioned, with the canonical sha256 of `services.weights_verify`, which an
+# agent checks (with the version and the layout) before swapping them in.
+
+@dataclass(frozen=True)
+class ActorWeights:
+    version: int
+    sha256: str
+    updates: int
+    params: dict  # name -> np.ndarray float32
+    learner: str = ""
+    stamp_ns: int = 0
+
+
+def encode_actor(version: int, params: dict, updates: int = 0, learner: str = "", stamp: int = 0) -> bytes:
+    msg = ActorWeightsPb(stamp_ns=stamp, version=version, sha256=params_sha256(params), updates=updates,
+                         learner=learner, schema_version=SCHEMA_VERSION)
+    for name in sorted(params):
+        arr = np.ascontiguousarray(params[name], dtype="<f4")
+        msg.tensors.add(name=name, shape=list(arr.shape), dtype="float32", data=arr.tobytes())
+    return msg.SerializeToString()
+
+
+def decode_actor(payload, key: str = "") -> ActorWeights:
+    m = _parse(ActorWeightsPb, payload, key)
+    params = {}
+    for t in m.tensors:
+        if t.dtype != "float32":
+            raise DecodeError("schema", f"tensor {t.name} dtype {t.dtype!r}", key)
+        n = int(np.prod(t.shape)) if len(t.shape) else 1
+        if len(t.data) != 4 * n:
+            raise DecodeError("size", f"tensor {t.name} has {len(t.data)} bytes for shape {list(t.shape)}", key)
+        arr = np.frombuffer(t.data, "<f4").reshape(tuple(t.shape))
+        _finite(f"tensor {t.name}", arr, key)
+        params[t.name] = arr
+    if not params:
+        raise DecodeError("size", "actor weights without tensors", key)
+    return ActorWeights(m.version, m.sha256, m.updates, params, m.learner, m.stamp_ns)
+
+
+# --------------------------------------------------------------------------------------------
+# scene: foxglove.SceneUpdate drawing robots (cylinders + heading arrows), targets and obstacles.
+
+_STATUS_COLORS = {STATUS_ACTIVE: (0.2, 0.5, 0.9, 0.9), STATUS_ARRIVED: (0.2, 0.7, 0.3, 0.9),
+                  STATUS_COLLIDED: (0.9, 0.2, 0.2, 0.9), STATUS_LOST: (0.5, 0.5, 0.5, 0.9)}
+
+
+def encode_scene(stamp: int, poses: np.ndarray, radii: np.ndarray, goals: np.ndarray, status: np.ndarray,
+                 circles: np.ndarray, boxes: np.ndarray, arena_half_m: float) -> bytes:
+    upd = SceneUpdate()
+
+    def entity(eid: str):
+        e = upd.entities.add(id=eid, frame_id=WORLD_FRAME)
+        e.timestamp.FromNanoseconds(int(stamp))
+        return e
+
+    def color(target, rgba):
+        target.r, target.g, target.b, target.a = rgba
+
+    robots = entity("robots")
+    for i in range(poses.shape[0]):
+        x, y, yaw = (float(v) for v in poses[i])
+        c = robots.cylinders.add()
+        c.pose.position.x, c.pose.position.y, c.pose.position.z = x, y, 0.1
+        c.pose.orientation.w = 1.0
+        c.size.x = c.size.y = 2.0 * float(radii[i])
+        c.size.z = 0.2
+        color(c.color, _STATUS_COLORS.get(int(status[i]), _STATUS_COLORS[STATUS_ACTIVE]))
+        a = robots.arrows.add(shaft_length=float(radii[i]), shaft_diameter=0.04, head_length=0.08, head_diameter=0.1)
+        a.pose.position.x, a.pose.position.y, a.pose.position.z = x, y, 0.22
+        _yaw_quaternion(a.pose, yaw)
+        color(a.color, (1.0, 1.0, 1.0, 1.0))
+        t = robots.texts.add(text=robot_name(i), font_size=0.25, billboard=True)
+        t.pose.position.x, t.pose.position.y, t.pose.position.z = x, y, 0.5
+        t.pose.orientation.w = 1.0
+        color(t.color, (1.0, 1.0, 1.0, 1.0))
+    targets = entity("targets")
+    for i in range(goals.shape[0]):
+        s = targets.spheres.add()
+        s.pose.position.x, s.pose.position.y = float(goals[i, 0]), float(goals[i, 1])
+        s.pose.orientation.w = 1.0
+        s.size.x = s.size.y = s.size.z = 0.15
+        color(s.color, (1.0, 0.8, 0.1, 0.9))
+    obstacles = entity("obstacles")
+    for cx, cy, r in np.asarray(circles).reshape(-1, 3):
+        c = obstacles.cylinders.add()
+        c.pose.position.x, c.pose.position.y, c.pose.position.z = float(cx), float(cy), 0.25
+        c.pose.orientation.w = 1.0
+        c.size.x = c.size.y = 2.0 * float(r)
+        c.size.z = 0.5
+        color(c.color, (0.4, 0.4, 0.4, 1.0))
+    for cx, cy, hw, hh, ang in np.asarray(boxes).reshape(-1, 5):
+        b = obstacles.cubes.add()
+        b.pose.position.x, b.pose.position.y, b.pose.position.z = float(cx), float(cy), 0.25
+        _yaw_quaternion(b.pose, float(ang))
+        b.size.x, b.size.y, b.size.z = 2.0 * float(hw), 2.0 * float(hh), 0.5
+        color(b.color, (0.4, 0.4, 0.4, 1.0))
+    walls = obstacles.lines.add(type=1, thickness=0.05)  # LINE_LOOP
+    walls.pose.orientation.w = 1.0
+    h = float(arena_half_m)
+    for px, py in ((-h, -h), (h, -h), (h, h), (-h, h)):
+        walls.points.add(x=px, y=py, z=0.0)
+    color(walls.color, (0.8, 0.8, 0.8, 1.0))
+    return upd.SerializeToString()
+
+
+def decode_scene(payload, key: str = "") -> SceneUpdate:
+    return _parse(SceneUpdate, payload, key)
+
+
+DECODERS = {
+    "scan": decode_scan, "pose": decode_pose, "goal": decode_pose, "state": decode_state, "cmd_vel": decode_cmd_vel,
+    "experience": decode_experience, "clock": decode_clock, "events": decode_event, "scene": decode_scene,
+    "actor": decode_actor,
+}
+
+
+def decode_any(key: str, payload):
+    """Decode a payload by its key (used by replay, tests and diagnostics)."""
+    mt = message_type_for_key(key)
+    if mt is None:
+        raise DecodeError("wrong_key", f"{key!r} carries no hnrn message", key)
+    return DECODERS[mt.topic](payload, key)

@@ -1,0 +1,121 @@
+"""The recorder service: every message on `hnrn/**` into one MCAP file, as it came off the wire.
+
+Channel topic = the Zenoh key; schema = the key's message type (`messages.message_type_for_key`,
+protobuf FileDescriptorSet, Foxglove well-known where one fits); log_time = wall-clock receipt
+(ns since the epoch); publish_time = simulation time and sequence = step, both read from the
+16-byte attachment (no payload is decoded or re-encoded). Chunks are zstd-compressed and the
+file is flushed at least every `flush_every_s`, so a SIGKILL loses at most that much; a graceful
+stop (SIGTERM/SIGINT) drains the queue and writes the summary, losing nothing it received.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import sys
+import time
+from dataclasses import dataclass, field
+
+from services import messages as msg
+from services.transport import ZenohConfig, open_session, stop_on_signals
+
+
+@dataclass
+class RecorderConfig:
+    output: str = "run.mcap"
+    key: str = "hnrn/**"
+    world: str = "w0"
+    """Its liveliness token is `hnrn/<world>/recorder/alive` (a world can wait for it)."""
+    flush_every_s: float = 1.0
+    chunk_size: int = 512 * 1024
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+
+
+class McapSink:
+    """Registers schemas and channels on first sight of a key; writes raw payloads."""
+
+    def __init__(self, path: str, chunk_size: int):
+        from mcap.writer import CompressionType, Writer
+
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        self.file = open(path, "wb")
+        self.writer = Writer(self.file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self.writer.start(profile="", library="hnrn-recorder")
+        self.schemas: dict[str, int] = {}
+        self.channels: dict[str, int] = {}
+        self.messages = 0
+
+    def channel(self, key: str, zenoh_encoding: str) -> int:
+        cid = self.channels.get(key)
+        if cid is not None:
+            return cid
+        mt = msg.message_type_for_key(key)
+        if mt is None:
+            # Outside the system (or garbage): stored as is, without a schema.
+            cid = self.writer.register_channel(topic=key, message_encoding=zenoh_encoding or "unknown", schema_id=0)
+        else:
+            sid = self.schemas.get(mt.schema_name)
+            if sid is None:
+                sid = self.writer.register_schema(name=mt.schema_name, encoding="protobuf", data=mt.schema_data)
+                self.schemas[mt.schema_name] = sid
+            cid = self.writer.register_channel(topic=key, message_encoding="protobuf", schema_id=sid,
+                                               metadata={"zenoh_encoding": zenoh_encoding})
+        self.channels[key] = cid
+        return cid
+
+    def write(self, key: str, encoding: str, payload: bytes, attachment: bytes | None, log_ns: int) -> None:
+        att = msg.decode_attachment(attachment)
+        publish, sequence = (att[0], att[1]) if att is not None else (log_ns, 0)
+        self.writer.add_message(self.channel(key, encoding), log_time=log_ns, data=payload,
+                                publish_time=publish, sequence=sequence)
+        self.messages += 1
+
+    def flush(self) -> None:
+        self.writer.flush()
+
+    def close(self, metadata: dict | None = None) -> None:
+        if metadata:
+            self.writer.add_metadata("hnrn.recorder", {k: str(v) for k, v in metadata.items()})
+        self.writer.finish()
+        self.file.close()
+
+
+def main(config: RecorderConfig) -> int:
+    stop = stop_on_signals()
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+
+    def on_sample(sample) -> None:
+        att = sample.attachment
+        inbox.put((str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes(),
+                   att.to_bytes() if att is not None else None, time.time_ns()))
+
+    sink = McapSink(config.output, config.chunk_size)
+    started = time.time_ns()
+    try:
+        with open_session(config.zenoh) as session:
+            sub = session.declare_subscriber(config.key, on_sample)
+            token = session.liveliness().declare_token(msg.alive_key(config.world, "recorder"))
+            last_flush = time.monotonic()
+            while not stop.is_set():
+                try:
+                    item = inbox.get(timeout=0.1)
+                    sink.write(*item)
+                except queue.Empty:
+                    pass
+                if time.monotonic() - last_flush >= config.flush_every_s:
+                    sink.flush()
+                    last_flush = time.monotonic()
+            token.undeclare()
+            sub.undeclare()
+        while True:  # what was received before the stop is written too
+            try:
+                sink.write(*inbox.get_nowait())
+            except queue.Empty:
+                break
+    finally:
+        sink.close({"key": config.key, "started_ns": started, "stopped_ns": time.time_ns(),
+                    "messages": sink.messages, "config": json.dumps({"flush_every_s": config.flush_every_s})})
+    print(f"recorder: {sink.messages} messages on {len(sink.channels)} channels -> {config.output}",
+          file=sys.stderr, flush=True)
+    return 0

@@ -1,0 +1,137 @@
+"""Zenoh sessions and process lifetimes, shared by every service.
+
+Topology (checked on zenoh 1.10): peers with gossip scouting off do not route for each other,
+so one process that every other process connects to must be a router: locally `hnrn serve
+router` listens on tcp/127.0.0.1:<free port> and world, agents, learner and recorder connect to
+it as clients (the same shape as a multi-host deployment, where the router runs on one host).
+Multicast and gossip scouting are always off: nothing is discovered, everything is configured.
+
+Lifetimes: a session with callback subscribers must be closed before the interpreter exits or
+the process hangs (ZENOH-NOTES), so every service runs inside `with open_session(...)` and turns
+SIGTERM/SIGINT into a `stop` event; children of the launcher also ask the kernel to send them
+SIGTERM when the launcher dies (prctl PR_SET_PDEATHSIG), so no process outlives a run.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import signal
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+from hnrn_core.errors import UserError
+
+DEFAULT_PORT = 7447
+
+
+@dataclass
+class ZenohConfig:
+    """How a process joins the Zenoh network (layered: file, then these fields)."""
+
+    mode: str = "client"
+    """client (every service), router (`hnrn serve router`) or peer."""
+    connect: list[str] = field(default_factory=lambda: [f"tcp/127.0.0.1:{DEFAULT_PORT}"])
+    """Endpoints to connect to (the router)."""
+    listen: list[str] = field(default_factory=list)
+    """Endpoints to listen on (the router)."""
+    config_file: str | None = None
+    """A Zenoh json5 config used as the base (multi-host deployments, access control)."""
+    connect_timeout_s: float = 10.0
+    """Give up (with a clear error) when the router cannot be reached at start."""
+
+
+def zenoh_config(cfg: ZenohConfig):
+    """A `zenoh.Config`: the file if any, then mode, endpoints and scouting off."""
+    import zenoh
+
+    if cfg.config_file:
+        if not os.path.exists(cfg.config_file):
+            raise UserError(f"zenoh config {cfg.config_file} not found: pass an existing json5 file")
+        conf = zenoh.Config.from_file(cfg.config_file)
+    else:
+        conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(cfg.mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    if cfg.connect and cfg.mode != "router":
+        conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
+        conf.insert_json5("connect/timeout_ms", json.dumps(int(cfg.connect_timeout_s * 1000)))
+        conf.insert_json5("connect/exit_on_failure", "true")
+    elif cfg.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
+    if cfg.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
+    return conf
+
+
+def open_session(cfg: ZenohConfig):
+    """Open a session or raise UserError naming the endpoint (port in use, router down)."""
+    import zenoh
+
+    try:
+        return zenoh.open(zenoh_config(cfg))
+    except zenoh.ZError as exc:
+        where = ", ".join(cfg.listen or cfg.connect)
+        raise UserError(f"cannot open a zenoh {cfg.mode} session on {where}: {exc} "
+                        f"(is the port free / the router running?)") from None
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def wait_for_port(host: str, port: int, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection((host, port), timeout=0.2):
+                return True
+        except OSError:
+            time.sleep(0.02)
+    return False
+
+
+def stop_on_signals() -> threading.Event:
+    """An event set by SIGTERM/SIGINT (main thread only); services poll it between steps."""
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        stop.set()
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        try:
+            signal.signal(sig, handler)
+        except ValueError:  # not the main thread (tests running main() in a thread)
+            pass
+    return stop
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int | None = None) -> None:
+    """Ask Linux to SIGTERM this process when its parent dies; exit now if it already did."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except OSError:
+        return
+    if parent_pid is not None and os.getppid() != parent_pid:
+        os._exit(0)
+
+
+def apply_launcher_environment() -> None:
+    """Children of `hnrn launch` get HNRN_PARENT_PID: tie their life to the launcher's."""
+    parent = os.environ.get("HNRN_PARENT_PID")
+    if parent and parent.isdigit():
+        die_with_parent(int(parent))
+
+
+def now_ns() -> int:
+    return time.time_ns()

@@ -1,0 +1,365 @@
+"""The world service: owns the simulation and the clock, steps `hnrn_core` World over Zenoh.
+
+Per step k it publishes, for every robot, `state` (exact pose, velocity, target, status),
+`scan`, `pose` and `goal`, then `clock` and the `scene`; it collects each robot's `cmd_vel` for
+step k and calls `World.step` exactly as `hnrn_core.rollout.run_episode` does, so a lockstep run
+equals the in-process episode. Modes:
+
+- lockstep: step k happens once every live robot's command for step k has arrived (or after
+  `lockstep_timeout_s`, the late robots standing still): as fast as the slowest agent, deterministic.
+- realtime: a `period_s` tick; each robot gets its latest command, or a stop if that command is
+  older than `stale_s` (the watchdog).
+
+Agents hold liveliness tokens (`hnrn/<world>/<robot>/alive`): the world waits for all of them
+before step 0, marks a robot lost (stopped, an obstacle) when its token goes away during an
+episode, and lets it drive again when a restarted agent rejoins.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from hnrn_core.config import WorldConfig
+from hnrn_core.errors import UserError
+from hnrn_core.metrics import episode_metrics
+from hnrn_core.rollout import EVAL_CAP_S
+from hnrn_core.scenarios import make_scenario
+from services import messages as msg
+from services.input_guard import InputGuard
+from services.transport import ZenohConfig, now_ns, open_session, stop_on_signals
+
+BACKENDS = ("fast", "pybullet")
+
+
+@dataclass
+class WorldServiceConfig:
+    world: str = "w0"
+    """The <world> segment of every key."""
+    scenario: str = "circle-4"
+    seed: int = 0
+    """Episode e uses scenario seed `seed + e` (one seed derives everything)."""
+    mode: str = "lockstep"
+    episodes: int = 1
+    """Episodes to run; 0 runs until stopped (training)."""
+    max_steps: int | None = None
+    """Step cap per episode; default the evaluation cap (60 s)."""
+    period_s: float = 0.1
+    """Realtime tick."""
+    stale_s: float = 0.3
+    """Realtime watchdog: a command older than this stops the robot."""
+    lockstep_timeout_s: float = 2.0
+    """Lockstep: step anyway after this long; robots without a command stand still."""
+    startup_timeout_s: float = 60.0
+    """How long to wait for every agent (and `wait_for`) before step 0."""
+    wait_for: list[str] = field(default_factory=list)
+    """Other liveliness tokens to wait for before step 0, e.g. ["recorder"]."""
+    backend: str = "fast"
+    result_file: str | None = None
+    """Write the final metrics and timing figures here (JSON) when done."""
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+
+
+def make_world(backend: str, scenario, config: WorldConfig | None = None):
+    if backend == "fast":
+        from hnrn_core.world import World
+
+        return World(scenario, config)
+    if backend == "pybullet":
+        try:
+            from hnrn_core.pybullet_world import PyBulletWorld
+        except ImportError as exc:
+            raise UserError(f"backend pybullet is not available ({exc}): use --backend fast") from None
+        return PyBulletWorld(scenario, config)
+    raise UserError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
+
+
+def _status(st) -> np.ndarray:
+    s = np.zeros(st.n_robots, dtype=np.int64)
+    s[st.lost] = msg.STATUS_LOST
+    s[st.collided] = msg.STATUS_COLLIDED
+    s[st.arrived] = msg.STATUS_ARRIVED
+    return s
+
+
+class WorldService:
+    """One world on the network. `run()` returns the list of episode results."""
+
+    def __init__(self, config: WorldServiceConfig, session, stop):
+        if config.mode not in ("lockstep", "realtime"):
+            raise UserError(f"unknown mode {config.mode!r}: use lockstep or realtime")
+        self.cfg = config
+        self.session = session
+        self.stop = stop
+        self.world_config = WorldConfig()
+        first = make_scenario(config.scenario, config.seed)
+        self.n = first.n_robots
+        self.names = [msg.robot_name(i) for i in range(self.n)]
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.guard = InputGuard(f"world {config.world}")
+        self.live: set[str] = set()
+        self.tick = 0
+        self.latencies_ns: list[int] = []
+        self.deadline_misses = 0
+        self.step_wall_s: list[float] = []
+        self._declare()
+
+    # -- zenoh wiring ------------------------------------------------------------------------
+    def _declare(self) -> None:
+        import zenoh
+
+        w = self.cfg.world
+        lockstep = self.cfg.mode == "lockstep"
+        # Lockstep needs every observation delivered (BLOCK); realtime sensor streams may drop.
+        sensor_cc = zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP
+
+        def pub(key, topic, cc=sensor_cc):
+            enc = zenoh.Encoding(msg.MESSAGE_TYPES[topic].zenoh_encoding)
+            return self.session.declare_publisher(key, encoding=enc, congestion_control=cc, express=True)
+
+        self.pubs = {
+            name: {t: pub(msg.robot_key(w, name, t), t) for t in ("state", "scan", "pose", "goal")}
+            for name in self.names
+        }
+        block = zenoh.CongestionControl.BLOCK
+        self.clock_pub = pub(msg.world_key(w, "clock"), "clock", block)
+        self.events_pub = pub(msg.world_key(w, "events"), "events", block)
+        self.scene_pub = pub(msg.world_key(w, "scene"), "scene")
+        self.cmd_sub = self.session.declare_subscriber(f"hnrn/{w}/*/cmd_vel", self._on_cmd)
+        self.alive_sub = self.session.liveliness().declare_subscriber(f"hnrn/{w}/*/alive", self._on_alive, history=True)
+
+    def _on_cmd(self, sample) -> None:
+        recv = now_ns()
+        key = str(sample.key_expr)
+        if not self.guard.admit(key):
+            return
+        try:
+            robot = key.split("/")[2]
+            index = msg.robot_index(robot)
+            if index >= self.n:
+                raise msg.DecodeError("unknown_robot", f"{robot} is not in this {self.n}-robot world", key)
+            cmd = msg.decode_cmd_vel(sample.payload.to_bytes(), key, robot=robot)
+        except msg.DecodeError as exc:
+            self.guard.reject(exc.reason, key, exc.detail)
+            return
+        self.guard.ok()
+        self.inbox.put(("cmd", index, cmd, recv))
+
+    def _on_alive(self, sample) -> None:
+        import zenoh
+
+        who = str(sample.key_expr).split("/")[2]
+        self.inbox.put(("alive" if sample.kind == zenoh.SampleKind.PUT else "gone", who, None, now_ns()))
+
+    def _event(self, kind: str, step: int, episode: int, robot: str = "", detail: dict | None = None) -> None:
+        stamp = msg.stamp_ns(self.tick, self.world_config.dt_s)
+        self.events_pub.put(msg.encode_event(msg.Event(stamp, step, episode, kind, robot, detail or {})),
+                            attachment=msg.encode_attachment(stamp, step, episode))
+
+    # -- inbox -------------------------------------------------------------------------------
+    def _handle(self, item, world, episode, step, pending: dict) -> None:
+        kind, who, payload, recv = item
+        if kind == "cmd":
+            cmd = payload
+            if cmd.episode == episode and cmd.step == step:
+                pending[who] = (cmd, recv)
+            elif self.cfg.mode == "realtime" and cmd.episode == episode and cmd.step < step:
+                pending.setdefault(who, (cmd, recv))
+            return
+        if kind == "alive":
+            if who not in self.live:
+                self.live.add(who)
+                if world is not None and who in self.names:
+                    i = self.names.index(who)
+                    st = world.state
+                    if st.lost[i] and not (st.arrived[i] or st.collided[i]):
+                        st.lost[i] = False  # a restarted agent takes its robot back
+                        st.done_step[i] = -1
+                    self._event("joined", step, episode, who)
+        elif kind == "gone":
+            self.live.discard(who)
+            if world is not None and who in self.names:
+                i = self.names.index(who)
+                if not world.state.done[i]:
+                    world.mark_lost(i)
+                    self._event("lost", step, episode, who, {"reason": "liveliness token gone"})
+
+    def _drain(self, world, episode, step, pending, timeout: float | None) -> bool:
+        """Handle one inbox item (waiting up to `timeout`); False when nothing came."""
+        try:
+            item = self.inbox.get(timeout=timeout) if timeout else self.inbox.get_nowait()
+        except queue.Empty:
+            return False
+        self._handle(item, world, episode, step, pending)
+        return True
+
+    def _wait_startup(self) -> None:
+        wanted = set(self.names) | set(self.cfg.wait_for)
+        deadline = time.monotonic() + self.cfg.startup_timeout_s
+        while not wanted <= self.live:
+            if self.stop.is_set():
+                return
+            if time.monotonic() > deadline:
+                missing = sorted(wanted - self.live, key=lambda s: (len(s), s))
+                raise UserError(f"world {self.cfg.world}: {len(missing)} participants not live after "
+                                f"{self.cfg.startup_timeout_s:g} s: {', '.join(missing[:8])}"
+                                f"{' ...' if len(missing) > 8 else ''} (start the agents / recorder)")
+            self._drain(None, -1, -1, {}, 0.05)
+
+    # -- one step's publications -------------------------------------------------------------
+    def _publish(self, world, episode: int, step: int, seed: int, final: bool) -> int:
+        cfg = self.world_config
+        st = world.state
+        stamp = msg.stamp_ns(self.tick, cfg.dt_s)
+        att = msg.encode_attachment(stamp, step, episode)
+        scans = world.scans()
+        status = _status(st)
+        rmax = cfg.lidar.range_max_m
+        pose = st.pose()
+        for i, name in enumerate(self.names):
+            p = self.pubs[name]
+            x, y, yaw = float(pose[i, 0]), float(pose[i, 1]), float(pose[i, 2])
+            gx, gy = float(st.goal[i, 0]), float(st.goal[i, 1])
+            p["state"].put(msg.encode_state(msg.RobotState(
+                stamp, step, episode, name, x, y, yaw, float(st.v[i]), float(st.w[i]), gx, gy,
+                float(st.radius[i]), int(status[i]), rmax, final, seed)), attachment=att)
+            p["scan"].put(msg.encode_scan(stamp, name, scans[i], x, y, yaw), attachment=att)
+            p["pose"].put(msg.encode_pose(stamp, x, y, yaw), attachment=att)
+            p["goal"].put(msg.encode_pose(stamp, gx, gy), attachment=att)
+        sent = time.time_ns()
+        obs = world.scenario.obstacles
+        self.scene_pub.put(msg.encode_scene(stamp, pose, st.radius, st.goal, status, obs.circles, obs.boxes,
+                                            world.scenario.arena_half_m), attachment=att)
+        self.clock_pub.put(msg.encode_clock(msg.Clock(stamp, step, episode, self.cfg.mode, self.n, len(self.live & set(self.names)),
+                                                      final, time.time_ns())), attachment=att)
+        return sent
+
+    # -- collecting commands -----------------------------------------------------------------
+    def _collect(self, world, episode: int, step: int, sent_ns: int, tick_deadline: float) -> np.ndarray:
+        pending: dict[int, tuple] = {}
+        if self.cfg.mode == "lockstep":
+            deadline = time.monotonic() + self.cfg.lockstep_timeout_s
+            while not self.stop.is_set():
+                expected = {i for i, nm in enumerate(self.names) if nm in self.live and not world.state.lost[i]}
+                if expected <= pending.keys():
+                    break
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    missing = sorted(expected - pending.keys())
+                    self.deadline_misses += len(missing)
+                    self._event("deadline_miss", step, episode, "", {"robots": [self.names[i] for i in missing]})
+                    break
+                self._drain(world, episode, step, pending, min(left, 0.5))
+        else:
+            while not self.stop.is_set():
+                left = tick_deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._drain(world, episode, step, pending, left)
+            self._last.update({i: v for i, v in pending.items()})
+        cmd = np.zeros((self.n, 2))
+        now = time.time_ns()
+        source = pending if self.cfg.mode == "lockstep" else self._last
+        for i, (c, recv) in source.items():
+            if self.cfg.mode == "realtime" and (now - recv) > self.cfg.stale_s * 1e9:
+                continue  # watchdog: a stale command stops the robot
+            cmd[i] = (c.v_mps, c.w_rps)
+        for i, (c, recv) in pending.items():
+            if c.step == step and c.episode == episode:
+                self.latencies_ns.append(recv - sent_ns)
+        if self.cfg.mode == "realtime":
+            missed = [i for i in range(self.n) if self.names[i] in self.live and not world.state.done[i]
+                      and not (i in pending and pending[i][0].step == step)]
+            self.deadline_misses += len(missed)
+        return cmd
+
+    # -- episodes ----------------------------------------------------------------------------
+    def run_episode(self, episode: int) -> dict:
+        cfg = self.cfg
+        seed = cfg.seed + episode
+        scenario = make_scenario(cfg.scenario, seed)
+        if scenario.n_robots != self.n:
+            raise UserError(f"scenario {cfg.scenario} changed its robot count between seeds")
+        world = make_world(cfg.backend, scenario, self.world_config)
+        dt = self.world_config.dt_s
+        cap = cfg.max_steps if cfg.max_steps is not None else int(round(EVAL_CAP_S / dt))
+        start = world.state.pose()[:, :2].copy()
+        self._last: dict[int, tuple] = {}
+        for name in self.names:  # agents that vanished between episodes start lost
+            if name not in self.live:
+                world.mark_lost(self.names.index(name))
+        self._event("episode_start", 0, episode, "", {"scenario": cfg.scenario, "seed": seed, "n_robots": self.n,
+                    "mode": cfg.mode, "dt_s": dt, "max_steps": cap, "backend": cfg.backend, "world": cfg.world})
+        steps = 0
+        t0 = time.monotonic()
+        next_tick = time.monotonic()
+        while True:
+            final = steps >= cap or world.all_done or self.stop.is_set()
+            sent = self._publish(world, episode, steps, seed, final)
+            if final:
+                break
+            next_tick += cfg.period_s
+            t_step = time.monotonic()
+            cmd = self._collect(world, episode, steps, sent, next_tick)
+            if self.stop.is_set():
+                break
+            cmd[world.state.done] = 0.0
+            events = world.step(cmd)
+            self.step_wall_s.append(time.monotonic() - t_step)
+            steps += 1
+            self.tick += 1
+            for i in events.arrived:
+                self._event("arrived", steps, episode, self.names[i])
+            for i in events.collided:
+                self._event("collided", steps, episode, self.names[i])
+        wall = time.monotonic() - t0
+        st = world.state
+        straight = np.hypot(*(st.goal - start).T)
+        m = episode_metrics(st.arrived, st.collided, st.done_step, st.path_length_m, straight, dt,
+                            self.world_config.v_max_mps, steps)
+        result = {"episode": episode, "seed": seed, "steps": steps, "wall_s": wall, "lost": int(st.lost.sum()),
+                  "metrics": asdict(m), "final_pose": st.pose().tolist()}
+        self._event("episode_end", steps, episode, "", {k: v for k, v in result.items() if k != "final_pose"})
+        self.tick += 1  # the final observation takes a tick of its own on the clock
+        return result
+
+    def run(self) -> list[dict]:
+        # Load the compiled laser before the agents wait on us (the first call pays for numba).
+        make_world(self.cfg.backend, make_scenario(self.cfg.scenario, self.cfg.seed), self.world_config).scans()
+        self._wait_startup()
+        results = []
+        episode = 0
+        while not self.stop.is_set() and (self.cfg.episodes == 0 or episode < self.cfg.episodes):
+            results.append(self.run_episode(episode))
+            episode += 1
+        return results
+
+    def timing(self) -> dict:
+        lat = np.array(self.latencies_ns, float) / 1e6
+        steps = np.array(self.step_wall_s)
+        return {
+            "latency_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
+            "latency_ms_p99": float(np.percentile(lat, 99)) if lat.size else None,
+            "deadline_misses": self.deadline_misses,
+            "step_wall_ms_p50": float(np.median(steps) * 1e3) if steps.size else None,
+            "rejected": self.guard.snapshot()["rejected"],
+        }
+
+
+def main(config: WorldServiceConfig) -> int:
+    stop = stop_on_signals()
+    with open_session(config.zenoh) as session:
+        service = WorldService(config, session, stop)
+        results = service.run()
+        out = {"world": config.world, "scenario": config.scenario, "mode": config.mode, "episodes": results,
+               **service.timing()}
+        if config.result_file:
+            with open(config.result_file, "w") as f:
+                json.dump(out, f)
+        print(json.dumps({k: v for k, v in out.items() if k != "episodes"}), file=sys.stderr, flush=True)
+    return 0
