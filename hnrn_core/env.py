@@ -8,14 +8,14 @@ Agents are "robot_0" ... "robot_{N-1}". An agent leaves `env.agents` when it arr
 collides (terminated) or when the episode reaches `max_cycles` steps (truncated); its robot
 stays in the world as a stopped obstacle. Actions are normalized (v_x, v_z) in [-1, 1]^2,
 scaled by `policies.base.to_cmd_vel` exactly as every other policy's; each step is one
-`World.step` (the one way to step a world).
+`World.step` (the one way to step a world). The reward is the project's hybrid navigation
+reward (`training.hybrid_reward.HybridReward`, Long et al. 2018); pass `reward=` any callable
+with its signature to train on something else.
 """
 
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
-
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -24,29 +24,8 @@ from hnrn_core.config import WorldConfig
 from hnrn_core.policies.base import to_cmd_vel
 from hnrn_core.rollout import EVAL_CAP_S
 from hnrn_core.scenarios import make_scenario
+from hnrn_core.training.hybrid_reward import HybridReward
 from hnrn_core.world import World
-
-
-@dataclass(frozen=True)
-class HybridReward:
-    """The hybrid navigation reward (target + avoidance, Long et al. 2018), per robot and step.
-
-    Arriving pays `arrival`, colliding costs `collision`; otherwise the robot earns
-    `progress_weight` x (metres gained towards its target) and pays `rotation_weight` x |w|
-    when it turns faster than `rotation_limit_rps` (discourages spinning in place).
-    """
-
-    arrival: float = 15.0
-    collision: float = -15.0
-    progress_weight: float = 2.5
-    rotation_weight: float = -0.1
-    rotation_limit_rps: float = 0.7
-
-    def __call__(self, prev_dist, dist, w, arrived, collided) -> np.ndarray:
-        r = self.progress_weight * (prev_dist - dist)
-        r = r + np.where(np.abs(w) > self.rotation_limit_rps, self.rotation_weight * np.abs(w), 0.0)
-        r = np.where(arrived, self.arrival, r)
-        return np.where(collided, self.collision, r)
 
 
 def robot_frame_goal(pose: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -62,7 +41,7 @@ class NavigationParallelEnv(ParallelEnv):
     metadata = {"name": "hnrn_navigation_v0", "render_modes": [], "is_parallelizable": True}
 
     def __init__(self, scenario: str = "circle-8", seed: int = 0, config: WorldConfig | None = None,
-                 max_cycles: int | None = None, reward: HybridReward | None = None, flat_obs: bool = False,
+                 max_cycles: int | None = None, reward=None, flat_obs: bool = False,
                  backend: str = "fast"):
         self.scenario_name = scenario
         self.config = config or WorldConfig()
@@ -145,7 +124,9 @@ class NavigationParallelEnv(ParallelEnv):
         self._steps += 1
         st = world.state
         dist = self._goal_distance()
-        rewards = self.reward(self._dist, dist, st.w, st.arrived & (st.done_step == st.step), st.collided & (st.done_step == st.step))
+        newly = st.done_step == st.step
+        # the command actually applied this step (st.w is zeroed for robots that just stopped)
+        rewards = self.reward(self._dist, dist, st.arrived & newly, st.collided & newly, cmd[:, 1])
         self._dist = dist
         obs = self._observe(world.scans())
         truncate = self._steps >= self.max_cycles
