@@ -251,9 +251,10 @@ def run_table(args) -> int:
     errors = [r for r in rows if r.get("status") == "error"]
     out_dir.mkdir(parents=True, exist_ok=True)
     write_csv(out_dir / f"{name}.csv", rows)
-    header = (f"`hnrn evaluate --table --episodes {args.episodes} --seed {args.seed}"
-              f"{' --beyond' if getattr(args, 'beyond', False) else ''}` (seeds {args.seed}..{args.seed + args.episodes - 1}; "
-              f"{len(methods)} methods x {len(scenarios)} scenarios; wall time {wall:.0f} s on {workers} workers; "
+    from hnrn_core.training.logs import command_line
+
+    header = (f"`{command_line()}` (seeds {args.seed}..{args.seed + args.episodes - 1}; {len(methods)} methods x "
+              f"{len(scenarios)} scenarios; wall time {wall:.0f} s on {workers} workers; "
               f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})\n\n")
     md = header + markdown_table(rows, methods, scenarios)
     (out_dir / f"{name}.md").write_text(md)

@@ -1,0 +1,78 @@
+"""`hnrn evaluate --table` on a tiny budget: CSV, Markdown and JSON, every cell filled."""
+
+import csv
+import json
+
+import pytest
+
+from tools.cli import main
+from tools.table import markdown_table, paper_markdown, replace_block
+
+
+def test_table_tiny_budget(tmp_path, capsys):
+    doc = tmp_path / "results.md"
+    doc.write_text("intro\n\n<!-- table:tiny -->\nold\n<!-- /table:tiny -->\n\nafter\n")
+    rc = main(["evaluate", "--table", "--episodes", "1", "--seed", "0", "--methods", "orca-paper,orca-tuned",
+               "--scenarios", "circle-2,random-4", "--out-dir", str(tmp_path), "--name", "tiny", "--json",
+               "--workers", "2", "--doc", str(doc)])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    rows = out["rows"]
+    assert [(r["method"], r["scenario"]) for r in rows] == [
+        ("orca-paper", "circle-2"), ("orca-paper", "random-4"), ("orca-tuned", "circle-2"), ("orca-tuned", "random-4")]
+    for r in rows:
+        assert r["status"] == "ok" and r["episodes"] == 1
+        for k in ("success_rate", "collision_rate", "timeout_rate", "time_spent_s", "path_length_m"):
+            assert isinstance(r[k], float), (r["method"], r["scenario"], k)
+        assert r["success_rate"] == 1.0  # ORCA solves these small crossings
+    with (tmp_path / "tiny.csv").open() as f:
+        csv_rows = list(csv.DictReader(f))
+    assert len(csv_rows) == 4 and all(c["time_spent_s"] != "" for c in csv_rows)
+    md = (tmp_path / "tiny.md").read_text()
+    assert "n/a" not in md and "missing" not in md
+    assert md.count("| orca-tuned |") == 7  # one row per metric block + two time-ratio rows
+    text = doc.read_text()
+    assert "old" not in text and text.startswith("intro") and text.rstrip().endswith("after") and "orca-paper" in text
+
+
+def test_table_missing_weights_is_one_clear_error(tmp_path, capsys):
+    args = ["evaluate", "--table", "--episodes", "1", "--methods", "supervised,orca-tuned", "--scenarios", "circle-2",
+            "--weights-dir", str(tmp_path), "--out-dir", str(tmp_path), "--workers", "1"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "supervised" in err and "hnrn train supervised" in err and "Traceback" not in err
+    assert main(args + ["--allow-missing", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert {r["method"]: r["status"] for r in rows} == {"supervised": "missing", "orca-tuned": "ok"}
+
+
+def test_markdown_layout_and_ratios():
+    rows = [
+        {"method": "orca-paper", "scenario": "circle-2", "status": "ok", "success_rate": 1.0, "success_rate_std": 0.0,
+         "collision_rate": 0.0, "collision_rate_std": 0.0, "timeout_rate": 0.0, "timeout_rate_std": 0.0,
+         "time_spent_s": 10.0, "time_spent_s_std": 1.0, "path_length_m": 9.9, "path_length_m_std": 0.1},
+        {"method": "hnrn", "scenario": "circle-2", "status": "ok", "success_rate": 0.5, "success_rate_std": 0.5,
+         "collision_rate": 0.5, "collision_rate_std": 0.5, "timeout_rate": 0.0, "timeout_rate_std": 0.0,
+         "time_spent_s": 8.0, "time_spent_s_std": 0.0, "path_length_m": 9.0, "path_length_m_std": 0.0},
+    ]
+    md = markdown_table(rows, ["orca-paper", "hnrn"], ["circle-2"])
+    assert "| Success rate | orca-paper | 1.000/0.000 |" in md
+    assert "| | hnrn | 0.800 |" in md  # 8 s / 10 s
+    assert "| Time spent (s) | orca-paper | 10.000/1.000 |" in md
+    paper = paper_markdown()
+    assert "0.941" in paper and "| | HNRN | 0.863 |" in paper  # 2.087 / 2.419
+
+
+def test_replace_block_appends_when_absent(tmp_path):
+    doc = tmp_path / "d.md"
+    doc.write_text("# title\n")
+    replace_block(doc, "x", "| a |")
+    replace_block(doc, "x", "| b |")
+    text = doc.read_text()
+    assert text.count("<!-- table:x -->") == 1 and "| b |" in text and "| a |" not in text
+
+
+@pytest.mark.parametrize("bad", [["--methods", "nope"], ["--scenarios", "nowhere-3"]])
+def test_table_bad_names(tmp_path, capsys, bad):
+    assert main(["evaluate", "--table", "--episodes", "1", "--out-dir", str(tmp_path), *bad]) == 2
+    assert "unknown" in capsys.readouterr().err
