@@ -23,6 +23,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lr", type=float, default=d.ppo.lr, help="Adam learning rate")
     p.add_argument("--epochs", type=int, default=d.ppo.epochs, help="PPO passes per batch")
     p.add_argument("--minibatch", type=int, default=d.ppo.minibatch, help="rows per gradient step")
+    p.add_argument("--max-wall-s", type=float, default=d.max_wall_s,
+                   help="stop, checkpoint and export after this much training wall time (0 = run all iterations)")
     p.add_argument("--eval-every", type=int, default=d.eval_every, help="iterations between random-20 evaluations")
     p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="episodes per periodic evaluation")
     p.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, help="iterations between checkpoints")
@@ -43,7 +45,7 @@ def run(args) -> int:
     if args.iterations < 1 or args.rows < 1 or args.worlds < 1:
         raise UserError("--iterations, --rows and --worlds must be >= 1")
     cfg = E2ETrainConfig(seed=args.seed, iterations=args.iterations, rows_per_iteration=args.rows, worlds=args.worlds,
-                         scenarios=scenarios, episode_cap=args.episode_cap, eval_every=args.eval_every,
+                         scenarios=scenarios, episode_cap=args.episode_cap, eval_every=args.eval_every, max_wall_s=args.max_wall_s,
                          eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every, run_dir=args.run_dir,
                          weights_out=args.weights_out,
                          ppo=PPOConfig(lr=args.lr, epochs=args.epochs, minibatch=args.minibatch))

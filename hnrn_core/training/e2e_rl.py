@@ -48,6 +48,8 @@ class E2ETrainConfig:
     """Training layouts, drawn uniformly per episode."""
     episode_cap: int = 400
     """Training step cap (40 s): long enough for a 10 m crossing with detours."""
+    max_wall_s: float = 0.0
+    """Stop (checkpoint and export) after this much training wall time; 0 = no limit."""
     eval_scenario: str = "random-20"
     eval_every: int = 10
     eval_episodes: int = 5
@@ -78,9 +80,12 @@ class E2ETrainer:
         self.rng = np.random.default_rng(config.seed)
         self.episode_count = 0
         self.iteration = 0
+        self.env_rows = 0
         self.wall_offset_s = 0.0
         self.slots = [self._new_slot() for _ in range(config.worlds)]
         self._ep_stats: list[tuple[float, float]] = []
+        self.commands: list[str] = []
+        """Every command line that trained this run (a resumed run lists each session)."""
 
     def _new_slot(self) -> _Slot:
         name = self.cfg.scenarios[int(self.rng.integers(len(self.cfg.scenarios)))]
@@ -165,7 +170,8 @@ class E2ETrainer:
 
         tmp = path.with_suffix(".tmp")
         torch.save({"ppo": self.ppo.state_dict(), "iteration": self.iteration, "episode_count": self.episode_count,
-                    "wall_s": self.wall_offset_s, "rng": self.rng.bit_generator.state, "config": asdict(self.cfg)}, tmp)
+                    "env_rows": self.env_rows, "wall_s": self.wall_offset_s, "rng": self.rng.bit_generator.state, "config": asdict(self.cfg),
+                    "commands": self.commands}, tmp)
         tmp.replace(path)
 
     def load_checkpoint(self, path: Path) -> None:
@@ -175,16 +181,20 @@ class E2ETrainer:
         self.ppo.load_state_dict(state["ppo"])
         self.iteration = int(state["iteration"])
         self.episode_count = int(state["episode_count"])
+        self.env_rows = int(state.get("env_rows", 0))
         self.wall_offset_s = float(state["wall_s"])
         self.rng.bit_generator.state = state["rng"]
+        self.commands = list(state.get("commands", [f"(session(s) not recorded, up to iteration {self.iteration})"]))
         self.slots = [self._new_slot() for _ in range(self.cfg.worlds)]
 
     def export(self, path, wall_s: float) -> dict:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        meta = {"command": command_line(), "seed": self.cfg.seed, "iterations": self.iteration, "updates": self.ppo.updates}
+        meta = {"command": command_line(), "seed": self.cfg.seed, "iterations": self.iteration, "updates": self.ppo.updates,
+                "sessions": self.commands, "env_rows": self.env_rows}
         save_weights(path, self.ppo.actor_params(), self.cfg.input, meta)
-        extra = {"method": "e2e-rl", "iterations": self.iteration, "updates": self.ppo.updates}
+        extra = {"method": "e2e-rl", "iterations": self.iteration, "updates": self.ppo.updates, "sessions": self.commands,
+                 "env_rows": self.env_rows}
         record_manifest(path.parent, [path.name], self.cfg.seed, wall_s, extra, command=meta["command"])
         return {"path": str(path), **meta, "wall_s": round(wall_s, 1)}
 
@@ -202,14 +212,16 @@ def train_e2e_rl(cfg: E2ETrainConfig, resume: bool = False, progress: bool = Tru
     if resume and ckpt.exists():
         trainer.load_checkpoint(ckpt)
     log = CsvLog(run_dir / "log.csv", LOG_COLUMNS, resume=resume and trainer.iteration > 0)
+    trainer.commands.append(command_line())
     t0 = time.monotonic() - trainer.wall_offset_s
     bar = tqdm(total=cfg.iterations, initial=trainer.iteration, desc="e2e-rl PPO", unit="it", disable=not progress)
     last = {}
     try:
-        while trainer.iteration < cfg.iterations:
+        while trainer.iteration < cfg.iterations and not (cfg.max_wall_s and trainer.wall_offset_s >= cfg.max_wall_s):
             batch = trainer.collect()
             stats = trainer.ppo.update(batch["obs"], batch["actions"], batch["log_probs"], batch["advantages"], batch["returns"])
             trainer.iteration += 1
+            trainer.env_rows += batch["rows"]
             eps, trainer._ep_stats = trainer._ep_stats, []
             row = {"update": trainer.ppo.updates, "iteration": trainer.iteration, "env_rows": batch["rows"],
                    "reward": batch["reward"], **stats,
