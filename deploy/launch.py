@@ -70,6 +70,8 @@ class LaunchResult:
     log_dir: str
     learner: dict | None = None
     experience_per_s: float | None = None
+    pids: list[int] = field(default_factory=list)
+    """Every child's pid (all gone when `launch` returns)."""
 
 
 def resolve_scenario(scenario: str, agents: int | None) -> tuple[str, int]:
@@ -88,16 +90,17 @@ def resolve_scenario(scenario: str, agents: int | None) -> tuple[str, int]:
     return scenario, n
 
 
-def resolve_policy(policy: str) -> tuple[str, str | None]:
+def resolve_policy(policy: str, options: dict) -> tuple[str, dict, str | None]:
     """HNRN needs trained weights; until they exist the target controller stands in, said loudly."""
     if policy != "hnrn":
-        return policy, None
+        return policy, options, None
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
 
-    missing = [f for f in ("actor.npz", "hmm.npz") if not (WEIGHTS_DIR / f).exists()]
+    where = Path(options.get("weights_dir") or WEIGHTS_DIR)
+    missing = [f for f in ("actor.npz", "hmm.npz") if not (where / f).exists()]
     if missing:
-        return "target", f"HNRN weights {', '.join(missing)} missing in {WEIGHTS_DIR}: agents run the target controller"
-    return policy, None
+        return "target", {}, f"HNRN weights {', '.join(missing)} missing in {where}: agents run the target controller"
+    return policy, options, None
 
 
 def rss_mb(pid: int) -> float | None:
@@ -263,7 +266,7 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
         raise UserError(f"--worlds must be >= 1, got {cfg.worlds}")
     if cfg.mode not in ("lockstep", "realtime"):
         raise UserError(f"unknown mode {cfg.mode!r}: use lockstep or realtime")
-    policy, warning = resolve_policy(cfg.policy)
+    policy, policy_options, warning = resolve_policy(cfg.policy, cfg.policy_options)
     if warning:
         print(f"hnrn launch: {warning}", file=out)
     log_dir = Path(cfg.log_dir or tempfile.mkdtemp(prefix="hnrn-launch-"))
@@ -295,7 +298,7 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
             if cfg.learn:
                 sup.spawn("learner", "learner", ["learner", "--connect", endpoint, *cfg.learner_args])
             # Agents first: the world's numba laser import would slow their start.
-            agent_argv = ["--policy", policy, "--policy-options", json.dumps(cfg.policy_options), "--connect", endpoint]
+            agent_argv = ["--policy", policy, "--policy-options", json.dumps(policy_options), "--connect", endpoint]
             if cfg.learn:
                 agent_argv.append("--learn")
             for w in worlds:
@@ -327,7 +330,8 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
     lr = log_dir / "learner-result.json"
     if lr.exists():
         learner = json.loads(lr.read_text())
-    return LaunchResult(rc, results, startup, time.monotonic() - t0, max_rss, cfg.record, str(log_dir), learner, exp_rate)
+    return LaunchResult(rc, results, startup, time.monotonic() - t0, max_rss, cfg.record, str(log_dir), learner, exp_rate,
+                        [p.pid for _, _, p in sup.procs])
 
 
 def _sigterm_as_interrupt():

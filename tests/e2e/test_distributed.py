@@ -1,0 +1,96 @@
+"""Real processes over Zenoh on loopback: router, world, 5 agents, recorder (hnrn launch).
+
+Asserts on the MCAP file read with the plain `mcap` reader (schemas decoded from the file
+itself), on lockstep == in-process equality, and that no process survives the run.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import defaultdict
+
+import numpy as np
+import pytest
+
+from deploy.launch import LaunchConfig, launch
+
+pytestmark = pytest.mark.slow
+
+SCENARIO, SEED, STEPS = "random-5", 3, 60
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory, hnrn_weights):
+    tmp = tmp_path_factory.mktemp("e2e")
+    cfg = LaunchConfig(scenario=SCENARIO, seed=SEED, max_steps=STEPS, record=str(tmp / "run.mcap"), progress=False,
+                       policy="hnrn", policy_options={"weights_dir": str(hnrn_weights)}, log_dir=str(tmp / "logs"),
+                       startup_timeout_s=60)
+    res = launch(cfg)
+    assert res.returncode == 0, res.log_dir
+    return res
+
+
+def read_mcap(path):
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    by_topic = defaultdict(list)
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            by_topic[channel.topic].append((message, decoded, schema.name))
+    return by_topic
+
+
+def test_every_robot_every_step_is_recorded(run):
+    topics = read_mcap(run.record)
+    world = run.worlds[0]
+    steps = world["episodes"][0]["steps"]
+    assert steps >= 1
+    for i in range(5):
+        for topic, n_expected, schema in (("scan", steps + 1, "foxglove.LaserScan"), ("pose", steps + 1, "foxglove.PoseInFrame"),
+                                          ("state", steps + 1, "hnrn.v1.RobotState"), ("cmd_vel", steps, "hnrn.v1.CmdVel")):
+            recs = topics[f"hnrn/w0/robot{i}/{topic}"]
+            seqs = sorted(m.sequence for m, _, _ in recs)
+            assert seqs == list(range(n_expected)), (i, topic)
+            assert {s for _, _, s in recs} == {schema}
+            # publish_time is the simulation time, log_time the wall clock of receipt.
+            for m, decoded, _ in recs:
+                assert m.publish_time == m.sequence * 100_000_000
+                assert m.log_time > 1_600_000_000 * 10**9
+        scans = topics[f"hnrn/w0/robot{i}/scan"]
+        assert all(len(d.ranges) == 360 and d.timestamp.ToNanoseconds() == m.publish_time for m, d, _ in scans)
+    assert len(topics["hnrn/w0/scene"]) == steps + 1
+    kinds = [d.kind for _, d, _ in topics["hnrn/w0/events"]]
+    assert kinds[0] == "episode_start" and kinds[-1] == "episode_end"
+
+
+def test_lockstep_equals_in_process(run, hnrn_weights):
+    from hnrn_core.policies.registry import make_policy
+    from hnrn_core.rollout import run_episode
+    from hnrn_core.scenarios import make_scenario
+    from hnrn_core.world import World
+
+    ref = run_episode(World(make_scenario(SCENARIO, SEED)), make_policy("hnrn", weights_dir=str(hnrn_weights)),
+                      seed=SEED, max_steps=STEPS, record=True)
+    poses, commands = ref.trajectory.arrays()
+    topics = read_mcap(run.record)
+    dist = np.zeros_like(poses)
+    cmds = np.zeros_like(commands)
+    for i in range(poses.shape[1]):
+        for m, d, _ in topics[f"hnrn/w0/robot{i}/state"]:
+            dist[m.sequence, i] = (d.x, d.y, d.yaw)
+        for m, d, _ in topics[f"hnrn/w0/robot{i}/cmd_vel"]:
+            cmds[m.sequence, i] = (d.v_mps, d.w_rps)
+    ep = run.worlds[0]["episodes"][0]
+    assert ep["steps"] == ref.metrics.steps
+    assert np.max(np.abs(dist - poses)) <= 1e-9
+    assert np.max(np.abs(cmds - commands)) <= 1e-9
+    assert ep["metrics"]["collision_rate"] == ref.metrics.collision_rate
+    assert ep["metrics"]["robot_success_rate"] == ref.metrics.robot_success_rate
+
+
+def test_no_process_left_behind(run):
+    assert len(run.pids) == 1 + 1 + 1 + 5  # router, recorder, world, agents
+    alive = [p for p in run.pids if os.path.exists(f"/proc/{p}") and open(f"/proc/{p}/stat").read().split(")")[-1].split()[0] != "Z"]
+    assert alive == []
