@@ -72,7 +72,10 @@ class TrainConfig:
     eval_scenario: str = "random-20"
     eval_episodes: int = 5
     checkpoint_every: int = 5_000
-    ddpg: DDPGConfig = field(default_factory=DDPGConfig)
+    ddpg: DDPGConfig = field(default_factory=lambda: DDPGConfig(critic_lr=1e-3, tau=0.01))
+    """Table 1 except the critic's learning rate: with Adam, a critic lr of 1e-5 moves Q by ~1e-5
+    per step and cannot reach returns of -20..-100 within the 30-minute budget; 1e-3 (the usual
+    DDPG value) does. tau = 0.01, the faster of the two values SPEC 3 allows."""
 
 
 def training_scenario(name: str, seed: int) -> Scenario:

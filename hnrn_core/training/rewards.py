@@ -5,8 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
-COLLISION_PENALTY = -10.0
-"""Reward of the step on which a robot touches anything; the robot's episode ends there."""
+COLLISION_PENALTY = -100.0
+"""Reward of the step on which a robot touches anything; the robot's episode ends there.
+
+Design choice (ours): SPEC 3 suggests e.g. -10, but every coverage reward is negative, so with
+gamma = 0.99 living on is worth about coverage / (1 - gamma), e.g. -0.2 / 0.01 = -20 in a normal
+scan and -40 in clutter: a -10 crash that ends the episode would be the *better* return and the
+actor would learn to crash. -100 = -1 / (1 - gamma) is below the value of living on in any scan
+(coverage >= -1), so crashing never pays."""
 
 
 def coverage_reward(scan_m: np.ndarray, range_max_m: float) -> np.ndarray:

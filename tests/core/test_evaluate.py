@@ -1,0 +1,40 @@
+"""`hnrn evaluate`: the JSON keys of SPEC 5, seeds S, S+1, ..., and clean user errors."""
+
+import json
+
+import pytest
+
+from hnrn_core.errors import UserError
+from tools import cli
+from tools.evaluate import evaluate_method
+
+KEYS = {"success_rate", "collision_rate", "timeout_rate", "time_spent_s", "path_length_m", "extra_time_s",
+        "episodes", "robot_success_rate"}
+
+
+def test_evaluate_method_keys_and_seeds():
+    res = evaluate_method("target", "random-6", episodes=2, seed=3)
+    assert KEYS <= set(res) and {k + "_std" for k in KEYS - {"episodes"}} <= set(res)
+    assert res["episodes"] == 2 and res["method"] == "target" and res["scenario"] == "random-6"
+    head_on = evaluate_method("target", "circle-2", episodes=1, seed=0)
+    assert head_on["collision_rate"] == 1.0  # the target controller alone drives into the oncoming robot
+    # episode e uses seed S + e: the first episode of a run from seed 4 is the second of the run from 3
+    first = evaluate_method("target", "random-6", episodes=1, seed=3)
+    second = evaluate_method("target", "random-6", episodes=1, seed=4)
+    for k in ("robot_success_rate", "collision_rate"):
+        assert res[k] == pytest.approx((first[k] + second[k]) / 2)
+
+
+def test_cli_json(capsys):
+    assert cli.main(["evaluate", "--method", "target", "--scenario", "random-4", "--episodes", "2", "--seed", "0", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert KEYS <= set(res) and res["episodes"] == 2
+
+
+def test_cli_table_and_errors(capsys):
+    assert cli.main(["evaluate", "--method", "target", "--scenario", "circle-2", "--episodes", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "success_rate" in out and "collision_rate" in out
+    assert cli.main(["evaluate", "--method", "nope", "--scenario", "circle-2", "--episodes", "1"]) == 2
+    with pytest.raises(UserError, match="scenario"):
+        evaluate_method("target", "square-3", 1, 0)
