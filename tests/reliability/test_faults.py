@@ -1,0 +1,70 @@
+"""Faults with real processes over Zenoh on loopback: a killed agent, learner, world, recorder.
+
+Each test starts a router and the services as separate interpreters (`tools.faults.Cluster`),
+breaks one on purpose and checks behaviour from what the world publishes (`Observer`), in
+simulation steps, never in wall-clock timings.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from tests.reliability.procs import wait_no_tagged
+from tools.faults import Cluster, Observer
+
+pytestmark = pytest.mark.slow
+AGENT = ["--policy", "target"]
+
+
+def _agents(cluster: Cluster, n: int, extra=()) -> None:
+    for i in range(n):
+        cluster.start(f"robot{i}", "agent", ["--robot", f"robot{i}", *AGENT, *extra])
+
+
+def _step(seen) -> int:
+    return seen.clock[-1][1].step if seen.clock else -1
+
+
+def test_killed_agent_is_stopped_marked_lost_and_rejoins(tmp_path):
+    with Cluster(tmp_path) as cluster, Observer(cluster.endpoint) as obs:
+        _agents(cluster, 4)
+        cluster.start("world", "world", ["--scenario", "random-4", "--seed", "0", "--mode", "realtime",
+                                         "--max-steps", "90", "--result", str(tmp_path / "world.json")])
+        obs.wait_for(lambda s: _step(s) >= 15, 60, "step 15")
+        t_kill = time.monotonic()
+        cluster.kill("robot1")
+        obs.wait_for(lambda s: any(e.kind == "lost" and e.robot == "robot1" for _, e in s.events), 10, "robot1 lost")
+        lost_step = next(e.step for _, e in obs.events("lost") if e.robot == "robot1")
+        obs.wait_for(lambda s: _step(s) >= lost_step + 10, 20, "ten steps after the loss")
+        cluster.start("robot1", "agent", ["--robot", "robot1", *AGENT])
+        obs.wait_for(lambda s: any(e.kind == "joined" and e.robot == "robot1" and t > t_kill for t, e in s.events),
+                     30, "robot1 rejoined")
+        join_step = next(e.step for t, e in obs.events("joined") if e.robot == "robot1" and t > t_kill)
+        assert cluster.wait("world", 60) == 0, cluster.log("world")
+        time.sleep(0.3)
+        with obs.lock:
+            states = {r: {s.step: s for _, s in v if s.episode == 0} for r, v in obs.seen.states.items()}
+            last_cmd = max(c.step for t, c in obs.seen.cmds["robot1"] if t < t_kill)
+    # Stopped at once: at most the 0.3 s watchdog (3 steps) on its last command, then still.
+    assert lost_step <= last_cmd + 4, (lost_step, last_cmd)
+    r1 = states["robot1"]
+    # the state of the loss step was published before the loss was seen, so from the next one on
+    still = [r1[k] for k in range(lost_step + 1, join_step + 1) if k in r1]
+    assert len(still) >= 8
+    assert all(s.v_mps == 0.0 and s.w_rps == 0.0 and s.status == 3 for s in still), [(s.step, s.v_mps, s.status) for s in still]
+    assert len({(s.x, s.y) for s in still}) == 1
+    # ... while the others went on driving
+    for r in ("robot0", "robot2", "robot3"):
+        a, b = states[r][lost_step], states[r][lost_step + 8]
+        assert a.status != 0 or np.hypot(b.x - a.x, b.y - a.y) > 0.2, r
+    # ... and after the restart robot1 drives again under its new agent
+    after = [r1[k] for k in sorted(r1) if k > join_step + 2]
+    assert after and after[0].status == 0
+    assert np.hypot(after[-1].x - still[-1].x, after[-1].y - still[-1].y) > 0.2
+    result = json.loads((tmp_path / "world.json").read_text())
+    assert result["episodes"][0]["steps"] >= 60
