@@ -17,13 +17,14 @@ from hnrn_core.policies.orca import make_orca_tuned
 from hnrn_core.rollout import run_scenario
 
 GRID = {
-    "pref_bias_rad": [0.0, -0.1, -0.2, -0.3],
-    "time_horizon_s": [1.0, 2.0, 3.0],
-    "time_horizon_obst_s": [0.5, 1.0, 2.0],
-    "radius_margin_m": [0.02, 0.05, 0.1],
-    "heading_gain": [2.0, 3.0, 5.0],
-    "pref_perturbation_mps": [0.0, 0.05],
-    "neighbor_dist_m": [2.0, 4.0, 6.0],
+    "pref_bias_rad": [0.0, -0.1, -0.15, -0.3],
+    "detour_steps": [8, 30],
+    "detour_rad": [1.0, 2.0],
+    "time_horizon_s": [1.0, 3.0],
+    "time_horizon_obst_s": [0.5, 2.0],
+    "radius_margin_m": [0.02, 0.1],
+    "heading_gain": [2.0, 5.0],
+    "stuck_speed_mps": [0.0, 0.1],
 }
 SCENARIOS = ("circle-16", "random-20", "random-32")
 

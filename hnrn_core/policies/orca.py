@@ -53,6 +53,14 @@ class OrcaConfig:
     circle-N in which reciprocal agents only slow down towards the centre."""
     pref_bias_rad: float = 0.0
     """Turn every preferred velocity by this angle (a "keep right" convention; 0 = none)."""
+    stuck_speed_mps: float = 0.0
+    """Deadlock recovery (ours; 0 = off): a robot whose ORCA velocity stays below this for
+    `stuck_steps` steps heads `detour_rad` to one side of its target (random side) for
+    `detour_steps` steps. ORCA alone stays pinned when every velocity that leaves a cluster
+    points away from the target (the allowed cone excludes the preferred velocity)."""
+    stuck_steps: int = 10
+    detour_steps: int = 15
+    detour_rad: float = math.pi / 2
     feasible_forward: bool = False
     """Forward speed = the largest speed along the heading that satisfies this robot's ORCA
     half-planes (a differential drive cannot move sideways; the plain projection of ORCA's
@@ -65,7 +73,7 @@ time horizon 0.1 s (the paper gives no obstacle horizon; we use the same 0.1 s).
 
 TUNED = OrcaConfig(radius_m=None, radius_margin_m=0.05, time_horizon_s=2.0, time_horizon_obst_s=1.0,
                    neighbor_dist_m=4.0, max_neighbors=16, heading_gain=3.0, stopped_as_obstacles=True,
-                   pref_bias_rad=-0.2, feasible_forward=True)
+                   pref_bias_rad=-0.2, feasible_forward=True, stuck_speed_mps=0.05)
 """Chosen with `python -m tools.tune_orca` on seeds 1000+ (never the evaluation seeds 0..E-1)."""
 
 
@@ -148,11 +156,15 @@ class OrcaPolicy:
         self._stopped_key: bytes | None = None
         self._rng = np.random.default_rng(0)
         self._lines: dict[int, list] = {}
+        self.reset(0)
 
     def reset(self, n_robots: int, seed: int = 0) -> None:
         self._sim = None
         self._stopped_key = None
         self._rng = np.random.default_rng([int(seed), 7])
+        self._stuck = np.zeros(n_robots, dtype=np.int64)
+        self._detour = np.zeros(n_robots, dtype=np.int64)
+        self._detour_sign = np.ones(n_robots)
 
     def set_scenario(self, scenario: Scenario) -> None:
         """Static obstacles and walls of the episode about to run (true map, as ORCA assumes)."""
@@ -200,6 +212,10 @@ class OrcaPolicy:
         to_goal = obs.goal - pose[:, :2]
         c = self.config
         ang = np.arctan2(to_goal[:, 1], to_goal[:, 0]) + c.pref_bias_rad
+        if c.stuck_speed_mps > 0.0:
+            if self._stuck.shape[0] != obs.n_robots:
+                self.reset(obs.n_robots)
+            ang = ang + np.where(self._detour > 0, self._detour_sign * c.detour_rad, 0.0)
         pref = np.stack([np.cos(ang), np.sin(ang)], axis=1) * c.max_speed_mps
         if c.pref_perturbation_mps > 0.0:
             phi = self._rng.uniform(0.0, 2 * np.pi, obs.n_robots)
@@ -219,7 +235,19 @@ class OrcaPolicy:
             if c.feasible_forward:
                 self._lines[i] = [sim.get_agent_orca_line(agent, k) for k in range(sim.get_agent_num_orca_lines(agent))]
         out[stopped] = 0.0
+        if c.stuck_speed_mps > 0.0:
+            self._update_stuck(np.hypot(out[:, 0], out[:, 1]) < c.stuck_speed_mps, ~stopped)
         return out
+
+    def _update_stuck(self, slow: np.ndarray, active: np.ndarray) -> None:
+        c = self.config
+        self._detour = np.maximum(self._detour - 1, 0)
+        self._stuck = np.where(slow & active & (self._detour == 0), self._stuck + 1, 0)
+        start = self._stuck >= c.stuck_steps
+        if start.any():
+            self._detour[start] = c.detour_steps
+            self._detour_sign[start] = self._rng.choice([-1.0, 1.0], int(start.sum()))
+            self._stuck[start] = 0
 
     def act(self, obs: Observation) -> np.ndarray:
         u = self.holonomic_velocities(obs)
