@@ -194,6 +194,41 @@ def paper_markdown() -> str:
     return "\n".join(lines) + "\n"
 
 
+PAPER_OF = (("orca-paper", "ORCA"), ("orca-tuned", "ORCA"), ("supervised", "Supervised"), ("e2e-rl", "RL (Long)"),
+            ("two-stage", "RL (Long)"), ("hnrn", "HNRN"))
+"""Our method -> the paper's row it is compared with (the paper's RL row is Long et al.; our
+two-stage regime has no row of its own in the paper, so it is shown against that one too)."""
+
+
+def comparison_markdown(rows: list[dict]) -> str:
+    """Paper vs ours, cell by cell ("paper / ours"), for the methods the paper has, on its N.
+    Time is compared as the ratio against each side's own ORCA (SPEC 7: absolute times differ)."""
+    by = {(r["method"], r["scenario"]): r for r in rows}
+    lines = ["| Metric | Method (paper / ours) | " + " | ".join(f"N={n}" for n in PAPER_N) + " |",
+             "|---|---|" + "---|" * len(PAPER_N)]
+
+    def ours(m, s, key):
+        r = by.get((m, s), {})
+        return _num(r.get(key)) if r.get("status") == "ok" else float("nan")
+
+    def fmt(a, b):
+        return f"{a:.3f} / " + ("n/a" if math.isnan(b) else f"{b:.3f}")
+
+    for key, label in (("success_rate", "Success rate"), ("collision_rate", "Collision rate"), ("time_spent_s", "Time / ORCA time")):
+        for i, (m, pm) in enumerate(PAPER_OF):
+            cells = []
+            for j, s in enumerate(PAPER_SCENARIOS):
+                p = PAPER_TABLE2[key][pm][j]
+                if key == "time_spent_s":
+                    p = p / PAPER_TABLE2[key]["ORCA"][j]
+                    o = ours(m, s, key) / ours("orca-paper", s, key)
+                else:
+                    o = ours(m, s, key)
+                cells.append(fmt(p, o))
+            lines.append(f"| {label if i == 0 else ''} | {pm} / {m} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def write_csv(path: Path, rows: list[dict]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as f:
@@ -262,6 +297,9 @@ def run_table(args) -> int:
                                                           "seed": args.seed, "methods": methods, "scenarios": scenarios}) + "\n")
     if getattr(args, "doc", None):
         replace_block(Path(args.doc), name, md)
+        if tuple(scenarios) == PAPER_SCENARIOS:
+            replace_block(Path(args.doc), "paper", paper_markdown())
+            replace_block(Path(args.doc), "compare", comparison_markdown(rows))
     if args.json:
         print(json.dumps({"rows": [{k: _clean(r.get(k)) for k in ROW_KEYS if k in r} for r in rows],
                           "wall_s": round(wall, 1), "workers": workers}, sort_keys=True))
