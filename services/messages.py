@@ -120,7 +120,7 @@ _OWN = {
         ("v_mps", _D.TYPE_DOUBLE), ("w_rps", _D.TYPE_DOUBLE), ("goal_x", _D.TYPE_DOUBLE),
         ("goal_y", _D.TYPE_DOUBLE), ("radius_m", _D.TYPE_DOUBLE), ("status", _D.TYPE_UINT32),
         ("range_max_m", _D.TYPE_DOUBLE), ("final", _D.TYPE_BOOL), ("seed", _D.TYPE_UINT64),
-        ("schema_version", _D.TYPE_UINT32),
+        ("schema_version", _D.TYPE_UINT32), ("applied_v_mps", _D.TYPE_DOUBLE), ("applied_w_rps", _D.TYPE_DOUBLE),
     ],
     "CmdVel": [
         ("stamp_ns", _D.TYPE_UINT64), ("step", _D.TYPE_UINT32), ("episode", _D.TYPE_UINT32),
@@ -384,6 +384,9 @@ class RobotState:
     final: bool
     """The episode ended at this step: no command wanted (the observation closes the last transition)."""
     seed: int
+    applied_v_mps: float = 0.0
+    """The command the world applied on the step that led here (replay --verify re-applies it)."""
+    applied_w_rps: float = 0.0
 
     @property
     def active(self) -> bool:
@@ -395,19 +398,21 @@ def encode_state(s: RobotState) -> bytes:
         stamp_ns=s.stamp_ns, step=s.step, episode=s.episode, robot=s.robot, x=s.x, y=s.y, yaw=s.yaw,
         v_mps=s.v_mps, w_rps=s.w_rps, goal_x=s.goal_x, goal_y=s.goal_y, radius_m=s.radius_m,
         status=s.status, range_max_m=s.range_max_m, final=s.final, seed=s.seed, schema_version=SCHEMA_VERSION,
+        applied_v_mps=s.applied_v_mps, applied_w_rps=s.applied_w_rps,
     ).SerializeToString()
 
 
 def decode_state(payload, key: str = "", robot: str | None = None) -> RobotState:
     m = _parse(RobotStatePb, payload, key)
     _check_robot(m.robot, robot, key)
-    _finite("state", [m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x, m.goal_y, m.radius_m, m.range_max_m], key)
+    _finite("state", [m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x, m.goal_y, m.radius_m, m.range_max_m,
+                      m.applied_v_mps, m.applied_w_rps], key)
     if m.status >= len(STATUS_NAMES):
         raise DecodeError("range", f"status {m.status}", key)
     if not (m.radius_m > 0 and m.range_max_m > 0):
         raise DecodeError("range", "radius and range_max must be positive", key)
     return RobotState(m.stamp_ns, m.step, m.episode, m.robot, m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x,
-                      m.goal_y, m.radius_m, m.status, m.range_max_m, m.final, m.seed)
+                      m.goal_y, m.radius_m, m.status, m.range_max_m, m.final, m.seed, m.applied_v_mps, m.applied_w_rps)
 
 
 # --------------------------------------------------------------------------------------------

@@ -212,7 +212,8 @@ class WorldService:
             self._drain(None, -1, -1, {}, 0.05)
 
     # -- one step's publications -------------------------------------------------------------
-    def _publish(self, world, episode: int, step: int, seed: int, final: bool) -> int:
+    def _publish(self, world, episode: int, step: int, seed: int, final: bool) -> np.ndarray:
+        """Publish step k; returns when each robot's scan went out (wall ns), for the latency figure."""
         cfg = self.world_config
         st = world.state
         stamp = msg.stamp_ns(self.tick, cfg.dt_s)
@@ -221,17 +222,19 @@ class WorldService:
         status = _status(st)
         rmax = cfg.lidar.range_max_m
         pose = st.pose()
+        sent = np.zeros(self.n, dtype=np.int64)
         for i, name in enumerate(self.names):
             p = self.pubs[name]
             x, y, yaw = float(pose[i, 0]), float(pose[i, 1]), float(pose[i, 2])
             gx, gy = float(st.goal[i, 0]), float(st.goal[i, 1])
             p["state"].put(msg.encode_state(msg.RobotState(
                 stamp, step, episode, name, x, y, yaw, float(st.v[i]), float(st.w[i]), gx, gy,
-                float(st.radius[i]), int(status[i]), rmax, final, seed)), attachment=att)
+                float(st.radius[i]), int(status[i]), rmax, final, seed,
+                float(self._applied[i, 0]), float(self._applied[i, 1]))), attachment=att)
             p["scan"].put(msg.encode_scan(stamp, name, scans[i], x, y, yaw), attachment=att)
+            sent[i] = time.time_ns()
             p["pose"].put(msg.encode_pose(stamp, x, y, yaw), attachment=att)
             p["goal"].put(msg.encode_pose(stamp, gx, gy), attachment=att)
-        sent = time.time_ns()
         obs = world.scenario.obstacles
         self.scene_pub.put(msg.encode_scene(stamp, pose, st.radius, st.goal, status, obs.circles, obs.boxes,
                                             world.scenario.arena_half_m), attachment=att)
@@ -240,7 +243,7 @@ class WorldService:
         return sent
 
     # -- collecting commands -----------------------------------------------------------------
-    def _collect(self, world, episode: int, step: int, sent_ns: int, tick_deadline: float) -> np.ndarray:
+    def _collect(self, world, episode: int, step: int, sent_ns: np.ndarray, tick_deadline: float) -> np.ndarray:
         pending: dict[int, tuple] = {}
         if self.cfg.mode == "lockstep":
             deadline = time.monotonic() + self.cfg.lockstep_timeout_s
@@ -271,7 +274,7 @@ class WorldService:
             cmd[i] = (c.v_mps, c.w_rps)
         for i, (c, recv) in pending.items():
             if c.step == step and c.episode == episode:
-                self.latencies_ns.append(recv - sent_ns)
+                self.latencies_ns.append(recv - int(sent_ns[i]))
         if self.cfg.mode == "realtime":
             missed = [i for i in range(self.n) if self.names[i] in self.live and not world.state.done[i]
                       and not (i in pending and pending[i][0].step == step)]
@@ -290,6 +293,7 @@ class WorldService:
         cap = cfg.max_steps if cfg.max_steps is not None else int(round(EVAL_CAP_S / dt))
         start = world.state.pose()[:, :2].copy()
         self._last: dict[int, tuple] = {}
+        self._applied = np.zeros((self.n, 2))
         for name in self.names:  # agents that vanished between episodes start lost
             if name not in self.live:
                 world.mark_lost(self.names.index(name))
@@ -297,6 +301,7 @@ class WorldService:
                     "mode": cfg.mode, "dt_s": dt, "max_steps": cap, "backend": cfg.backend, "world": cfg.world})
         steps = 0
         t0 = time.monotonic()
+        stamps = [t0]
         next_tick = time.monotonic()
         while True:
             final = steps >= cap or world.all_done or self.stop.is_set()
@@ -309,10 +314,12 @@ class WorldService:
             if self.stop.is_set():
                 break
             cmd[world.state.done] = 0.0
+            self._applied = cmd.copy()
             events = world.step(cmd)
             self.step_wall_s.append(time.monotonic() - t_step)
             steps += 1
             self.tick += 1
+            stamps.append(time.monotonic())
             for i in events.arrived:
                 self._event("arrived", steps, episode, self.names[i])
             for i in events.collided:
@@ -322,7 +329,10 @@ class WorldService:
         straight = np.hypot(*(st.goal - start).T)
         m = episode_metrics(st.arrived, st.collided, st.done_step, st.path_length_m, straight, dt,
                             self.world_config.v_max_mps, steps)
+        warm = 10  # the first steps pay for the agents' first policy calls
+        steady = (steps - warm) / (stamps[-1] - stamps[warm]) if steps > 2 * warm and stamps[-1] > stamps[warm] else None
         result = {"episode": episode, "seed": seed, "steps": steps, "wall_s": wall, "lost": int(st.lost.sum()),
+                  "steps_per_s_after_10": steady,
                   "metrics": asdict(m), "final_pose": st.pose().tolist()}
         self._event("episode_end", steps, episode, "", {k: v for k, v in result.items() if k != "final_pose"})
         self.tick += 1  # the final observation takes a tick of its own on the clock
