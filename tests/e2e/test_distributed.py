@@ -94,3 +94,17 @@ def test_no_process_left_behind(run):
     assert len(run.pids) == 1 + 1 + 1 + 5  # router, recorder, world, agents
     alive = [p for p in run.pids if os.path.exists(f"/proc/{p}") and open(f"/proc/{p}/stat").read().split(")")[-1].split()[0] != "Z"]
     assert alive == []
+
+
+def test_replay_verify_render_and_recover(run, tmp_path):
+    from tools.replay import load, render, verify_episode
+
+    rec = load(run.record)
+    (v,) = [verify_episode(ep) for ep in rec.episodes.values()]
+    assert v["verified"] and v["max_divergence"] == 0.0 and v["lockstep_agent_vs_applied"] == 0.0
+    assert render(rec, str(tmp_path / "t.png")) and (tmp_path / "t.png").stat().st_size > 10_000
+    data = open(run.record, "rb").read()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:-200])  # what a SIGKILLed writer leaves: no footer, a torn summary
+    part = load(str(cut), recover=True)
+    assert part.truncated and part.messages == rec.messages
