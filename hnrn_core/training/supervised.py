@@ -72,6 +72,9 @@ def fit_mlp(demos: Demonstrations, config: FitConfig, seed: int,
     import torch
     from torch import nn
 
+    # One thread: on this shared 2-core machine two OpenMP threads spin against the other
+    # jobs and a minibatch took 200 ms instead of 6 ms (measured).
+    torch.set_num_threads(1)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     x = torch.from_numpy(np.ascontiguousarray(demos.features, dtype=np.float32))
