@@ -65,12 +65,13 @@ def bench_agent_step(weights_dir=None, repeat: int = 500) -> dict:
     return res
 
 
-AGENT_START = "import time; t=time.perf_counter(); from hnrn_core.policies.hnrn import make_hnrn; make_hnrn(); " \
-              "import resource, sys; print(time.perf_counter()-t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+AGENT_START = "import sys, time; t=time.perf_counter(); from hnrn_core.policies.hnrn import make_hnrn; make_hnrn(sys.argv[1] or None); " \
+              "import resource; print(time.perf_counter()-t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
 
 
-def bench_agent_start() -> dict:
-    out = subprocess.run([sys.executable, "-c", AGENT_START], capture_output=True, text=True, check=True)
+def bench_agent_start(weights_dir=None) -> dict:
+    """Import + load of the HNRN policy in a fresh interpreter (what an agent process pays)."""
+    out = subprocess.run([sys.executable, "-c", AGENT_START, weights_dir or ""], capture_output=True, text=True, check=True)
     t, rss = out.stdout.split()
     return {"agent_policy_load_s": float(t), "agent_policy_max_rss_mb": int(rss) / 1024}
 
@@ -84,7 +85,7 @@ def run(args) -> int:
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(1):
-        res = {"bench": "policy", **bench_hazard(args.weights_dir), **bench_agent_step(args.weights_dir), **bench_agent_start()}
+        res = {"bench": "policy", **bench_hazard(args.weights_dir), **bench_agent_step(args.weights_dir), **bench_agent_start(args.weights_dir)}
     if args.json:
         print(json.dumps(res))
     else:

@@ -33,6 +33,7 @@ def add_arguments(p) -> None:
     p.add_argument("--critic-lr", type=float, default=d.ddpg.critic_lr, help="Table 1: 1e-5")
     p.add_argument("--tau", type=float, default=d.ddpg.tau, help="soft update (Table 1's swapped gamma): 0.001")
     p.add_argument("--gamma", type=float, default=d.ddpg.gamma, help="discount (Table 1's swapped tau): 0.99")
+    p.add_argument("--action-l2", type=float, default=d.ddpg.action_l2, help="weight of mean(a^2) in the actor loss (default: %(default)s)")
     p.add_argument("--hidden", default=",".join(map(str, d.ddpg.hidden)), help="hidden layer sizes (default: %(default)s)")
     p.add_argument("--eval-every", type=int, default=d.eval_every, help="updates between HNRN evaluations on random-20")
     p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="episodes per periodic evaluation")
@@ -84,7 +85,8 @@ def run(args) -> int:
                       noise_final=args.noise_final, learning_starts=args.learning_starts,
                       updates_per_step=args.updates_per_step, eval_every=args.eval_every,
                       eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,
-                      ddpg=DDPGConfig(actor_lr=args.actor_lr, critic_lr=args.critic_lr, tau=args.tau, gamma=args.gamma, hidden=hidden))
+                      ddpg=DDPGConfig(actor_lr=args.actor_lr, critic_lr=args.critic_lr, tau=args.tau, gamma=args.gamma, hidden=hidden,
+                                      action_l2=args.action_l2))
     run_dir = Path(args.run_dir)
     eval_fn = make_eval_fn(hazard, cfg.eval_scenario, cfg.eval_episodes) if args.eval_every else None
     log = CsvLog(run_dir / "train.csv", resume=args.resume)

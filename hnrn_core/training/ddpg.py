@@ -33,6 +33,11 @@ class DDPGConfig:
     """Design choice (ours): two hidden ReLU layers of 128: a 60-D scan -> 2 actions is a small
     map, and a small actor keeps the shipped npz ~100 KB and numpy inference ~20 us."""
     grad_clip: float = 10.0
+    action_l2: float = 0.0
+    """Weight of mean(a^2) added to the actor loss (0 = plain DDPG). Where the collision-only Q is
+    flat (open space: every action is as good) plain DDPG leaves the actor at an arbitrary, often
+    saturated action, which eq 9 then adds to the target command; the penalty makes the actor
+    answer 0 ('no correction') unless an action actually buys coverage or avoids a crash."""
 
 
 def mlp(sizes: list[int], out_act: nn.Module | None) -> nn.Sequential:
@@ -127,7 +132,10 @@ class DDPG:
             critic_loss.backward()
             nn.utils.clip_grad_norm_(self.critic.parameters(), c.grad_clip)
             self.critic_opt.step()
-            actor_loss = -self.critic(obs, self.actor(obs)).mean()
+            a_pi = self.actor(obs)
+            actor_loss = -self.critic(obs, a_pi).mean()
+            if c.action_l2 > 0:
+                actor_loss = actor_loss + c.action_l2 * (a_pi ** 2).sum(dim=1).mean()
             self.actor_opt.zero_grad()
             actor_loss.backward()
             nn.utils.clip_grad_norm_(self.actor.parameters(), c.grad_clip)
