@@ -20,6 +20,12 @@ MODELS: list[tuple[str, str, str]] = [
 
 
 def add_arguments(parser) -> None:
+    parser.add_argument("--distributed", action="store_true",
+                        help="train through the Zenoh learner service, one agent process per robot (see --distributed --help)")
+    if "--distributed" in sys.argv[2:]:
+        from deploy import train_distributed
+
+        train_distributed.add_arguments(parser)
     sub = parser.add_subparsers(dest="model", metavar="MODEL")
     wanted = sys.argv[2] if len(sys.argv) > 2 else None
     parser.set_defaults(_train_modules={})
@@ -37,6 +43,10 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    if getattr(args, "distributed", False):
+        from deploy import train_distributed
+
+        return int(train_distributed.run(args) or 0)
     if not getattr(args, "model", None):
         raise UserError("say which model to train: hnrn train {" + ",".join(m[0] for m in MODELS) + "} (see --help)")
     return int(args._train_modules[args.model].run(args) or 0)
