@@ -296,7 +296,8 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
                 sup.spawn("recorder", "recorder", ["recorder", "--output", str(cfg.record), "--world", worlds[0],
                                                    "--connect", endpoint])
             if cfg.learn:
-                sup.spawn("learner", "learner", ["learner", "--connect", endpoint, *cfg.learner_args])
+                sup.spawn("learner", "learner", ["learner", "--connect", endpoint, "--result",
+                                                 str(log_dir / "learner-result.json"), *cfg.learner_args])
             # Agents first: the world's numba laser import would slow their start.
             agent_argv = ["--policy", policy, "--policy-options", json.dumps(policy_options), "--connect", endpoint]
             if cfg.learn:

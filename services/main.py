@@ -84,6 +84,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--init-actor", default=None, metavar="NPZ", help="start from these actor weights")
     p.add_argument("--max-updates", type=_positive(int), default=0, help="stop after this many updates (0 = never)")
     p.add_argument("--log", default=None, metavar="CSV", help="training log")
+    p.add_argument("--learning-starts", type=_positive(int), default=2000, help="transitions before the first update")
+    p.add_argument("--result", default=None, metavar="FILE", help="write the final statistics as JSON here")
     _zenoh_args(p, "client")
 
     p = sub.add_parser("recorder", help="write every hnrn/** message to MCAP")
@@ -126,7 +128,8 @@ def run(args) -> int:
         return main(LearnerConfig(
             worlds=args.worlds, checkpoint_dir=args.checkpoint_dir, publish_every_s=args.publish_every,
             updates_per_transition=args.updates_per_batch, seed=args.seed, init_actor=args.init_actor,
-            max_updates=args.max_updates, log_csv=args.log, zenoh=_zenoh_from(args)))
+            max_updates=args.max_updates, log_csv=args.log, learning_starts=args.learning_starts,
+            result_file=args.result, zenoh=_zenoh_from(args)))
     if role == "recorder":
         from services.recorder import RecorderConfig, main
 

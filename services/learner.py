@@ -1,0 +1,250 @@
+"""The learner service: one replay buffer and one DDPG for every agent of every world.
+
+Experience arrives on `hnrn/*/*/experience` (several worlds scale training out: each adds its
+agents' transitions), is checked and added to `hnrn_core.training.ddpg.DDPG`; updates run at
+`updates_per_transition` gradient steps per received transition; the actor is published every
+`publish_every_s` on `hnrn/<world>/learner/actor` of every world seen, with a version that only
+rises (it is saved in the checkpoint, so a restarted learner resumes from its last checkpoint and
+keeps counting up) and the canonical sha256 the agents check before swapping.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import queue
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from services import messages as msg
+from services.input_guard import InputGuard
+from services.transport import ZenohConfig, open_session, stop_on_signals
+
+
+@dataclass
+class LearnerConfig:
+    worlds: str = "*"
+    """Comma-separated worlds to learn from, or * for all."""
+    checkpoint_dir: str | None = None
+    """learner.pt (DDPG + version) is saved here every `checkpoint_every_s` and loaded at start."""
+    checkpoint_every_s: float = 10.0
+    publish_every_s: float = 1.0
+    updates_per_transition: float = 1.0
+    learning_starts: int = 2000
+    """Transitions gathered before the first update."""
+    max_updates_per_round: int = 16
+    """Between two inbox drains: keeps the learner responsive while it trains."""
+    seed: int = 0
+    init_actor: str | None = None
+    """An actor npz to start from (ignored when a checkpoint exists)."""
+    obs_dim: int | None = None
+    """Actor input size; default the numpy actor's (hnrn_core.policies.numpy_actor.ACTOR_BEAMS)."""
+    max_updates: int = 0
+    """Stop after this many updates (0 = until stopped)."""
+    log_csv: str | None = None
+    result_file: str | None = None
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+
+
+def _load_actor_into(ddpg, path: str) -> None:
+    import torch
+
+    with np.load(path) as data:
+        params = {k: data[k] for k in data.files}
+    linears = [m for m in ddpg.actor.net if isinstance(m, torch.nn.Linear)]
+    with torch.no_grad():
+        for i, lin in enumerate(linears):
+            lin.weight.copy_(torch.as_tensor(params[f"w{i}"]))
+            lin.bias.copy_(torch.as_tensor(params[f"b{i}"]))
+    ddpg.actor_target.load_state_dict(ddpg.actor.state_dict())
+
+
+class Learner:
+    def __init__(self, cfg: LearnerConfig, session, stop):
+        import torch
+
+        from hnrn_core.policies.numpy_actor import ACTOR_BEAMS
+        from hnrn_core.training.collision_only import TrainConfig
+        from hnrn_core.training.ddpg import DDPG
+
+        torch.set_num_threads(1)  # two cores shared by every process of the run
+        self.cfg = cfg
+        self.session = session
+        self.stop = stop
+        self.obs_dim = cfg.obs_dim or ACTOR_BEAMS
+        # The same DDPG hyper-parameters as the in-process collision-only trainer.
+        self.ddpg = DDPG(self.obs_dim, 2, TrainConfig().ddpg, seed=cfg.seed)
+        self.version = 0
+        self.rows = 0
+        self.ckpt = Path(cfg.checkpoint_dir) / "learner.pt" if cfg.checkpoint_dir else None
+        if self.ckpt is not None and self.ckpt.exists():
+            extra = self.ddpg.load(self.ckpt)
+            self.version = int(extra.get("version", 0))
+            self.rows = int(extra.get("rows", 0))
+            print(f"learner: resumed {self.ckpt} at version {self.version}, {self.ddpg.updates} updates", file=sys.stderr, flush=True)
+        elif cfg.init_actor:
+            _load_actor_into(self.ddpg, cfg.init_actor)
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.guard = InputGuard("learner")
+        self.worlds_seen: set[str] = set()
+        self.pubs = {}
+        self.budget = 0.0
+        self.rewards: deque = deque(maxlen=5000)
+        self.successes: deque = deque(maxlen=20)
+        self.episodes_seen = 0
+        self.rows_at_start = self.rows
+        self.t0 = time.monotonic()
+        self.first_row_t: float | None = None
+        self.last_loss = {"actor_loss": float("nan"), "critic_loss": float("nan")}
+        keys = ["hnrn/*/*/experience"] if cfg.worlds == "*" else [f"hnrn/{w.strip()}/*/experience" for w in cfg.worlds.split(",")]
+        self.subs = [session.declare_subscriber(k, self._on_experience) for k in keys]
+        self.subs.append(session.declare_subscriber("hnrn/*/events", self._on_event))
+        self.tokens = {}  # hnrn/<world>/learner/alive, one per world served (declared on first sight for *)
+        if cfg.worlds != "*":
+            for w in cfg.worlds.split(","):
+                self._serve(w.strip())
+
+    def _on_experience(self, sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            e = msg.decode_experience(sample.payload.to_bytes(), key, obs_dim=self.obs_dim)
+        except msg.DecodeError as exc:
+            self.guard.reject(exc.reason, key, exc.detail)
+            return
+        self.guard.ok()
+        self.inbox.put(("exp", key.split("/")[1], e))
+
+    def _on_event(self, sample) -> None:
+        try:
+            e = msg.decode_event(sample.payload.to_bytes(), str(sample.key_expr))
+        except msg.DecodeError:
+            return
+        if e.kind == "episode_end":
+            self.inbox.put(("end", str(sample.key_expr).split("/")[1], e))
+
+    def _serve(self, world: str) -> None:
+        if world not in self.tokens:
+            self.tokens[world] = self.session.liveliness().declare_token(msg.alive_key(world, "learner"))
+        self.worlds_seen.add(world)
+
+    def _publisher(self, world: str):
+        import zenoh
+
+        pub = self.pubs.get(world)
+        if pub is None:
+            pub = self.pubs[world] = self.session.declare_publisher(
+                msg.actor_key(world), encoding=zenoh.Encoding(msg.MESSAGE_TYPES["actor"].zenoh_encoding),
+                congestion_control=zenoh.CongestionControl.BLOCK)
+        return pub
+
+    def drain(self) -> int:
+        n = 0
+        while True:
+            try:
+                kind, world, item = self.inbox.get_nowait()
+            except queue.Empty:
+                return n
+            if kind == "end":
+                self.episodes_seen += 1
+                self.successes.append(bool(item.detail.get("metrics", {}).get("success", False)))
+                continue
+            self._serve(world)
+            self.ddpg.add(item.obs, item.action, item.reward, item.next_obs, item.terminated, item.truncated)
+            self.rows += item.rows
+            self.rewards.extend(item.reward.tolist())
+            self.budget += item.rows * self.cfg.updates_per_transition
+            self.first_row_t = self.first_row_t or time.monotonic()
+            n += item.rows
+
+    def train(self) -> int:
+        if not self.ddpg.ready or len(self.ddpg.buffer) < self.cfg.learning_starts:
+            self.budget = 0.0
+            return 0
+        n = min(int(self.budget), self.cfg.max_updates_per_round)
+        if n <= 0:
+            return 0
+        self.last_loss = self.ddpg.update(n)
+        self.budget -= n
+        return n
+
+    def publish(self) -> None:
+        if not self.worlds_seen:
+            return
+        self.version += 1
+        payload = msg.encode_actor(self.version, self.ddpg.actor_params(), self.ddpg.updates, "learner", time.time_ns())
+        for w in sorted(self.worlds_seen):
+            self._publisher(w).put(payload)
+
+    def checkpoint(self) -> None:
+        if self.ckpt is None:
+            return
+        self.ckpt.parent.mkdir(parents=True, exist_ok=True)
+        self.ddpg.save(self.ckpt, extra={"version": self.version, "rows": self.rows})
+
+    def stats(self) -> dict:
+        span = time.monotonic() - (self.first_row_t or self.t0)
+        return {"updates": self.ddpg.updates, "version": self.version, "rows": self.rows,
+                "rows_this_run": self.rows - self.rows_at_start,
+                "experience_per_s": (self.rows - self.rows_at_start) / span if span > 0 else None,
+                "worlds": sorted(self.worlds_seen), "episodes_seen": self.episodes_seen,
+                "recent_success_rate": float(np.mean(self.successes)) if self.successes else None,
+                "rejected": self.guard.snapshot()["rejected"], **self.last_loss}
+
+    def run(self) -> None:
+        cfg = self.cfg
+        last_pub = last_ckpt = last_log = time.monotonic()
+        writer = None
+        log_file = None
+        if cfg.log_csv:
+            os.makedirs(os.path.dirname(os.path.abspath(cfg.log_csv)), exist_ok=True)
+            log_file = open(cfg.log_csv, "a", newline="")
+            writer = csv.writer(log_file)
+            if log_file.tell() == 0:
+                writer.writerow(["update", "wall_s", "actor_loss", "critic_loss", "reward", "eval_success_rate",
+                                 "rows", "version", "experience_per_s"])
+        try:
+            while not self.stop.is_set():
+                got = self.drain()
+                did = self.train()
+                now = time.monotonic()
+                if now - last_pub >= cfg.publish_every_s and self.ddpg.updates > 0:
+                    self.publish()
+                    last_pub = now
+                if now - last_ckpt >= cfg.checkpoint_every_s:
+                    self.checkpoint()
+                    last_ckpt = now
+                if writer is not None and now - last_log >= 5.0:
+                    s = self.stats()
+                    writer.writerow([s["updates"], round(now - self.t0, 2), s["actor_loss"], s["critic_loss"],
+                                     float(np.mean(self.rewards)) if self.rewards else "", s["recent_success_rate"],
+                                     s["rows"], s["version"], s["experience_per_s"]])
+                    log_file.flush()
+                    last_log = now
+                if cfg.max_updates and self.ddpg.updates >= cfg.max_updates:
+                    break
+                if not got and not did:
+                    time.sleep(0.005)
+        finally:
+            if self.ddpg.updates > 0:
+                self.publish()
+            self.checkpoint()
+            if log_file is not None:
+                log_file.close()
+
+
+def main(config: LearnerConfig) -> int:
+    stop = stop_on_signals()
+    with open_session(config.zenoh) as session:
+        learner = Learner(config, session, stop)
+        learner.run()
+        stats = learner.stats()
+    if config.result_file:
+        Path(config.result_file).write_text(json.dumps(stats))
+    print(f"learner: {json.dumps(stats)}", file=sys.stderr, flush=True)
+    return 0
