@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 from hnrn_core.errors import UserError
 
 DEFAULT_PORT = 7447
+TX_QUEUE_BATCHES = 16
+"""Zenoh tx queue length (64 KB batches) of the data priority, see `zenoh_config`."""
 
 
 @dataclass
@@ -57,6 +59,11 @@ def zenoh_config(cfg: ZenohConfig):
     conf.insert_json5("mode", json.dumps(cfg.mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
+    if not cfg.config_file:
+        # Realtime sensor streams are DROP: with zenoh's default 2-batch queue, a recorder that a
+        # loaded host schedules late loses scans and states (seen at load 13 on 2 cores); 16
+        # batches (allocated lazily) absorb that without delaying anyone.
+        conf.insert_json5("transport/link/tx/queue/size/data", str(TX_QUEUE_BATCHES))
     if cfg.connect and cfg.mode != "router":
         conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
         conf.insert_json5("connect/timeout_ms", json.dumps(int(cfg.connect_timeout_s * 1000)))

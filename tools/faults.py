@@ -46,7 +46,7 @@ class Child:
 class Cluster:
     """Router + services on loopback; `close()` (or the context manager) leaves nothing behind."""
 
-    def __init__(self, log_dir: Path, tag: str | None = None, env: dict | None = None):
+    def __init__(self, log_dir: Path, tag: str | None = None, env: dict | None = None, router_config: str | None = None):
         from services.transport import free_port
 
         self.log_dir = Path(log_dir)
@@ -57,11 +57,13 @@ class Cluster:
         self.env = dict(os.environ, PYTHONUNBUFFERED="1", HNRN_TEST_TAG=self.tag, **(env or {}))
         self.children: dict[str, Child] = {}
         self._logs: list = []
+        self.router_config = router_config
 
     def __enter__(self) -> "Cluster":
         from services.transport import wait_for_port
 
-        self.start("router", "router", ["--listen", self.endpoint], connect=False)
+        extra = ["--zenoh-config", self.router_config] if self.router_config else []
+        self.start("router", "router", ["--listen", self.endpoint, *extra], connect=False)
         if not wait_for_port("127.0.0.1", self.port, 15.0):
             self.close()
             raise RuntimeError(f"router did not listen on {self.endpoint}: {self.log('router')}")
@@ -215,6 +217,10 @@ class Observer:
                         self.seen.experience_msgs += 1
             except msg.DecodeError:
                 continue
+
+    def live_tokens(self, key: str = "hnrn/**") -> set[str]:
+        """Liveliness tokens present now (a liveliness query through the router)."""
+        return {str(r.ok.key_expr) for r in self.session.liveliness().get(key, timeout=2.0) if r.ok is not None}
 
     def events(self, kind: str | None = None) -> list:
         with self.lock:

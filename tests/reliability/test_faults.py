@@ -68,3 +68,64 @@ def test_killed_agent_is_stopped_marked_lost_and_rejoins(tmp_path):
     assert np.hypot(after[-1].x - still[-1].x, after[-1].y - still[-1].y) > 0.2
     result = json.loads((tmp_path / "world.json").read_text())
     assert result["episodes"][0]["steps"] >= 60
+
+
+def _read_stream(path) -> tuple[dict, bool]:
+    """{topic: [sequence...]} from an MCAP read record by record (the reader's recovery path:
+    no summary needed), and whether the tail was torn."""
+    from mcap.reader import NonSeekingReader
+
+    topics: dict[str, list[int]] = {}
+    torn = False
+    with open(path, "rb") as f:
+        it = NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False)
+        while True:
+            try:
+                _, channel, message = next(it)
+            except StopIteration:
+                break
+            except Exception:  # the torn end of a killed writer
+                torn = True
+                break
+            topics.setdefault(channel.topic, []).append(message.sequence)
+    return topics, torn
+
+
+def test_recorder_sigkill_keeps_all_but_the_last_second_and_graceful_stop_keeps_all(tmp_path):
+    from mcap.reader import make_reader
+
+    killed, graceful = tmp_path / "killed.mcap", tmp_path / "graceful.mcap"
+    with Cluster(tmp_path) as cluster, Observer(cluster.endpoint, cmds=False, states=False) as obs:
+        cluster.start("rec-graceful", "recorder", ["--output", str(graceful), "--world", "wrec"])
+        cluster.start("rec-killed", "recorder", ["--output", str(killed), "--world", "w0"])
+        deadline = time.monotonic() + 30
+        while "hnrn/wrec/recorder/alive" not in obs.live_tokens() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        _agents(cluster, 4)
+        cluster.start("world", "world", ["--scenario", "random-4", "--seed", "1", "--mode", "realtime",
+                                         "--max-steps", "60", "--wait-for", "recorder"])
+        obs.wait_for(lambda s: _step(s) >= 35, 60, "step 35")
+        t_kill = time.monotonic()
+        cluster.kill("rec-killed")
+        assert cluster.wait("world", 60) == 0, cluster.log("world")
+        time.sleep(0.5)
+        assert cluster.stop("rec-graceful") == 0, cluster.log("rec-graceful")
+        with obs.lock:
+            clock = [(t, c.step) for t, c in obs.seen.clock if c.episode == 0]
+    seen_steps = [k for _, k in clock]
+    assert seen_steps == list(range(61))
+    # graceful: a valid file with its summary, every clock tick and every state of every robot
+    with open(graceful, "rb") as f:
+        reader = make_reader(f)
+        counts = {c.topic: 0 for c in reader.get_summary().channels.values()}
+        for _, channel, message in reader.iter_messages():
+            counts[channel.topic] += 1
+    assert counts["hnrn/w0/clock"] == 61
+    assert all(counts[f"hnrn/w0/robot{i}/state"] == 61 for i in range(4)), {k: v for k, v in counts.items() if "state" in k or "cmd" in k}
+    # killed: readable record by record; holds every tick seen more than a second before the kill
+    topics, torn = _read_stream(killed)
+    recorded = sorted(set(topics.get("hnrn/w0/clock", [])))
+    before = [k for t, k in clock if t < t_kill - 1.0]
+    assert before, "the kill came too early to say anything"
+    assert set(before) <= set(recorded), sorted(set(before) - set(recorded))
+    assert recorded == list(range(len(recorded)))  # no hole in what was kept
