@@ -25,6 +25,14 @@ from pathlib import Path
 
 from deploy.security.acl import Deployment, build_acl
 
+MAX_MESSAGE_BYTES = 16 * 1024 * 1024
+
+
+def _merge(base: dict, extra: dict) -> dict:
+    for k, v in extra.items():
+        base[k] = _merge(base.get(k, {}), v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+    return base
+
 
 def _write_private(path: Path, text: str) -> None:
     path.write_text(text)
@@ -60,7 +68,11 @@ def make_tls(out: Path, identities: list[str], router_hosts: list[str], days: in
 
 
 def _common(mode: str) -> dict:
-    return {"mode": mode, "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
+    # Same queue as the local launcher (services/transport.py: TX_QUEUE_BATCHES): DROP sensor
+    # streams survive a briefly descheduled subscriber. The router refuses messages over 16 MiB
+    # (weights are a few MB at most), so a rogue cannot make it buffer gigabytes.
+    return {"mode": mode, "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+            "transport": {"link": {"tx": {"queue": {"size": {"data": 16}}}, "rx": {"max_message_size": MAX_MESSAGE_BYTES}}}}
 
 
 def write_deployment(out: Path, dep: Deployment, auth: str = "usrpwd", router_hosts: list[str] | None = None,
@@ -79,25 +91,25 @@ def write_deployment(out: Path, dep: Deployment, auth: str = "usrpwd", router_ho
     passwords = {u: secrets.token_urlsafe(18) for u in users}
     if auth == "usrpwd":
         _write_private(out / "passwords.txt", "".join(f"{u}:{p}\n" for u, p in passwords.items()))
-        router["transport"] = {"auth": {"usrpwd": {"dictionary_file": str(inst / "passwords.txt")}}}
+        _merge(router, {"transport": {"auth": {"usrpwd": {"dictionary_file": str(inst / "passwords.txt")}}}})
     else:
         make_tls(out / "tls", users, router_hosts)
         tls = inst / "tls"
-        router["transport"] = {"link": {"tls": {"root_ca_certificate": str(tls / "ca.pem"), "enable_mtls": True,
-                                                "listen_private_key": str(tls / "router.key"),
-                                                "listen_certificate": str(tls / "router.pem")}}}
+        _merge(router, {"transport": {"link": {"tls": {"root_ca_certificate": str(tls / "ca.pem"), "enable_mtls": True,
+                                                       "listen_private_key": str(tls / "router.key"),
+                                                       "listen_certificate": str(tls / "router.pem")}}}})
     paths = {"router": out / "router.json5"}
     paths["router"].write_text(json.dumps(router, indent=2) + "\n")
     for u in users:
         conf = _common("client")
         conf["connect"] = {"endpoints": [f"{proto}/{h}:{router_port}" for h in router_hosts]}
         if auth == "usrpwd":
-            conf["transport"] = {"auth": {"usrpwd": {"user": u, "password": passwords[u]}}}
+            _merge(conf, {"transport": {"auth": {"usrpwd": {"user": u, "password": passwords[u]}}}})
         else:
             tls = inst / "tls"
-            conf["transport"] = {"link": {"tls": {"root_ca_certificate": str(tls / "ca.pem"), "enable_mtls": True,
-                                                  "connect_private_key": str(tls / f"{u}.key"),
-                                                  "connect_certificate": str(tls / f"{u}.pem")}}}
+            _merge(conf, {"transport": {"link": {"tls": {"root_ca_certificate": str(tls / "ca.pem"), "enable_mtls": True,
+                                                         "connect_private_key": str(tls / f"{u}.key"),
+                                                         "connect_certificate": str(tls / f"{u}.pem")}}}})
         paths[u] = out / f"{u}.json5"
         _write_private(paths[u], json.dumps(conf, indent=2) + "\n")
     return paths

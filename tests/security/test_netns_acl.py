@@ -56,7 +56,7 @@ def test_rogue_cannot_drive_or_publish_weights_across_namespaces(tmp_path):
         _wait_file_line(tmp_path / "agent.log", agent, "sub ready")
 
         stranger = json.loads(paths["agent-robot0"].read_text())
-        stranger["transport"] = {}  # no credentials at all
+        del stranger["transport"]["auth"]  # no credentials at all
         (tmp_path / "stranger.json5").write_text(json.dumps(stranger))
 
         def pub(host, conf, key, payload):
