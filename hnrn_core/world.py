@@ -132,9 +132,7 @@ class World:
         moving = ~st.done
         v = np.where(moving, cmd[:, 0], 0.0)
         w = np.where(moving, cmd[:, 1], 0.0)
-        st.x, st.y, st.yaw = integrate_unicycle(st.x, st.y, st.yaw, v, w, self.config.dt_s)
-        st.v, st.w = v, w
-        st.path_length_m = st.path_length_m + np.abs(v) * self.config.dt_s
+        self._advance(v, w)
         st.step += 1
 
         hit = self.collisions() & moving
@@ -147,6 +145,17 @@ class World:
         st.v = np.where(newly, 0.0, st.v)
         st.w = np.where(newly, 0.0, st.w)
         return StepEvents(arrived=np.flatnonzero(arrived), collided=np.flatnonzero(hit))
+
+    def _advance(self, v: np.ndarray, w: np.ndarray) -> None:
+        """Move the robots over one period under (v, w) (zeros for done robots): exact arcs.
+
+        The one place a backend changes how robots move (pybullet's wheeled base overrides it);
+        the bookkeeping of `step` (collisions, arrivals, done flags) stays shared.
+        """
+        st = self.state
+        st.x, st.y, st.yaw = integrate_unicycle(st.x, st.y, st.yaw, v, w, self.config.dt_s)
+        st.v, st.w = v, w
+        st.path_length_m = st.path_length_m + np.abs(v) * self.config.dt_s
 
     def collisions(self) -> np.ndarray:
         """Which robots touch another robot, a wall or an obstacle now (bool, N)."""
