@@ -35,6 +35,10 @@ def robot_frame_goal(pose: np.ndarray, goal: np.ndarray) -> np.ndarray:
     return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
 
 
+BACKENDS = ("fast", "pybullet", "pybullet-wheeled")
+"""World (numba laser), PyBulletWorld with the kinematic base, or with the wheeled dynamic base."""
+
+
 class NavigationParallelEnv(ParallelEnv):
     """N robots of one scenario family; each agent observes its scan, target and velocity."""
 
@@ -48,8 +52,8 @@ class NavigationParallelEnv(ParallelEnv):
         self.max_cycles = int(max_cycles if max_cycles is not None else round(EVAL_CAP_S / self.config.dt_s))
         self.reward = reward or HybridReward()
         self.flat_obs = flat_obs
-        if backend not in ("fast", "pybullet"):
-            raise ValueError(f"backend must be 'fast' or 'pybullet', got {backend!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         self.backend = backend
         self._seed = int(seed)
         self._next_seed = self._seed
@@ -81,12 +85,12 @@ class NavigationParallelEnv(ParallelEnv):
         return self._act_space
 
     def _make_world(self, scenario) -> World:
-        if self.backend == "pybullet":
+        if self.backend.startswith("pybullet"):
             from hnrn_core.pybullet_world import PyBulletWorld
 
             if self.world is not None:
                 self.world.close()
-            return PyBulletWorld(scenario, self.config)
+            return PyBulletWorld(scenario, self.config, base="wheeled" if self.backend == "pybullet-wheeled" else "kinematic")
         return World(scenario, self.config)
 
     def reset(self, seed: int | None = None, options: dict | None = None):

@@ -16,6 +16,11 @@ Bodies:
   a fine polygon (SKIN_SIDES) is what makes the two backends comparable beam by beam;
 - walls, boxes and cylinders: static triangle-mesh prisms (exact for boxes, SKIN_SIDES-gons for
   cylinders), seen by the laser and touched by the hulls.
+
+`base="wheeled"` is the dynamic option: a floor, gravity, and each command (v, w) turned into
+wheel speeds (v -+ w b / 2) / r under a torque limit, simulated at 240 Hz; poses and velocities
+are read back from Bullet, so trajectories follow the unicycle closely but not exactly (wheel
+slip, acceleration limits). A robot that is done is pinned where it stopped.
 """
 
 from __future__ import annotations
@@ -46,6 +51,18 @@ RAY_CALLER = 1
 HULL = 2
 SEEN = 4
 SOLID = 8
+FLOOR = 16
+WHEEL = 32
+
+BASES = ("kinematic", "wheeled")
+WHEEL_RADIUS_M = 0.033
+WHEEL_SEPARATION_M = 0.16
+"""Nominal (radius 0.225 m) wheel geometry of the URDF; scaled with the robot."""
+WHEEL_TORQUE_NM = 1.5
+"""Motor torque limit of each wheel (a Dynamixel XL430 stalls at about 1.4 N m)."""
+PHYSICS_HZ = 240
+TOUCH_TOLERANCE_M = 1e-3
+"""Wheeled base: bodies resting against each other are touching (Bullet keeps them ~0 apart)."""
 
 
 def _edge_breaks(length: float, first_m: float = CORNER_PIECE_M) -> np.ndarray:
@@ -95,15 +112,22 @@ def circle_polygon(radius: float, sides: int = SKIN_SIDES) -> np.ndarray:
 class PyBulletWorld(World):
     """pybullet backend with `World`'s interface: `.state`, `.step`, `.scans`, `.collisions`."""
 
-    def __init__(self, scenario: Scenario, config: WorldConfig | None = None):
+    def __init__(self, scenario: Scenario, config: WorldConfig | None = None, base: str = "kinematic"):
         import pybullet  # imported here: the fast backend never pays for it
 
+        if base not in BASES:
+            raise ValueError(f"base must be one of {BASES}, got {base!r}")
+        self.base = base
         self._p = pybullet
         self._client = pybullet.connect(pybullet.DIRECT)
         super().__init__(scenario, config)
         self._robots: list[int] = []
         self._skins: list[int] = []
         self._static: list[int] = []
+        self._floor: int | None = None
+        self._wheels: list[tuple[int, int]] = []
+        self._pins: dict[int, int] = {}
+        self._com: list[tuple] = []  # centre of mass in the base frame: Bullet's base pose is the COM's
         self._build()
 
     # ---- construction -------------------------------------------------------------------
@@ -140,52 +164,124 @@ class PyBulletWorld(World):
             body = p.loadURDF(urdf, [float(st.x[i]), float(st.y[i]), 0.0], globalScaling=scale,
                               flags=p.URDF_USE_IMPLICIT_CYLINDER, physicsClientId=cid)
             p.setCollisionFilterGroupMask(body, -1, HULL, HULL | SOLID, physicsClientId=cid)
-            for link in range(p.getNumJoints(body, physicsClientId=cid)):
-                # kinematic base: wheels and caster are inside the hull and never touch anything
-                p.setCollisionFilterGroupMask(body, link, 0, 0, physicsClientId=cid)
+            joints = {p.getJointInfo(body, j, physicsClientId=cid)[1].decode(): j
+                      for j in range(p.getNumJoints(body, physicsClientId=cid))}
+            for name, link in joints.items():
+                if self.base == "kinematic":  # wheels and caster are inside the hull: they touch nothing
+                    p.setCollisionFilterGroupMask(body, link, 0, 0, physicsClientId=cid)
+                else:  # they touch the floor only; the caster slides
+                    p.setCollisionFilterGroupMask(body, link, WHEEL, FLOOR, physicsClientId=cid)
+                    p.changeDynamics(body, link, lateralFriction=0.0 if name == "caster_joint" else 1.0,
+                                     physicsClientId=cid)
+            self._wheels.append((joints["wheel_left_joint"], joints["wheel_right_joint"]))
+            self._com.append(p.getDynamicsInfo(body, -1, physicsClientId=cid)[3])
             self._robots.append(body)
             skin = self._mesh_body(circle_polygon(float(st.radius[i])), HULL_HEIGHT_M * scale, SEEN, RAY_CALLER)
             self._skins.append(skin)
         self._laser_z = LASER_HEIGHT_FRACTION * HULL_HEIGHT_M * float(np.min(st.radius)) / URDF_NOMINAL_RADIUS_M
         self._skin_offset = st.radius * 2.0 / (1.0 + math.cos(math.pi / SKIN_SIDES)) + RAY_START_MARGIN_M
-        self._sync()
+        if self.base == "wheeled":
+            p.setGravity(0, 0, -9.81, physicsClientId=cid)
+            p.setTimeStep(1.0 / PHYSICS_HZ, physicsClientId=cid)
+            plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
+            self._floor = p.createMultiBody(0.0, plane, physicsClientId=cid)
+            p.setCollisionFilterGroupMask(self._floor, -1, FLOOR, WHEEL, physicsClientId=cid)
+        self._place_bodies()
 
     # ---- keeping bodies at the state's poses ------------------------------------------
+    def _com_pose(self, i: int) -> tuple[list, list]:
+        """Bullet's base pose (the centre of mass) of robot i standing on the floor at its state pose."""
+        st = self.state
+        cx, cy, cz = self._com[i]
+        c, s = math.cos(st.yaw[i]), math.sin(st.yaw[i])
+        pos = [float(st.x[i] + c * cx - s * cy), float(st.y[i] + s * cx + c * cy), float(cz)]
+        return pos, self._p.getQuaternionFromEuler([0.0, 0.0, float(st.yaw[i])])
+
+    def _place_bodies(self) -> None:
+        """Put every robot body (at rest) and skin at the state's pose."""
+        p = self._p
+        for i, body in enumerate(self._robots):
+            p.resetBasePositionAndOrientation(body, *self._com_pose(i), physicsClientId=self._client)
+            p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self._client)
+            for j in self._wheels[i]:
+                p.resetJointState(body, j, 0.0, 0.0, physicsClientId=self._client)
+        self._sync()
+
     def _sync(self) -> None:
+        """Follow the state: skins always; bodies too with the kinematic base (Bullet moves them otherwise)."""
         p = self._p
         st = self.state
         for i, (body, skin) in enumerate(zip(self._robots, self._skins)):
-            pos = [float(st.x[i]), float(st.y[i]), 0.0]
+            if self.base == "kinematic":
+                p.resetBasePositionAndOrientation(body, *self._com_pose(i), physicsClientId=self._client)
             q = p.getQuaternionFromEuler([0.0, 0.0, float(st.yaw[i])])
-            p.resetBasePositionAndOrientation(body, pos, q, physicsClientId=self._client)
-            p.resetBasePositionAndOrientation(skin, pos, q, physicsClientId=self._client)
+            p.resetBasePositionAndOrientation(skin, [float(st.x[i]), float(st.y[i]), 0.0], q, physicsClientId=self._client)
+
+    def _advance(self, v: np.ndarray, w: np.ndarray) -> None:
+        if self.base == "kinematic":
+            return super()._advance(v, w)
+        p = self._p
+        cid = self._client
+        st = self.state
+        scale = st.radius / URDF_NOMINAL_RADIUS_M
+        r_wheel, half_b = WHEEL_RADIUS_M * scale, 0.5 * WHEEL_SEPARATION_M * scale
+        for i, body in enumerate(self._robots):
+            if st.done[i] and i not in self._pins:
+                pos, q = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+                self._pins[i] = p.createConstraint(body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos,
+                                                   childFrameOrientation=q, physicsClientId=cid)
+            left = (v[i] - w[i] * half_b[i]) / r_wheel[i]
+            right = (v[i] + w[i] * half_b[i]) / r_wheel[i]
+            torque = WHEEL_TORQUE_NM * scale[i] ** 3
+            p.setJointMotorControlArray(body, list(self._wheels[i]), p.VELOCITY_CONTROL, targetVelocities=[left, right],
+                                        forces=[torque, torque], physicsClientId=cid)
+        for _ in range(int(round(self.config.dt_s * PHYSICS_HZ))):
+            p.stepSimulation(physicsClientId=cid)
+        moving = ~st.done  # a done robot's state stays where it stopped, whatever its pinned body does
+        x0, y0 = st.x.copy(), st.y.copy()
+        pose = self.body_poses()
+        st.x, st.y, st.yaw = (np.where(moving, pose[:, k], old) for k, old in enumerate((st.x, st.y, st.yaw)))
+        vel = [p.getBaseVelocity(b, physicsClientId=cid) for b in self._robots]
+        v_meas = np.array([lin[0] * math.cos(th) + lin[1] * math.sin(th) for (lin, _), th in zip(vel, st.yaw)])
+        st.v = np.where(moving, v_meas, 0.0)
+        st.w = np.where(moving, [ang[2] for _, ang in vel], 0.0)
+        st.path_length_m = st.path_length_m + np.hypot(st.x - x0, st.y - y0)
 
     def body_poses(self) -> np.ndarray:
-        """(N, 3) robot poses as pybullet holds them (x, y, yaw), for cross-checks."""
+        """(N, 3) robot base-frame poses (x, y, yaw) as pybullet holds them, for cross-checks."""
         p = self._p
         out = np.empty((self.n_robots, 3))
         for i, body in enumerate(self._robots):
             pos, q = p.getBasePositionAndOrientation(body, physicsClientId=self._client)
-            out[i] = pos[0], pos[1], p.getEulerFromQuaternion(q)[2]
+            yaw = p.getEulerFromQuaternion(q)[2]
+            cx, cy, _ = self._com[i]
+            c, s = math.cos(yaw), math.sin(yaw)
+            out[i] = pos[0] - (c * cx - s * cy), pos[1] - (s * cx + c * cy), yaw
         return out
 
     # ---- the World interface ------------------------------------------------------------
     def reset(self):
         state = super().reset()
-        self._sync()
+        for pin in self._pins.values():
+            self._p.removeConstraint(pin, physicsClientId=self._client)
+        self._pins.clear()
+        self._place_bodies()
         return state
 
     def collisions(self) -> np.ndarray:
-        """Robots whose hull penetrates another hull, a wall or an obstacle (Bullet contacts)."""
+        """Robots whose hull penetrates (wheeled base: touches) another hull, a wall or an obstacle."""
         p = self._p
         cid = self._client
         self._sync()
         st = self.state
         hit = np.zeros(st.n_robots, bool)
         index = {b: i for i, b in enumerate(self._robots)}
+        touch = 0.0 if self.base == "kinematic" else TOUCH_TOLERANCE_M
         p.performCollisionDetection(physicsClientId=cid)
         for c in p.getContactPoints(physicsClientId=cid):
-            if c[8] < 0.0:  # contactDistance: negative = penetration
+            if self._floor is not None and self._floor in (c[1], c[2]):
+                continue
+            if c[8] < touch:  # contactDistance: negative = penetration
                 for body in (c[1], c[2]):
                     if body in index:
                         hit[index[body]] = True

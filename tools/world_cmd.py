@@ -21,7 +21,8 @@ def add_arguments(p) -> None:
     d.add_argument("--seed", type=int, default=0, help="scenario seed (default: %(default)s)")
     d.add_argument("--steps", type=int, default=10, help="steps to run, T (default: %(default)s)")
     d.add_argument("--method", default="target", help="policy from the registry driving the robots (default: %(default)s)")
-    d.add_argument("--backend", choices=["fast", "pybullet"], default="fast", help="world backend (default: %(default)s)")
+    d.add_argument("--backend", choices=["fast", "pybullet", "pybullet-wheeled"], default="fast",
+                   help="world backend: the fast world, pybullet with a kinematic or a wheeled base (default: %(default)s)")
     d.add_argument("--json", action="store_true", help="print the dump as one JSON object (otherwise a summary per step)")
 
 
@@ -37,10 +38,10 @@ def dump(scenario: str, seed: int = 0, steps: int = 10, method: str = "target", 
     if steps < 0:
         raise UserError(f"--steps must be >= 0, got {steps}")
     sc = make_scenario(scenario, seed)
-    if backend == "pybullet":
+    if backend.startswith("pybullet"):
         from hnrn_core.pybullet_world import PyBulletWorld
 
-        world = PyBulletWorld(sc)
+        world = PyBulletWorld(sc, base="wheeled" if backend == "pybullet-wheeled" else "kinematic")
     else:
         world = World(sc)
     policy = make_policy(method)

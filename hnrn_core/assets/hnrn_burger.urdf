@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <!-- A TurtleBot3-Burger-like differential-drive robot for the HNRN pybullet backend.
      The collision hull is a cylinder of the project's robot radius (0.225 m, the platform's
-     collision disc); two drive wheels and a caster sit inside it, below the laser plane.
+     collision disc); two drive wheels (radius 0.033 m, 0.16 m apart) and a caster sit inside it.
      Other radii are obtained with loadURDF(globalScaling = radius / 0.225). -->
 <robot name="hnrn_burger">
   <material name="body"><color rgba="0.15 0.15 0.15 1"/></material>
@@ -11,7 +11,8 @@
 
   <link name="base_link">
     <inertial>
-      <origin xyz="0 0 0.08"/>
+      <!-- centre of mass between the wheel axle and the caster, as on the Burger -->
+      <origin xyz="-0.032 0 0.08"/>
       <mass value="1.0"/>
       <inertia ixx="0.0150" ixy="0" ixz="0" iyy="0.0150" iyz="0" izz="0.0253"/>
     </inertial>
@@ -31,8 +32,9 @@
       <material name="lidar"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.095"/>
-      <geometry><cylinder radius="0.225" length="0.19"/></geometry>
+      <!-- from 2 cm above the floor (the wheels and the caster carry the base) to 0.19 m -->
+      <origin xyz="0 0 0.105"/>
+      <geometry><cylinder radius="0.225" length="0.17"/></geometry>
     </collision>
   </link>
 

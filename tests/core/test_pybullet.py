@@ -127,3 +127,47 @@ def test_pybullet_env_backend_runs():
     np.testing.assert_allclose(obs["robot_0"]["scan"], fobs["robot_0"]["scan"], atol=1e-3)
     env.step({a: np.array([0.5, 0.2]) for a in env.agents})
     env.close()
+
+
+# ---- the wheeled (dynamic) base ---------------------------------------------------------
+
+def _one(start, yaw=0.0, radius=0.225, others=()):
+    starts = np.array([start, *others], float)
+    n = starts.shape[0]
+    sc = Scenario("wheeled", 0, starts, np.r_[yaw, np.zeros(n - 1)], np.full((n, 2), -5.5), np.full(n, radius))
+    return PyBulletWorld(sc, base="wheeled")
+
+
+def test_wheeled_base_drives_and_turns_like_the_unicycle():
+    w = _one([0.0, 0.0])
+    for _ in range(20):
+        w.step([[0.5, 0.0]])
+    x, y, yaw = w.state.pose()[0]
+    assert abs(x - 1.0) < 0.1 and abs(y) < 0.01 and abs(yaw) < 0.02  # 2 s at 0.5 m/s, minus the start-up
+    assert w.state.v[0] == pytest.approx(0.5, abs=0.02)
+    w.reset()
+    np.testing.assert_allclose(w.body_poses(), [[0.0, 0.0, 0.0]], atol=1e-9)
+    for _ in range(10):
+        w.step([[0.0, 1.0]])
+    assert abs(w.state.yaw[0] - 1.0) < 0.15 and np.hypot(w.state.x[0], w.state.y[0]) < 0.03
+    w.close()
+
+
+def test_wheeled_base_stops_at_a_wall_and_stays():
+    w = _one([5.0, 0.0], others=[[0.0, 0.0]])
+    for _ in range(15):
+        w.step([[1.0, 0.0], [0.0, 0.0]])
+    st = w.state
+    assert st.collided[0] and not st.collided[1]
+    assert st.x[0] + 0.225 == pytest.approx(6.0, abs=2e-3)
+    pose = st.pose()[0].copy()
+    for _ in range(5):
+        w.step([[1.0, 0.0], [0.0, 0.0]])
+    np.testing.assert_array_equal(w.state.pose()[0], pose)
+    assert np.abs(w.body_poses()[0, :2] - pose[:2]).max() < 2e-3  # the body is pinned there too
+    w.close()
+
+
+def test_wheeled_base_rejects_unknown_bases():
+    with pytest.raises(ValueError, match="base"):
+        PyBulletWorld(make_scenario("circle-2", 0), base="tracked")
