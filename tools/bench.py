@@ -5,6 +5,7 @@ part of the project is missing fails with one clear line and does not break the 
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import sys
 
@@ -38,6 +39,9 @@ def add_arguments(p) -> None:
         sp = sub.add_parser(name, help=help_text, description=help_text)
         if name == wanted:
             mod = _load(name, module)
+            if mod.__doc__:
+                sp.description = mod.__doc__
+                sp.formatter_class = argparse.RawDescriptionHelpFormatter
             mod.add_arguments(sp)
             p.set_defaults(_bench_modules={name: mod})
 

@@ -9,6 +9,7 @@ one taken of that step's state, before its command is applied.
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
@@ -16,7 +17,8 @@ import sys
 
 def add_arguments(p) -> None:
     sub = p.add_subparsers(dest="world_command", metavar="ACTION")
-    d = sub.add_parser("dump", help="run T steps and print poses, radii and scans", description=__doc__)
+    d = sub.add_parser("dump", help="run T steps and print poses, radii and scans", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     d.add_argument("--scenario", default="circle-4", help="scenario name, e.g. random-32, obstacles-8 (default: %(default)s)")
     d.add_argument("--seed", type=int, default=0, help="scenario seed (default: %(default)s)")
     d.add_argument("--steps", type=int, default=10, help="steps to run, T (default: %(default)s)")
