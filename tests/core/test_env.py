@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test
+from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from hnrn_core.env import parallel_env, robot_frame_goal
 from hnrn_core.policies.target import TargetPolicy
@@ -21,6 +21,10 @@ def test_pettingzoo_parallel_api_test_passes():
 
 def test_pettingzoo_parallel_api_test_passes_with_flat_observations():
     parallel_api_test(parallel_env(scenario="obstacles-4", seed=1, flat_obs=True), num_cycles=100)
+
+
+def test_pettingzoo_seed_test_passes():
+    parallel_seed_test(lambda: parallel_env("obstacles-4", seed=0), num_cycles=50)
 
 
 def test_spaces_and_observations():

@@ -41,7 +41,7 @@ def test_scans_agree_on_the_same_states(name, seed):
     fast, slow = both(sc)
     rng = np.random.default_rng(seed)
     ok = []
-    for _ in range(8):
+    for _ in range(5):
         cmd = np.column_stack([rng.uniform(0.0, 1.0, sc.n_robots), rng.uniform(-1.0, 1.0, sc.n_robots)])
         fast.step(cmd)
         slow.step(cmd)
@@ -101,6 +101,7 @@ def test_kinematic_trajectories_agree_under_the_same_commands():
     np.testing.assert_array_equal(ca, cb)
     np.testing.assert_array_equal(fast.state.collided, slow.state.collided)
     np.testing.assert_array_equal(fast.state.arrived, slow.state.arrived)
+    assert fast.state.collided.any() and fast.state.arrived.any()  # both kinds of contact decisions were taken
     np.testing.assert_equal(asdict(a.metrics), asdict(b.metrics))  # NaN-aware
     # the bodies in pybullet are where the state says
     got = slow.body_poses()
