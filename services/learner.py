@@ -90,6 +90,15 @@ class Learner:
             print(f"learner: resumed {self.ckpt} at version {self.version}, {self.ddpg.updates} updates", file=sys.stderr, flush=True)
         elif cfg.init_actor:
             _load_actor_into(self.ddpg, cfg.init_actor)
+        # Every published version is also noted on its own (a few bytes a publication): a learner
+        # killed between two checkpoints must not come back publishing versions the agents have
+        # already run, since they reject anything not newer (services/weights_verify.py).
+        self.version_file = Path(cfg.checkpoint_dir) / "version.json" if cfg.checkpoint_dir else None
+        if self.version_file is not None and self.version_file.exists():
+            try:
+                self.version = max(self.version, int(json.loads(self.version_file.read_text())["version"]))
+            except (ValueError, KeyError, TypeError):
+                pass
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.guard = InputGuard("learner")
         self.worlds_seen: set[str] = set()
@@ -177,6 +186,11 @@ class Learner:
         if not self.worlds_seen:
             return
         self.version += 1
+        if self.version_file is not None:
+            self.version_file.parent.mkdir(parents=True, exist_ok=True)
+            tmp = self.version_file.with_suffix(".tmp")
+            tmp.write_text(json.dumps({"version": self.version}))
+            os.replace(tmp, self.version_file)
         payload = msg.encode_actor(self.version, self.ddpg.actor_params(), self.ddpg.updates, "learner", time.time_ns())
         for w in sorted(self.worlds_seen):
             self._publisher(w).put(payload)

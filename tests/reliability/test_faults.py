@@ -129,3 +129,64 @@ def test_recorder_sigkill_keeps_all_but_the_last_second_and_graceful_stop_keeps_
     assert before, "the kill came too early to say anything"
     assert set(before) <= set(recorded), sorted(set(before) - set(recorded))
     assert recorded == list(range(len(recorded)))  # no hole in what was kept
+
+
+def _hnrn_weights(tmp_path):
+    """A weights dir for agents: the shipped HMM and a freshly initialised actor of the learner's layout."""
+    import shutil
+
+    from hnrn_core.policies.hnrn import WEIGHTS_DIR
+    from hnrn_core.policies.numpy_actor import ACTOR_BEAMS
+    from hnrn_core.training.collision_only import TrainConfig
+    from hnrn_core.training.ddpg import DDPG
+
+    d = tmp_path / "weights"
+    d.mkdir()
+    shutil.copy(WEIGHTS_DIR / "hmm.npz", d / "hmm.npz")
+    np.savez(d / "actor.npz", **DDPG(ACTOR_BEAMS, 2, TrainConfig().ddpg, seed=0).actor_params())
+    return d
+
+
+def _versions(seen, after: float = -1.0, before: float = float("inf")) -> dict[str, list[int]]:
+    return {r: [c.weight_version for t, c in v if after < t < before] for r, v in seen.cmds.items()}
+
+
+def test_learner_killed_and_restarted_agents_keep_driving_versions_keep_rising(tmp_path):
+    weights = _hnrn_weights(tmp_path)
+    ckpt = tmp_path / "ckpt"
+    opts = json.dumps({"weights_dir": str(weights), "exploration_noise": 0.1})
+    with Cluster(tmp_path) as cluster, Observer(cluster.endpoint, states=False) as obs:
+        for i in range(4):
+            cluster.start(f"robot{i}", "agent", ["--robot", f"robot{i}", "--policy", "hnrn", "--policy-options", opts,
+                                                  "--learn"])
+        cluster.start("learner", "learner", ["--worlds", "w0", "--checkpoint-dir", str(ckpt), "--publish-every", "0.5"])
+        cluster.start("world", "world", ["--scenario", "random-4", "--seed", "2", "--episodes", "0", "--max-steps", "150",
+                                         "--wait-for", "learner"])
+        obs.wait_for(lambda s: (ckpt / "learner.pt").exists() and len(s.actors) >= 2
+                     and min(max(_versions(s)[r] or [0]) for r in ("robot0", "robot1", "robot2", "robot3")) >= 1,
+                     150, "a checkpoint and agents running learned weights")
+        with obs.lock:
+            n_pub = len(obs.seen.actors)
+        # killed between two checkpoints: versions were published after the last one
+        obs.wait_for(lambda s: len(s.actors) >= n_pub + 3, 30, "three more weight publications")
+        t_kill = time.monotonic()
+        cluster.kill("learner")
+        with obs.lock:
+            published_before = max(v for _, v in obs.seen.actors)
+            step_at_kill = len(obs.seen.clock)
+        obs.wait_for(lambda s: len(s.clock) >= step_at_kill + 30, 60, "30 steps without a learner")
+        time.sleep(max(0.0, t_kill + 3.0 - time.monotonic()))
+        t_restart = time.monotonic()
+        cluster.restart("learner")
+        obs.wait_for(lambda s: any(t > t_restart for t, _ in s.actors), 90, "a weight publication by the new learner")
+        obs.wait_for(lambda s: all(max(_versions(s, after=t_restart)[r] or [0]) > published_before
+                                   for r in ("robot0", "robot1", "robot2", "robot3")), 60, "agents on the new learner's weights")
+        with obs.lock:
+            during = _versions(obs.seen, after=t_kill + 0.5, before=t_restart)
+            after = [v for t, v in obs.seen.actors if t > t_restart]
+            before = _versions(obs.seen, before=t_kill)
+    assert "resumed" in cluster.log("learner", 200)
+    for r, vs in during.items():
+        # the weights they had (or the last publication, swapped in just after the kill), unchanged
+        assert vs and len(set(vs)) == 1 and before[r][-1] <= vs[0] <= published_before, (r, vs[:3], before[r][-3:])
+    assert min(after) > published_before, (min(after), published_before)
