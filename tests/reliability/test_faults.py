@@ -190,3 +190,25 @@ def test_learner_killed_and_restarted_agents_keep_driving_versions_keep_rising(t
         # the weights they had (or the last publication, swapped in just after the kill), unchanged
         assert vs and len(set(vs)) == 1 and before[r][-1] <= vs[0] <= published_before, (r, vs[:3], before[r][-3:])
     assert min(after) > published_before, (min(after), published_before)
+
+
+def test_world_killed_and_restarted_agents_wait_and_resume(tmp_path):
+    from hnrn_core.policies.registry import make_policy
+    from hnrn_core.rollout import run_scenario
+
+    world_args = ["--scenario", "random-4", "--seed", "0", "--max-steps", "120"]
+    with Cluster(tmp_path) as cluster, Observer(cluster.endpoint, states=False, cmds=False) as obs:
+        _agents(cluster, 4)
+        cluster.start("world", "world", [*world_args, "--result", str(tmp_path / "first.json")])
+        obs.wait_for(lambda s: _step(s) >= 30, 60, "step 30")
+        cluster.kill("world")
+        time.sleep(1.0)
+        assert all(cluster.alive(f"robot{i}") for i in range(4))
+        cluster.start("world", "world", [*world_args, "--result", str(tmp_path / "second.json")])
+        assert cluster.wait("world", 90) == 0, cluster.log("world")
+        assert all(cluster.alive(f"robot{i}") for i in range(4))  # nobody restarted them
+    assert not (tmp_path / "first.json").exists()
+    second = json.loads((tmp_path / "second.json").read_text())
+    assert second["deadline_misses"] == 0  # every agent answered every step of the new world
+    reference = run_scenario("random-4", make_policy("target"), 0, max_steps=120).world.state.pose()
+    np.testing.assert_allclose(np.array(second["episodes"][0]["final_pose"]), reference, atol=1e-9, rtol=0)
