@@ -7,7 +7,9 @@ seeded random sequence (forward 0-1 m/s, turn -1..1 rad/s); when every robot is 
 is reset (inside the timing). The first calls (numba compilation or cache load, pybullet
 set-up) are warm-up and are not timed; each backend is timed `--repeats` times and the best
 repeat is reported (with the median next to it), as timeit does, since other processes on a
-shared machine only ever slow a repeat down.
+shared machine only ever slow a repeat down. `steps_per_cpu_s` divides by the CPU time the
+process got instead of wall time: on a crowded machine (see `load_average_1min`) it is the rate
+one dedicated core would give.
 """
 
 from __future__ import annotations
@@ -54,10 +56,11 @@ def time_backend(world, cmds: np.ndarray, warmup: int, repeats: int) -> dict:
         world.step(cmds[k % len(cmds)])
         world.scans()
     world.reset()
-    totals, step_s, scan_s = [], [], []
+    totals, cpu, step_s, scan_s = [], [], [], []
     for _ in range(repeats):
         world.reset()
         t_step = t_scan = 0.0
+        c0 = time.process_time()
         t0 = time.perf_counter()
         for cmd in cmds:
             a = time.perf_counter()
@@ -70,11 +73,12 @@ def time_backend(world, cmds: np.ndarray, warmup: int, repeats: int) -> dict:
             if world.all_done:
                 world.reset()
         totals.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         step_s.append(t_step)
         scan_s.append(t_scan)
     best = int(np.argmin(totals))
     n = len(cmds)
-    return {"best_s": totals[best] / n, "median_s": float(np.median(totals)) / n,
+    return {"best_s": totals[best] / n, "median_s": float(np.median(totals)) / n, "cpu_s": min(cpu) / n,
             "step_ms": 1e3 * step_s[best] / n, "scans_ms": 1e3 * scan_s[best] / n}
 
 
@@ -99,7 +103,7 @@ def bench_world(agents: int = 32, beams: int = 360, scenario: str | None = None,
             print(f"fast world: {steps} steps x {repeats}", file=sys.stderr)
         fast = time_backend(World(sc, config), cmds, warmup=50, repeats=repeats)
         out.update(steps=steps, steps_per_s=1.0 / fast["best_s"], steps_per_s_median=1.0 / fast["median_s"],
-                   step_ms=fast["step_ms"], scans_ms=fast["scans_ms"])
+                   steps_per_cpu_s=1.0 / fast["cpu_s"], step_ms=fast["step_ms"], scans_ms=fast["scans_ms"])
         if with_pybullet:
             from hnrn_core.pybullet_world import PyBulletWorld
 
@@ -111,8 +115,10 @@ def bench_world(agents: int = 32, beams: int = 360, scenario: str | None = None,
             finally:
                 world.close()
             out.update(pybullet_steps=pybullet_steps, pybullet_steps_per_s=1.0 / slow["best_s"],
-                       pybullet_steps_per_s_median=1.0 / slow["median_s"], pybullet_step_ms=slow["step_ms"],
-                       pybullet_scans_ms=slow["scans_ms"], speedup_vs_pybullet=slow["best_s"] / fast["best_s"])
+                       pybullet_steps_per_s_median=1.0 / slow["median_s"], pybullet_steps_per_cpu_s=1.0 / slow["cpu_s"],
+                       pybullet_step_ms=slow["step_ms"], pybullet_scans_ms=slow["scans_ms"],
+                       speedup_vs_pybullet=slow["best_s"] / fast["best_s"],
+                       speedup_vs_pybullet_cpu=slow["cpu_s"] / fast["cpu_s"])
     return out
 
 
@@ -120,7 +126,7 @@ def run(args) -> int:
     core = None if args.no_pin else pin_to_one_core()
     res = bench_world(args.agents, args.beams, args.scenario, args.seed, args.steps, args.pybullet_steps,
                       args.repeats, with_pybullet=not args.no_pybullet, progress=not args.json)
-    res.update(cpu_core=core, python=platform.python_version())
+    res.update(cpu_core=core, load_average_1min=os.getloadavg()[0], python=platform.python_version())
     if args.json:
         print(json.dumps(res))
         return 0
