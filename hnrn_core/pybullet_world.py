@@ -1,10 +1,10 @@
 """The same world built in pybullet (DIRECT mode): the higher-fidelity cross-check of `World`.
 
 `PyBulletWorld` is a `World` whose laser is pybullet's `rayTestBatch` and whose collisions are
-Bullet contact queries. The state arrays, the commands, the unicycle integration, arrivals and
-the done rules are `World`'s own (a kinematic base: each step the robots' bodies are placed at
-the integrated poses), so both backends step the same episode and differ only in how they see
-and touch the geometry.
+Bullet contact queries. The state arrays, the commands, arrivals and the done rules are
+`World`'s own; with the default kinematic base so is the unicycle integration (each step the
+robots' bodies are placed at the integrated poses), so both backends step the same episode and
+differ only in how they see and touch the geometry.
 
 Bodies:
 - robots: `assets/hnrn_burger.urdf` (a TurtleBot3-Burger-like base: cylinder hull of the robot
@@ -257,6 +257,7 @@ class PyBulletWorld(World):
             cx, cy, _ = self._com[i]
             c, s = math.cos(yaw), math.sin(yaw)
             out[i] = pos[0] - (c * cx - s * cy), pos[1] - (s * cx + c * cy), yaw
+        out[:, 2] = geometry.wrap_angle(out[:, 2])  # World's convention, [-pi, pi)
         return out
 
     # ---- the World interface ------------------------------------------------------------
