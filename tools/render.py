@@ -37,12 +37,14 @@ def _heading(ax, x, y, yaw, r, colour, lw=1.2, zorder=6):
 
 def draw_episode(scenario, poses: np.ndarray | None, out_path, title: str | None = None, subtitle: str | None = None,
                  arrived: np.ndarray | None = None, collided: np.ndarray | None = None, goal_tolerance_m: float = 0.3,
-                 dpi: int = 150) -> Path:
+                 scan: tuple[int, np.ndarray] | None = None, range_max_m: float = 3.5, dpi: int = 150) -> Path:
     """Draw one episode of `scenario` to a PNG and return its path.
 
     poses: (T, N, 3) x, y, yaw per step (T >= 1; row 0 the start) or None for the layout only
     (starts, targets and the straight lines between them). arrived / collided: (N,) bool flags
     of the final state (collisions get a red cross); when omitted they are not marked.
+    scan: (robot index, ranges (B,)) draws that robot's laser from its last pose: beams that hit
+    something as rays ending in a dot, free beams (reading range_max_m) faintly.
     """
     import matplotlib
 
@@ -101,6 +103,19 @@ def draw_episode(scenario, poses: np.ndarray | None, out_path, title: str | None
             ax.annotate(str(i), (sx, sy), xytext=(0, r * 72 * 7.2 / (2 * h + 0.8) + 3), textcoords="offset points",
                         ha="center", va="bottom", fontsize=7, color="#333333", zorder=9)
 
+    if scan is not None:
+        i, ranges = scan
+        ranges = np.asarray(ranges, dtype=np.float64)
+        px, py, pyaw = (poses[-1, i] if poses is not None else (*scenario.starts[i], scenario.yaws[i]))
+        ang = pyaw + 2 * math.pi * np.arange(ranges.shape[0]) / ranges.shape[0]
+        ex, ey = px + ranges * np.cos(ang), py + ranges * np.sin(ang)
+        hit = ranges < range_max_m
+        for m, alpha, lw in ((~hit, 0.10, 0.4), (hit, 0.35, 0.5)):
+            xs = np.stack([np.full(m.sum(), px), ex[m], np.full(m.sum(), np.nan)], axis=1).ravel()
+            ys = np.stack([np.full(m.sum(), py), ey[m], np.full(m.sum(), np.nan)], axis=1).ravel()
+            ax.plot(xs, ys, color="#212529", lw=lw, alpha=alpha, zorder=4.5)
+        ax.plot(ex[hit], ey[hit], ls="none", marker="o", ms=1.6, color="#212529", zorder=8.5)
+
     pad = 0.4
     ax.set_xlim(-h - pad, h + pad)
     ax.set_ylim(-h - pad, h + pad)
@@ -124,6 +139,8 @@ def draw_episode(scenario, poses: np.ndarray | None, out_path, title: str | None
                     Line2D([], [], marker="o", ls="none", color="#666666", mec="#222222", ms=8, label="final pose")]
         if collided is not None and np.any(collided):
             handles.append(Line2D([], [], marker="x", ls="none", color=COLLISION_COLOUR, mew=2.2, ms=8, label="collision"))
+    if scan is not None:
+        handles.append(Line2D([], [], color="#212529", lw=1, marker="o", ms=3, label=f"laser of robot {scan[0]}"))
     if obs.circles.shape[0] or obs.boxes.shape[0]:
         handles.append(Rectangle((0, 0), 1, 1, facecolor=OBSTACLE_COLOUR, edgecolor="#555555", label="obstacle"))
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.075), ncol=len(handles), fontsize=8,
@@ -143,6 +160,8 @@ def add_arguments(p) -> None:
     p.add_argument("--method", default="target", help="method from the registry driving the robots (default: %(default)s)")
     p.add_argument("--max-steps", type=int, default=None, help="step cap (default: 60 s = 600 steps)")
     p.add_argument("--layout-only", action="store_true", help="draw starts and targets without running an episode")
+    p.add_argument("--show-scan", type=int, default=None, metavar="ROBOT",
+                   help="also draw this robot's laser scan at its last pose")
 
 
 def run(args) -> int:
@@ -155,9 +174,14 @@ def run(args) -> int:
     if not str(args.out).lower().endswith(".png"):
         raise UserError(f"--out must name a .png file, got {args.out!r}")
     sc = make_scenario(args.scenario, args.seed)
+    if args.show_scan is not None and not 0 <= args.show_scan < sc.n_robots:
+        raise UserError(f"--show-scan must be a robot index 0..{sc.n_robots - 1}, got {args.show_scan}")
     title = f"{sc.name}  seed {args.seed}"
     if args.layout_only:
-        out = draw_episode(sc, None, args.out, title=title, subtitle="layout: starts, targets, straight lines")
+        scan = None
+        if args.show_scan is not None:
+            scan = (args.show_scan, World(sc).scans()[args.show_scan])
+        out = draw_episode(sc, None, args.out, title=title, subtitle="layout: starts, targets, straight lines", scan=scan)
     else:
         policy = make_policy(args.method)
         res = run_episode(World(sc), policy, seed=args.seed, max_steps=args.max_steps, record=True)
@@ -166,7 +190,9 @@ def run(args) -> int:
         when = f"all arrived in {m.time_spent_s:.1f} s" if m.success else f"{int(st.arrived.sum())}/{sc.n_robots} arrived"
         path = f", mean path {m.path_length_m:.2f} m" if st.arrived.any() else ""
         subtitle = f"method {args.method}: {when}, collisions {int(st.collided.sum())}, {m.steps} steps{path}"
+        scan = None if args.show_scan is None else (args.show_scan, res.world.scans()[args.show_scan])
         out = draw_episode(sc, poses, args.out, title=title, subtitle=subtitle, arrived=st.arrived, collided=st.collided,
-                           goal_tolerance_m=res.world.config.goal_tolerance_m)
+                           goal_tolerance_m=res.world.config.goal_tolerance_m, scan=scan,
+                           range_max_m=res.world.config.lidar.range_max_m)
     print(out)
     return 0

@@ -80,6 +80,10 @@ def test_render_writes_a_png(cli, tmp_path):
     assert rc == 0 and (tmp_path / "layout.png").stat().st_size > 20_000
     rc, _, err = cli("render", "--out", str(tmp_path / "x.jpg"))
     assert rc == 2 and ".png" in err
+    rc, _, _ = cli("render", "--scenario", "obstacles-3", "--layout-only", "--show-scan", "1", "--out", str(tmp_path / "s.png"))
+    assert rc == 0 and (tmp_path / "s.png").stat().st_size > 20_000
+    rc, _, err = cli("render", "--scenario", "circle-2", "--show-scan", "5", "--out", str(tmp_path / "bad.png"))
+    assert rc == 2 and "robot index 0..1" in err
 
 
 def test_draw_episode_is_reusable_and_checks_shapes(tmp_path):
