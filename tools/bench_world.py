@@ -82,6 +82,28 @@ def time_backend(world, cmds: np.ndarray, warmup: int, repeats: int) -> dict:
             "step_ms": 1e3 * step_s[best] / n, "scans_ms": 1e3 * scan_s[best] / n}
 
 
+def scan_agreement(scenario, config, cmds: np.ndarray, tol_m: float = 1e-3) -> dict:
+    """Both backends stepped with the same commands: fraction of beams agreeing within tol_m."""
+    from hnrn_core.pybullet_world import PyBulletWorld
+    from hnrn_core.world import World
+
+    fast = World(scenario, config)
+    slow = PyBulletWorld(scenario, config)
+    try:
+        errs = []
+        for cmd in cmds:
+            fast.step(cmd)
+            slow.step(cmd)
+            if not np.array_equal(fast.state.pose(), slow.state.pose()):
+                raise RuntimeError("the kinematic backends diverged: file a bug")
+            errs.append(np.abs(fast.scans() - slow.scans()).ravel())
+    finally:
+        slow.close()
+    err = np.concatenate(errs)
+    return {"scan_agreement_1mm": float(np.mean(err <= tol_m)), "scan_abs_diff_p999_m": float(np.quantile(err, 0.999)),
+            "scan_beams_compared": int(err.size)}
+
+
 def bench_world(agents: int = 32, beams: int = 360, scenario: str | None = None, seed: int = 0, steps: int = 2000,
                 pybullet_steps: int = 40, repeats: int = 3, with_pybullet: bool = True, progress: bool = False) -> dict:
     from threadpoolctl import threadpool_limits
@@ -114,6 +136,7 @@ def bench_world(agents: int = 32, beams: int = 360, scenario: str | None = None,
                 slow = time_backend(world, cmds[:pybullet_steps], warmup=3, repeats=repeats)
             finally:
                 world.close()
+            out.update(scan_agreement(sc, config, cmds[:pybullet_steps]))
             out.update(pybullet_steps=pybullet_steps, pybullet_steps_per_s=1.0 / slow["best_s"],
                        pybullet_steps_per_s_median=1.0 / slow["median_s"], pybullet_steps_per_cpu_s=1.0 / slow["cpu_s"],
                        pybullet_step_ms=slow["step_ms"], pybullet_scans_ms=slow["scans_ms"],
