@@ -72,6 +72,8 @@ class LaunchResult:
     experience_per_s: float | None = None
     pids: list[int] = field(default_factory=list)
     """Every child's pid (all gone when `launch` returns)."""
+    cpu_s_by_role: dict = field(default_factory=dict)
+    """CPU seconds used by the live children of each role when the worlds finished."""
 
 
 def resolve_scenario(scenario: str, agents: int | None) -> tuple[str, int]:
@@ -103,6 +105,16 @@ def resolve_policy(policy: str, options: dict) -> tuple[str, dict, str | None]:
     return policy, options, None
 
 
+def cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds of a live process."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def rss_mb(pid: int) -> float | None:
     try:
         with open(f"/proc/{pid}/status") as f:
@@ -125,6 +137,10 @@ class Supervisor:
 
     def spawn(self, role: str, name: str, argv: list[str]) -> subprocess.Popen:
         env = dict(os.environ, HNRN_PARENT_PID=str(os.getpid()), PYTHONUNBUFFERED="1")
+        # One BLAS thread per process: dozens of processes share two cores, and idle BLAS
+        # threads spin (the learner sets torch's own thread count).
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            env.setdefault(var, "1")
         log = open(self.log_dir / f"{name}.log", "wb")
         self._logs.append(log)
         cmd = [sys.executable, "-m", "services.main", *argv]
@@ -282,6 +298,7 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
     max_rss = None
     monitor = None
     interrupted = False
+    cpu_by_role: dict = {}
     try:
         sup.spawn("router", "router", ["router", "--listen", endpoint])
         if not wait_for_port("127.0.0.1", port, 10.0):
@@ -310,6 +327,10 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
                 result_files[w] = log_dir / f"{w}-result.json"
                 sup.spawn("world", w, _world_argv(cfg, w, cfg.seed + j * WORLD_SEED_STRIDE, endpoint, result_files[w]))
             rc, max_rss = _supervise(cfg, sup, monitor, worlds, n, t0, out)
+            for role, _, p in sup.procs:
+                c = cpu_s(p.pid) if p.poll() is None else None
+                if c is not None:
+                    cpu_by_role[role] = cpu_by_role.get(role, 0.0) + c
             for w in worlds:
                 if result_files[w].exists():
                     results.append(json.loads(result_files[w].read_text()))
@@ -332,7 +353,7 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
     if lr.exists():
         learner = json.loads(lr.read_text())
     return LaunchResult(rc, results, startup, time.monotonic() - t0, max_rss, cfg.record, str(log_dir), learner, exp_rate,
-                        [p.pid for _, _, p in sup.procs])
+                        [p.pid for _, _, p in sup.procs], cpu_by_role)
 
 
 def _sigterm_as_interrupt():

@@ -13,8 +13,10 @@ No torch, no numba: this process imports numpy, zenoh, protobuf and the numpy po
 
 from __future__ import annotations
 
+import os
 import queue
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -41,6 +43,9 @@ class AgentConfig:
     experience_batch: int = 10
     """Transitions per experience message (and always at an episode's end)."""
     n_beams: int = 360
+    inline: bool = True
+    """Act in the Zenoh callback of the second message of a step (saves a thread hand-off per
+    message); False hands every message to the main thread instead."""
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
 
 
@@ -58,6 +63,7 @@ class Agent:
         self.world_config = WorldConfig()
         self.policy = make_policy(config.policy, **config.policy_options)
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._lock = threading.Lock()
         self.guard = InputGuard(f"agent {config.robot}")
         actor = getattr(self.policy, "actor", None)
         self.gate = WeightsGate(reference=getattr(actor, "params", None), version=None)
@@ -97,7 +103,7 @@ class Agent:
         except msg.DecodeError as exc:
             self.guard.reject(exc.reason, key, exc.detail)
             return
-        self.inbox.put(("state", s))
+        self._deliver("state", s)
 
     def _on_scan(self, sample) -> None:
         key = str(sample.key_expr)
@@ -110,7 +116,7 @@ class Agent:
         if att is None:
             self.guard.reject("schema", key, "scan without the (stamp, step, episode) attachment")
             return
-        self.inbox.put(("scan", (att, s)))
+        self._deliver("scan", (att, s))
 
     def _on_actor(self, sample) -> None:
         key = str(sample.key_expr)
@@ -203,26 +209,40 @@ class Agent:
             terminated=np.array([r[4] for r in rows]), truncated=np.array([r[5] for r in rows]))
         self.exp_pub.put(msg.encode_experience(e), attachment=msg.encode_attachment(state.stamp_ns, state.step, state.episode))
 
+    def _offer(self, kind: str, item) -> None:
+        """Pair state and scan of the same (episode, step); act once both are in."""
+        if kind == "state":
+            key = (item.episode, item.step)
+            self._pending.setdefault(key, {})["state"] = item
+        else:
+            att, scan = item
+            key = (att[2], att[1])
+            self._pending.setdefault(key, {})["scan"] = scan
+        slot = self._pending.get(key)
+        if slot is not None and "state" in slot and "scan" in slot:
+            del self._pending[key]
+            # Anything older than a step we just answered can never complete: drop it.
+            for old in [k for k in self._pending if k < key]:
+                del self._pending[old]
+            self._act(slot["state"], slot["scan"])
+
+    def _deliver(self, kind: str, item) -> None:
+        if self.cfg.inline:
+            with self._lock:  # held for one policy step (~0.1 ms): no waiting on anything else
+                self._offer(kind, item)
+        else:
+            self.inbox.put((kind, item))
+
     def run(self) -> None:
         while not self.stop.is_set():
+            if self.cfg.inline:
+                self.stop.wait(0.2)
+                continue
             try:
                 kind, item = self.inbox.get(timeout=0.2)
             except queue.Empty:
                 continue
-            if kind == "state":
-                key = (item.episode, item.step)
-                self._pending.setdefault(key, {})["state"] = item
-            else:
-                att, scan = item
-                key = (att[2], att[1])
-                self._pending.setdefault(key, {})["scan"] = scan
-            slot = self._pending.get(key)
-            if slot is not None and "state" in slot and "scan" in slot:
-                del self._pending[key]
-                # Anything older than a step we just answered can never complete: drop it.
-                for old in [k for k in self._pending if k < key]:
-                    del self._pending[old]
-                self._act(slot["state"], slot["scan"])
+            self._offer(kind, item)
 
 
 def main(config: AgentConfig) -> int:

@@ -64,6 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--lockstep-timeout", type=float, default=2.0, help="lockstep: seconds to wait for commands")
     p.add_argument("--startup-timeout", type=float, default=60.0, help="seconds to wait for all agents")
     p.add_argument("--result", default=None, metavar="FILE", help="write metrics and timings as JSON here")
+    p.add_argument("--no-early-stop", action="store_true", help="run every episode to its cap even when all robots are done")
     _zenoh_args(p, "client")
 
     p = sub.add_parser("agent", help="one robot's controller (the HNRN policy by default)")
@@ -73,6 +74,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--policy-options", default="{}", help="JSON dict of policy options, e.g. '{\"exploration_noise\": 0.1}'")
     p.add_argument("--learn", action="store_true", help="publish experience for the learner")
     p.add_argument("--experience-batch", type=int, default=10)
+    p.add_argument("--no-inline", action="store_true", help="act in the main thread instead of the Zenoh callback")
     _zenoh_args(p, "client")
 
     p = sub.add_parser("learner", help="DDPG on the experience of every agent of every world")
@@ -112,7 +114,7 @@ def run(args) -> int:
             world=args.world, scenario=args.scenario, seed=args.seed, mode=args.mode, episodes=args.episodes,
             max_steps=args.max_steps, backend=args.backend, wait_for=args.wait_for,
             lockstep_timeout_s=args.lockstep_timeout, startup_timeout_s=args.startup_timeout,
-            result_file=args.result, zenoh=_zenoh_from(args)))
+            result_file=args.result, stop_when_done=not args.no_early_stop, zenoh=_zenoh_from(args)))
     if role == "agent":
         from services.agent import AgentConfig, main
 
@@ -121,7 +123,8 @@ def run(args) -> int:
         except json.JSONDecodeError as exc:
             raise UserError(f"--policy-options is not JSON ({exc}): pass e.g. '{{\"exploration_noise\": 0.1}}'") from None
         return main(AgentConfig(world=args.world, robot=args.robot, policy=args.policy, policy_options=options,
-                                learn=args.learn, experience_batch=args.experience_batch, zenoh=_zenoh_from(args)))
+                                learn=args.learn, experience_batch=args.experience_batch, inline=not args.no_inline,
+                                zenoh=_zenoh_from(args)))
     if role == "learner":
         from services.learner import LearnerConfig, main
 

@@ -278,11 +278,25 @@ def _parse(cls, payload, key: str):
 
 
 def _finite(name: str, values, key: str, bound: float = MAX_ABS_VALUE) -> None:
+    """Arrays: every entry finite and within +-bound (NaN fails both comparisons)."""
     arr = np.asarray(values, dtype=np.float64)
+    if arr.size == 0:
+        return
+    lo, hi = float(arr.min()), float(arr.max())
+    if lo >= -bound and hi <= bound:
+        return
     if not np.all(np.isfinite(arr)):
         raise DecodeError("nonfinite", f"{name} has NaN or infinite values", key)
-    if arr.size and float(np.max(np.abs(arr))) > bound:
-        raise DecodeError("range", f"{name} beyond +-{bound:g}", key)
+    raise DecodeError("range", f"{name} beyond +-{bound:g}", key)
+
+
+def _finite_scalars(name: str, values, key: str, bound: float = MAX_ABS_VALUE) -> None:
+    """The same check for a handful of floats, without numpy (the per-step hot path)."""
+    for v in values:
+        if not -bound <= v <= bound:
+            if not math.isfinite(v):
+                raise DecodeError("nonfinite", f"{name} has NaN or infinite values", key)
+            raise DecodeError("range", f"{name} beyond +-{bound:g}", key)
 
 
 def _check_robot(msg_robot: str, expected: str | None, key: str) -> None:
@@ -328,16 +342,19 @@ def encode_scan(stamp: int, robot: str, ranges: np.ndarray, x: float, y: float, 
 
 def decode_scan(payload, key: str = "", n_beams: int | None = None, range_max_m: float | None = None) -> Scan:
     msg = _parse(LaserScan, payload, key)
-    ranges = np.array(msg.ranges, dtype=np.float64)
-    if n_beams is not None and ranges.shape != (n_beams,):
-        raise DecodeError("size", f"scan has {ranges.size} beams, expected {n_beams}", key)
-    if ranges.size == 0:
+    n = len(msg.ranges)
+    if n_beams is not None and n != n_beams:
+        raise DecodeError("size", f"scan has {n} beams, expected {n_beams}", key)
+    if n == 0:
         raise DecodeError("size", "scan has no beams", key)
-    _finite("scan ranges", ranges, key)
-    if np.any(ranges < 0.0) or (range_max_m is not None and np.any(ranges > range_max_m + 1e-9)):
-        raise DecodeError("range", f"scan ranges outside [0, {range_max_m}] m", key)
+    ranges = np.array(msg.ranges, dtype=np.float64)
+    top = MAX_ABS_VALUE if range_max_m is None else range_max_m + 1e-9
+    if not (ranges.min() >= 0.0 and ranges.max() <= top):
+        if not np.all(np.isfinite(ranges)):
+            raise DecodeError("nonfinite", "scan ranges have NaN or infinite values", key)
+        raise DecodeError("range", f"scan ranges outside [0, {top:g}] m", key)
     p = msg.pose.position
-    _finite("scan pose", [p.x, p.y], key)
+    _finite_scalars("scan pose", (p.x, p.y), key)
     robot = parse_key(key)[1] if key else ""
     return Scan(msg.timestamp.ToNanoseconds(), robot or "", ranges, (p.x, p.y, _quaternion_yaw(msg.pose.orientation)))
 
@@ -358,7 +375,7 @@ def decode_pose(payload, key: str = "") -> tuple[int, float, float, float]:
     """(stamp_ns, x, y, yaw)."""
     msg = _parse(PoseInFrame, payload, key)
     p, q = msg.pose.position, msg.pose.orientation
-    _finite("pose", [p.x, p.y, q.z, q.w], key)
+    _finite_scalars("pose", (p.x, p.y, q.z, q.w), key)
     return msg.timestamp.ToNanoseconds(), p.x, p.y, _quaternion_yaw(q)
 
 
@@ -405,8 +422,8 @@ def encode_state(s: RobotState) -> bytes:
 def decode_state(payload, key: str = "", robot: str | None = None) -> RobotState:
     m = _parse(RobotStatePb, payload, key)
     _check_robot(m.robot, robot, key)
-    _finite("state", [m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x, m.goal_y, m.radius_m, m.range_max_m,
-                      m.applied_v_mps, m.applied_w_rps], key)
+    _finite_scalars("state", (m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x, m.goal_y, m.radius_m, m.range_max_m,
+                              m.applied_v_mps, m.applied_w_rps), key)
     if m.status >= len(STATUS_NAMES):
         raise DecodeError("range", f"status {m.status}", key)
     if not (m.radius_m > 0 and m.range_max_m > 0):
@@ -443,7 +460,7 @@ def encode_cmd_vel(c: CmdVel) -> bytes:
 def decode_cmd_vel(payload, key: str = "", robot: str | None = None) -> CmdVel:
     m = _parse(CmdVelPb, payload, key)
     _check_robot(m.robot, robot, key)
-    _finite("cmd_vel", [m.v_mps, m.w_rps], key, bound=CMD_BOUND)
+    _finite_scalars("cmd_vel", (m.v_mps, m.w_rps), key, bound=CMD_BOUND)
     return CmdVel(m.stamp_ns, m.step, m.episode, m.robot, m.v_mps, m.w_rps, m.weight_version, m.compute_us)
 
 
@@ -612,7 +629,9 @@ _STATUS_COLORS = {STATUS_ACTIVE: (0.2, 0.5, 0.9, 0.9), STATUS_ARRIVED: (0.2, 0.7
 
 
 def encode_scene(stamp: int, poses: np.ndarray, radii: np.ndarray, goals: np.ndarray, status: np.ndarray,
-                 circles: np.ndarray, boxes: np.ndarray, arena_half_m: float) -> bytes:
+                 circles: np.ndarray, boxes: np.ndarray, arena_half_m: float, static: bool = True) -> bytes:
+    """Robots always; targets, obstacles and walls only with `static` (Foxglove keeps entities
+    until they are replaced, so the static ones need not be resent every step)."""
     upd = SceneUpdate()
 
     def entity(eid: str):
@@ -640,6 +659,8 @@ def encode_scene(stamp: int, poses: np.ndarray, radii: np.ndarray, goals: np.nda
         t.pose.position.x, t.pose.position.y, t.pose.position.z = x, y, 0.5
         t.pose.orientation.w = 1.0
         color(t.color, (1.0, 1.0, 1.0, 1.0))
+    if not static:
+        return upd.SerializeToString()
     targets = entity("targets")
     for i in range(goals.shape[0]):
         s = targets.spheres.add()

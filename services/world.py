@@ -60,6 +60,12 @@ class WorldServiceConfig:
     wait_for: list[str] = field(default_factory=list)
     """Other liveliness tokens to wait for before step 0, e.g. ["recorder"]."""
     backend: str = "fast"
+    scene_every: int = 5
+    """Steps between SceneUpdates (robots); targets/obstacles go with the first, every 50th and the last."""
+    goal_every: int = 10
+    """Steps between goal (PoseInFrame) messages; the agents get their target in `state` every step."""
+    stop_when_done: bool = True
+    """End an episode once every robot is done; False runs to the cap (benchmarks: a fixed step count)."""
     result_file: str | None = None
     """Write the final metrics and timing figures here (JSON) when done."""
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
@@ -101,12 +107,14 @@ class WorldService:
         self.n = first.n_robots
         self.names = [msg.robot_name(i) for i in range(self.n)]
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
-        self.guard = InputGuard(f"world {config.world}")
+        # A lockstep world may legitimately run at hundreds of steps/s: one command per step per key.
+        self.guard = InputGuard(f"world {config.world}", rate_hz=5000.0, burst=500)
         self.live: set[str] = set()
         self.tick = 0
         self.latencies_ns: list[int] = []
         self.deadline_misses = 0
         self.step_wall_s: list[float] = []
+        self._recording = "recorder" in config.wait_for
         self._declare()
 
     # -- zenoh wiring ------------------------------------------------------------------------
@@ -120,7 +128,9 @@ class WorldService:
 
         def pub(key, topic, cc=sensor_cc):
             enc = zenoh.Encoding(msg.MESSAGE_TYPES[topic].zenoh_encoding)
-            return self.session.declare_publisher(key, encoding=enc, congestion_control=cc, express=True)
+            # Not express: the ~2N messages of a step leave in a few batches (measured: less CPU in
+            # world and router, same or better step rate than one TCP write per message).
+            return self.session.declare_publisher(key, encoding=enc, congestion_control=cc, express=False)
 
         self.pubs = {
             name: {t: pub(msg.robot_key(w, name, t), t) for t in ("state", "scan", "pose", "goal")}
@@ -223,6 +233,9 @@ class WorldService:
         rmax = cfg.lidar.range_max_m
         pose = st.pose()
         sent = np.zeros(self.n, dtype=np.int64)
+        # pose / goal / scene are for the recorder and Foxglove: skipped when nobody listens.
+        viz = self._recording or self.pubs[self.names[0]]["pose"].matching_status.matching
+        goal_now = viz and (step % self.cfg.goal_every == 0 or final)
         for i, name in enumerate(self.names):
             p = self.pubs[name]
             x, y, yaw = float(pose[i, 0]), float(pose[i, 1]), float(pose[i, 2])
@@ -233,11 +246,15 @@ class WorldService:
                 float(self._applied[i, 0]), float(self._applied[i, 1]))), attachment=att)
             p["scan"].put(msg.encode_scan(stamp, name, scans[i], x, y, yaw), attachment=att)
             sent[i] = time.time_ns()
-            p["pose"].put(msg.encode_pose(stamp, x, y, yaw), attachment=att)
-            p["goal"].put(msg.encode_pose(stamp, gx, gy), attachment=att)
-        obs = world.scenario.obstacles
-        self.scene_pub.put(msg.encode_scene(stamp, pose, st.radius, st.goal, status, obs.circles, obs.boxes,
-                                            world.scenario.arena_half_m), attachment=att)
+            if viz:
+                p["pose"].put(msg.encode_pose(stamp, x, y, yaw), attachment=att)
+            if goal_now:
+                p["goal"].put(msg.encode_pose(stamp, gx, gy), attachment=att)
+        if (step % self.cfg.scene_every == 0 or final) and (self._recording or self.scene_pub.matching_status.matching):
+            obs = world.scenario.obstacles
+            static = step % 50 == 0 or final
+            self.scene_pub.put(msg.encode_scene(stamp, pose, st.radius, st.goal, status, obs.circles, obs.boxes,
+                                                world.scenario.arena_half_m, static), attachment=att)
         self.clock_pub.put(msg.encode_clock(msg.Clock(stamp, step, episode, self.cfg.mode, self.n, len(self.live & set(self.names)),
                                                       final, time.time_ns())), attachment=att)
         return sent
@@ -304,7 +321,7 @@ class WorldService:
         stamps = [t0]
         next_tick = time.monotonic()
         while True:
-            final = steps >= cap or world.all_done or self.stop.is_set()
+            final = steps >= cap or (cfg.stop_when_done and world.all_done) or self.stop.is_set()
             sent = self._publish(world, episode, steps, seed, final)
             if final:
                 break
@@ -358,6 +375,7 @@ class WorldService:
             "deadline_misses": self.deadline_misses,
             "step_wall_ms_p50": float(np.median(steps) * 1e3) if steps.size else None,
             "rejected": self.guard.snapshot()["rejected"],
+            "cpu_s": time.process_time(),
         }
 
 

@@ -60,7 +60,10 @@ def test_every_robot_every_step_is_recorded(run):
                 assert m.log_time > 1_600_000_000 * 10**9
         scans = topics[f"hnrn/w0/robot{i}/scan"]
         assert all(len(d.ranges) == 360 and d.timestamp.ToNanoseconds() == m.publish_time for m, d, _ in scans)
-    assert len(topics["hnrn/w0/scene"]) == steps + 1
+    scene_steps = sorted(m.sequence for m, _, _ in topics["hnrn/w0/scene"])
+    assert scene_steps == sorted(set(range(0, steps + 1, 5)) | {steps})
+    goal_steps = sorted(m.sequence for m, _, _ in topics["hnrn/w0/robot0/goal"])
+    assert goal_steps == sorted(set(range(0, steps + 1, 10)) | {steps})
     kinds = [d.kind for _, d, _ in topics["hnrn/w0/events"]]
     assert kinds[0] == "episode_start" and kinds[-1] == "episode_end"
 

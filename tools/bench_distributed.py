@@ -1,0 +1,169 @@
+"""`hnrn bench distributed`: the Zenoh system's own figures, as JSON.
+
+Three measurements in one invocation, all through `deploy.launch` (real processes, loopback):
+1. Zenoh itself: a 1.5 KB put -> subscriber -> put back round trip between two processes through
+   the same kind of router the system uses (the floor any message path pays);
+2. lockstep: `--agents` agent processes, `--steps` steps run to the cap (robots that are done keep
+   answering): steps_per_s (after the first 10 steps, and overall), startup_s (launch until every
+   agent's liveliness token is seen), agent_rss_mb (max over agents), and matches_in_process
+   (final poses == hnrn_core.rollout.run_episode with the same policy and seed, to 1e-9);
+3. realtime: the 10 Hz loop for `--realtime-steps` ticks: latency from a robot's scan leaving the
+   world to its cmd_vel arriving back, p50/p99, and deadline misses.
+Goals (issue 5): >= 50 lockstep steps/s with 32 agents, p99 < 20 ms, live < 10 s, < 80 MB/agent.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--agents", type=int, default=32)
+    parser.add_argument("--steps", type=int, default=300, help="lockstep steps")
+    parser.add_argument("--realtime-steps", type=int, default=100, help="realtime ticks (10 Hz)")
+    parser.add_argument("--scenario", default=None, help="default random-<agents>")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--policy", default="hnrn")
+    parser.add_argument("--pings", type=int, default=2000, help="Zenoh round trips to time")
+    parser.add_argument("--json", action="store_true")
+
+
+def _echo(endpoint: str) -> int:
+    """Child side of the round trip: every sample on bench/ping goes back on bench/pong."""
+    from services.transport import ZenohConfig, open_session, stop_on_signals
+
+    stop = stop_on_signals()
+    with open_session(ZenohConfig(connect=[endpoint])) as s:
+        pub = s.declare_publisher("bench/pong", express=True)
+        sub = s.declare_subscriber("bench/ping", lambda sample: pub.put(sample.payload))
+        token = s.liveliness().declare_token("bench/echo")
+        while not stop.wait(0.2):
+            pass
+        del sub, token
+    return 0
+
+
+def zenoh_round_trip(pings: int) -> dict:
+    from services.transport import ZenohConfig, free_port, open_session, wait_for_port
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    procs = [subprocess.Popen([sys.executable, "-m", "services.main", "router", "--listen", endpoint],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        if not wait_for_port("127.0.0.1", port, 10):
+            raise RuntimeError("router did not start")
+        procs.append(subprocess.Popen([sys.executable, "-m", "tools.bench_distributed", "--echo", endpoint]))
+        with open_session(ZenohConfig(connect=[endpoint])) as s:
+            got = threading.Event()
+            sub = s.declare_subscriber("bench/pong", lambda sample: got.set())
+            seen = threading.Event()
+            live = s.liveliness().declare_subscriber("bench/echo", lambda sample: seen.set(), history=True)
+            if not seen.wait(30):
+                raise RuntimeError("echo process did not come up")
+            pub = s.declare_publisher("bench/ping", express=True)
+            payload = bytes(1500)
+            lat = []
+            for k in range(pings + 50):
+                got.clear()
+                t = time.perf_counter_ns()
+                pub.put(payload)
+                if not got.wait(2.0):
+                    continue
+                if k >= 50:  # warm-up
+                    lat.append(time.perf_counter_ns() - t)
+            del sub, live
+        lat = np.array(lat, float) / 1e6
+        return {"zenoh_rtt_ms_p50": float(np.percentile(lat, 50)), "zenoh_rtt_ms_p99": float(np.percentile(lat, 99)),
+                "zenoh_rtt_samples": int(lat.size), "zenoh_payload_bytes": 1500}
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def in_process_final_pose(scenario: str, seed: int, steps: int, policy: str, options: dict) -> np.ndarray:
+    from hnrn_core.policies.registry import make_policy
+    from hnrn_core.rollout import run_episode
+    from hnrn_core.scenarios import make_scenario
+    from hnrn_core.world import World
+
+    ref = run_episode(World(make_scenario(scenario, seed)), make_policy(policy, **options), seed=seed, max_steps=steps)
+    return ref.world.state.pose()
+
+
+def run(args) -> int:
+    from deploy.launch import LaunchConfig, launch, resolve_policy
+    from hnrn_core.errors import UserError
+
+    if args.agents < 1 or args.steps < 1:
+        raise UserError("--agents and --steps must be >= 1")
+    scenario = args.scenario or f"random-{args.agents}"
+    policy, options, warning = resolve_policy(args.policy, {})
+    out: dict = {"agents": args.agents, "scenario": scenario, "policy": policy, "steps": args.steps}
+    if warning:
+        out["note"] = warning
+    out.update(zenoh_round_trip(args.pings))
+
+    lock = launch(LaunchConfig(scenario=scenario, agents=args.agents, seed=args.seed, max_steps=args.steps,
+                               policy=args.policy, progress=False, extra_world_args=["--no-early-stop"]))
+    if lock.returncode != 0:
+        raise UserError(f"the lockstep run failed: see {lock.log_dir}")
+    ep = lock.worlds[0]["episodes"][0]
+    out["steps_per_s"] = ep["steps_per_s_after_10"]
+    out["steps_per_s_including_first_10"] = ep["steps"] / ep["wall_s"]
+    out["lockstep_steps"] = ep["steps"]
+    out["lockstep_deadline_misses"] = lock.worlds[0]["deadline_misses"]
+    out["startup_s"] = lock.startup_s
+    out["agent_rss_mb"] = lock.agent_rss_mb
+    ref = in_process_final_pose(scenario, args.seed, args.steps, policy, options)
+    diff = float(np.max(np.abs(np.array(ep["final_pose"]) - ref)))
+    out["max_pose_difference_vs_in_process"] = diff
+    out["matches_in_process"] = bool(diff <= 1e-9)
+
+    rt = launch(LaunchConfig(scenario=scenario, agents=args.agents, seed=args.seed, max_steps=args.realtime_steps,
+                             mode="realtime", policy=args.policy, progress=False, extra_world_args=["--no-early-stop"]))
+    if rt.returncode != 0:
+        raise UserError(f"the realtime run failed: see {rt.log_dir}")
+    w = rt.worlds[0]
+    out["latency_ms_p50"] = w["latency_ms_p50"]
+    out["latency_ms_p99"] = w["latency_ms_p99"]
+    out["realtime_deadline_misses"] = w["deadline_misses"]
+    out["realtime_steps"] = w["episodes"][0]["steps"]
+    out["startup_s_realtime_run"] = rt.startup_s
+    out["latency_p50_over_zenoh_rtt_p50"] = out["latency_ms_p50"] / out["zenoh_rtt_ms_p50"]
+    out["goals_met"] = {
+        "steps_per_s>=50": bool(out["steps_per_s"] and out["steps_per_s"] >= 50),
+        "latency_p99<20ms": bool(out["latency_ms_p99"] is not None and out["latency_ms_p99"] < 20),
+        "startup<10s": bool(out["startup_s"] is not None and out["startup_s"] < 10),
+        "agent_rss<80MB": bool(out["agent_rss_mb"] is not None and out["agent_rss_mb"] < 80),
+    }
+    try:
+        out["load_average_1min"] = float(open("/proc/loadavg").read().split()[0])
+    except OSError:
+        pass
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k}: {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "--echo":
+        sys.exit(_echo(sys.argv[2]))
+    p = argparse.ArgumentParser(prog="python -m tools.bench_distributed")
+    add_arguments(p)
+    sys.exit(run(p.parse_args()))
