@@ -55,6 +55,10 @@ class LearnerConfig:
 def _load_actor_into(ddpg, path: str) -> None:
     import torch
 
+    from hnrn_core.errors import MissingWeights
+
+    if not os.path.isfile(path):
+        raise MissingWeights(f"--init-actor {path} not found: pass an actor .npz (`hnrn train ddpg` writes one)")
     with np.load(path) as data:
         params = {k: data[k] for k in data.files}
     linears = [m for m in ddpg.actor.net if isinstance(m, torch.nn.Linear)]
