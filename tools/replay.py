@@ -185,7 +185,8 @@ def verify_episode(ep: EpisodeRecord) -> dict:
 # --render
 
 def render(rec: Recording, out: str, episode: int | None = None) -> str:
-    """Trajectories of one episode over the arena (tools.render draws it if present)."""
+    """Trajectories of one episode over the arena: tools.render.draw_episode when the scenario is
+    known and every pose was recorded, else a plain drawing of what the file holds."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -200,6 +201,16 @@ def render(rec: Recording, out: str, episode: int | None = None) -> str:
     ep = rec.episodes[episode if episode is not None else min(rec.episodes)]
     poses = ep.poses()
     scenario = make_scenario(ep.info["scenario"], int(ep.info["seed"])) if ep.info else None
+    last = max(s for s, _ in ep.states)
+    m = (ep.end or {}).get("metrics", {})
+    title = f"{ep.info.get('scenario', '?')} seed {ep.info.get('seed', '?')}, {last} steps ({ep.info.get('mode', '?')}, recorded)"
+    if scenario is not None and not np.isnan(poses).any():
+        from tools.render import draw_episode
+
+        status = np.array([ep.states[(last, i)].status for i in range(scenario.n_robots)])
+        sub = (f"success {m.get('success')}, collision rate {m.get('collision_rate', float('nan')):.2f}, "
+               f"robots arrived {m.get('robot_success_rate', float('nan')):.2f}") if m else None
+        return str(draw_episode(scenario, poses, out, title=title, subtitle=sub, arrived=status == 1, collided=status == 2))
     fig, ax = plt.subplots(figsize=(7, 7))
     h = scenario.arena_half_m if scenario else 6.0
     ax.add_patch(Rectangle((-h, -h), 2 * h, 2 * h, fill=False, lw=2, color="k"))
@@ -211,7 +222,6 @@ def render(rec: Recording, out: str, episode: int | None = None) -> str:
                 ax.add_patch(Polygon(corners, color="0.5"))
     cmap = plt.get_cmap("hsv")
     n = poses.shape[1]
-    last = max(s for s, _ in ep.states)
     for i in range(n):
         c = cmap(i / max(n, 1))
         p = poses[:, i]
@@ -226,8 +236,6 @@ def render(rec: Recording, out: str, episode: int | None = None) -> str:
         ax.plot(p[0, 0], p[0, 1], "o", color=c, ms=3)
         if final is not None:
             ax.plot(final.goal_x, final.goal_y, "x", color=c, ms=6)
-    m = (ep.end or {}).get("metrics", {})
-    title = f"{ep.info.get('scenario', '?')} seed {ep.info.get('seed', '?')}, {last} steps"
     if m:
         title += f": success {m.get('success')}, collisions {m.get('collision_rate', 0):.2f}"
     ax.set_title(title)
