@@ -152,7 +152,9 @@ class NavigationParallelEnv(ParallelEnv):
     def _observe(self, scans: np.ndarray) -> list:
         st = self.world.state
         goal = robot_frame_goal(st.pose(), st.goal).astype(np.float32)
-        vel = np.stack([st.v, st.w], axis=1).astype(np.float32)
+        limits = np.array([self.config.v_max_mps, self.config.w_max_rps])
+        # (the wheeled pybullet base measures its velocity: it may overshoot the limits a little)
+        vel = np.clip(np.stack([st.v, st.w], axis=1), -limits, limits).astype(np.float32)
         parts = {"scan": scans.astype(np.float32), "goal": goal, "velocity": vel}
         if self.flat_obs:
             return list(np.concatenate([parts[k] for k in self._keys], axis=1))
