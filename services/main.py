@@ -31,8 +31,13 @@ def _zenoh_args(p: argparse.ArgumentParser, mode: str, listen: bool = False) -> 
 def _zenoh_from(args, listen_default=None):
     from services.transport import DEFAULT_PORT, ZenohConfig
 
-    connect = args.connect if args.connect is not None else ([] if args.zenoh_mode == "router" else [f"tcp/127.0.0.1:{DEFAULT_PORT}"])
-    listen = getattr(args, "listen", None) or (listen_default or [])
+    if args.connect is not None:
+        connect = args.connect
+    elif args.zenoh_mode == "router" or args.zenoh_config:
+        connect = []  # a router connects to nobody by default; a config file names its own endpoints
+    else:
+        connect = [f"tcp/127.0.0.1:{DEFAULT_PORT}"]
+    listen = getattr(args, "listen", None) or ([] if args.zenoh_config else (listen_default or []))
     return ZenohConfig(mode=args.zenoh_mode, connect=connect, listen=listen, config_file=args.zenoh_config)
 
 
