@@ -25,6 +25,9 @@ def add_arguments(p) -> None:
                    help="scenario mix: registry names, ring-N, dense-N (default: %(default)s)")
     p.add_argument("--behaviour", choices=["hnrn", "actor"], default=d.behaviour,
                    help="roll-outs with the fused HNRN policy (default) or the actor alone")
+    p.add_argument("--variant", choices=["hnrn", "plus"], default=d.variant,
+                   help="hnrn: the paper's scan-only actor (collision-only reward; exports actor.npz, ddpg.pt); "
+                        "plus: the hnrn-plus residual actor (exports actor_plus.npz, ddpg_plus.pt)")
     p.add_argument("--noise", type=float, default=d.noise, help="initial exploration noise std (default: %(default)s)")
     p.add_argument("--noise-final", type=float, default=d.noise_final, help="final exploration noise std (default: %(default)s)")
     p.add_argument("--learning-starts", type=int, default=d.learning_starts, help="transitions before updating")
@@ -43,6 +46,7 @@ def add_arguments(p) -> None:
     p.add_argument("--run-dir", default="runs/ddpg", help="checkpoint, CSV and PNG go here (default: %(default)s)")
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt")
     p.add_argument("--out", default=None, help="weights directory (default: hnrn_core/weights); 'none' to skip export")
+    p.add_argument("--hmm", default=None, help="hazard model for the behaviour policy (default: OUT/hmm.npz, else the shipped one)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
 
 
@@ -71,8 +75,8 @@ def run(args) -> int:
     # numpy's BLAS spinning on 2 threads next to torch on a shared 2-core machine is 20x slower.
     threadpool_limits(args.threads)
     out = None if (args.out or "").lower() == "none" else (Path(args.out) if args.out else WEIGHTS_DIR)
-    hmm_dir = out or WEIGHTS_DIR
-    hazard = HazardModel.load(hmm_dir / "hmm.npz") if args.behaviour == "hnrn" or args.eval_every else None
+    hmm_path = Path(args.hmm) if args.hmm else ((out / "hmm.npz") if out is not None and (out / "hmm.npz").exists() else WEIGHTS_DIR / "hmm.npz")
+    hazard = HazardModel.load(hmm_path) if args.behaviour == "hnrn" or args.eval_every else None
     mix = tuple(s.strip() for s in args.scenarios.split(",") if s.strip())
     for s in mix:
         try:
@@ -81,14 +85,14 @@ def run(args) -> int:
             raise UserError(f"bad training scenario {s!r}: {exc}") from None
     hidden = tuple(int(h) for h in args.hidden.split(","))
     cfg = TrainConfig(seed=args.seed, updates=args.updates, max_wall_s=args.max_wall_s, worlds=args.worlds,
-                      episode_steps=args.episode_steps, scenario_mix=mix, behaviour=args.behaviour, noise=args.noise,
+                      episode_steps=args.episode_steps, scenario_mix=mix, behaviour=args.behaviour, variant=args.variant, noise=args.noise,
                       noise_final=args.noise_final, learning_starts=args.learning_starts,
                       updates_per_step=args.updates_per_step, eval_every=args.eval_every,
                       eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,
                       ddpg=DDPGConfig(actor_lr=args.actor_lr, critic_lr=args.critic_lr, tau=args.tau, gamma=args.gamma, hidden=hidden,
                                       action_l2=args.action_l2))
     run_dir = Path(args.run_dir)
-    eval_fn = make_eval_fn(hazard, cfg.eval_scenario, cfg.eval_episodes) if args.eval_every else None
+    eval_fn = make_eval_fn(hazard, cfg.eval_scenario, cfg.eval_episodes, variant=cfg.variant) if args.eval_every else None
     log = CsvLog(run_dir / "train.csv", resume=args.resume)
     trainer = Trainer(cfg, hazard, run_dir, log, eval_fn)
     if args.resume:
@@ -102,10 +106,12 @@ def run(args) -> int:
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         src = run_dir / ("actor_best.npz" if args.select == "best" and (run_dir / "actor_best.npz").exists() else "actor_final.npz")
-        NumpyActor.from_npz(src).save_npz(out / "actor.npz")
-        trainer.agent.save(out / "ddpg.pt", {"note": "final DDPG state; actor.npz is " + src.name})
-        record_manifest(out, ["actor.npz", "ddpg.pt"], cfg.seed, result["wall_s"],
+        suffix = "_plus" if cfg.variant == "plus" else ""
+        actor_name, ckpt_name = f"actor{suffix}.npz", f"ddpg{suffix}.pt"
+        NumpyActor.from_npz(src).save_npz(out / actor_name)
+        trainer.agent.save(out / ckpt_name, {"note": f"final DDPG state; {actor_name} is {src.name}"})
+        record_manifest(out, [actor_name, ckpt_name], cfg.seed, result["wall_s"],
                         {"updates": result["updates"], "transitions": result["transitions"], "selected": src.name,
                          "best_eval": list(result["best"])})
-        print(f"wrote {out / 'actor.npz'} (from {src.name}) and {out / 'ddpg.pt'}")
+        print(f"wrote {out / actor_name} (from {src.name}) and {out / ckpt_name}")
     return 0

@@ -76,9 +76,15 @@ class HNRNPolicy:
         feats = hazard_features(obs.scan, obs.range_max_m, self.hazard_model.beams)
         return self._filter.update(feats, obs.active)
 
-    def collision_action(self, obs: Observation) -> np.ndarray:
+    def actor_features(self, obs: Observation, v_target: np.ndarray) -> np.ndarray:
+        """What the actor sees: the scan only (SPEC 2.2)."""
+        return actor_input(obs.scan, obs.range_max_m)
+
+    def collision_action(self, obs: Observation, v_target: np.ndarray | None = None) -> np.ndarray:
         """The DDPG action (with exploration noise when training), in [-1, 1]."""
-        x = actor_input(obs.scan, obs.range_max_m)
+        if v_target is None:
+            v_target = target_velocity(obs.pose, obs.goal)
+        x = self.actor_features(obs, v_target)
         self.last_actor_input = x
         a = self.actor(x)
         if self.exploration_noise > 0:
@@ -86,11 +92,34 @@ class HNRNPolicy:
         return a
 
     def act(self, obs: Observation) -> np.ndarray:
-        a_col = self.collision_action(obs)
+        v_target = target_velocity(obs.pose, obs.goal)
+        a_col = self.collision_action(obs, v_target)
         hazard = self._hazard(obs)
         self.last_collision_action = a_col
         self.last_hazard = hazard
-        return fuse(target_velocity(obs.pose, obs.goal), a_col, hazard, self.lambda1, self.lambda2)
+        return fuse(v_target, a_col, hazard, self.lambda1, self.lambda2)
+
+
+def residual_input(scan_m: np.ndarray, range_max_m: float, v_target: np.ndarray) -> np.ndarray:
+    """hnrn-plus actor input: the scan features plus the target controller's command (N, 60 + 2)."""
+    return np.concatenate([actor_input(scan_m, range_max_m), np.asarray(v_target, np.float32)], axis=1)
+
+
+class HNRNPlusPolicy(HNRNPolicy):
+    """hnrn-plus, our variant beside the paper's HNRN (which it does not replace). Same hierarchy:
+    target controller, HMM hazard lambda_s, eq-9 fusion; but the actor also sees the target
+    controller's command (a residual policy: it learns the *correction* to v_target) and is trained
+    with the hybrid reward (progress + arrival + collision) instead of the collision-only reward.
+
+    Why: with a scan-only actor the fused command can cancel exactly (target pulls forward,
+    avoidance pushes back with 0.4 * lambda_s weight) and the robot stands still until the time
+    cap; a collision-only reward has no reason to prefer passing an obstacle over braking in front
+    of it. Knowing which way the target pulls, the actor can steer around instead."""
+
+    name = "hnrn-plus"
+
+    def actor_features(self, obs: Observation, v_target: np.ndarray) -> np.ndarray:
+        return residual_input(obs.scan, obs.range_max_m, v_target)
 
 
 class ActorOnlyPolicy(HNRNPolicy):
@@ -118,6 +147,15 @@ def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: fl
     hmm = None if lambda_mode == "fixed" else HazardModel.load(d / "hmm.npz")
     return HNRNPolicy(actor, hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
                       exploration_noise=exploration_noise, seed=seed, **kw)
+
+
+def make_hnrn_plus(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
+                   fixed_lambda: float | None = None, **kw) -> HNRNPlusPolicy:
+    d = _dir(weights_dir)
+    actor = NumpyActor.from_npz(d / "actor_plus.npz")
+    hmm = None if lambda_mode == "fixed" else HazardModel.load(d / "hmm.npz")
+    return HNRNPlusPolicy(actor, hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
+                          exploration_noise=exploration_noise, seed=seed, **kw)
 
 
 def make_ddpg_only(weights_dir=None, exploration_noise: float = 0.0, seed: int = 0, **_ignored) -> ActorOnlyPolicy:

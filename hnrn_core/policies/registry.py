@@ -16,6 +16,7 @@ METHODS: dict[str, str] = {
     "target": "hnrn_core.policies.target:TargetPolicy",
     "hnrn": "hnrn_core.policies.hnrn:make_hnrn",
     "ddpg": "hnrn_core.policies.hnrn:make_ddpg_only",
+    "hnrn-plus": "hnrn_core.policies.hnrn:make_hnrn_plus",
     "orca-paper": "hnrn_core.policies.orca:make_orca_paper",
     "orca-tuned": "hnrn_core.policies.orca:make_orca_tuned",
     "supervised": "hnrn_core.policies.supervised:make_supervised",

@@ -28,7 +28,9 @@ import numpy as np
 from hnrn_core.metrics import aggregate
 from hnrn_core.policies.base import to_cmd_vel
 from hnrn_core.policies.hazard import HazardModel
-from hnrn_core.policies.hnrn import ActorOnlyPolicy, HNRNPolicy
+from hnrn_core.policies.hnrn import ActorOnlyPolicy, HNRNPlusPolicy, HNRNPolicy, residual_input
+from hnrn_core.policies.target import target_velocity
+from hnrn_core.training.hybrid_reward import HybridReward
 from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, NumpyActor, actor_input
 from hnrn_core.rollout import observe, run_episode
 from hnrn_core.scenarios import make_scenario
@@ -54,6 +56,9 @@ class TrainConfig:
     """Registry names, plus `ring-N` (N robots on a 1.2-3 m circle) and `dense-N` (random in a 6-8 m square)."""
     behaviour: str = "hnrn"
     """'hnrn' (fused, as deployed) or 'actor' (actor alone)."""
+    variant: str = "hnrn"
+    """'hnrn': the paper's scan-only actor, collision-only reward. 'plus': the hnrn-plus actor
+    (scan + target command in, hybrid reward: progress, arrival and collision)."""
     lambda_mode: str = "rank"
     noise: float = 0.3
     """Std of the Gaussian exploration noise on the collision action."""
@@ -107,7 +112,10 @@ class Trainer:
         self.hazard = hazard
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.agent = DDPG(ACTOR_BEAMS, 2, cfg.ddpg, cfg.seed)
+        if cfg.variant not in ("hnrn", "plus"):
+            raise ValueError(f"unknown variant {cfg.variant!r}")
+        self.agent = DDPG(ACTOR_BEAMS + (2 if cfg.variant == "plus" else 0), 2, cfg.ddpg, cfg.seed)
+        self.hybrid = HybridReward()
         self.rng = np.random.default_rng(cfg.seed + 7)
         self.log = log
         self.eval_fn = eval_fn
@@ -123,7 +131,8 @@ class Trainer:
         actor = NumpyActor.from_params(self.agent.actor_params())
         if self.cfg.behaviour == "actor":
             return ActorOnlyPolicy(actor, self.cfg.noise, seed)
-        return HNRNPolicy(actor, self.hazard, lambda_mode=self.cfg.lambda_mode, exploration_noise=self.cfg.noise, seed=seed)
+        cls = HNRNPlusPolicy if self.cfg.variant == "plus" else HNRNPolicy
+        return cls(actor, self.hazard, lambda_mode=self.cfg.lambda_mode, exploration_noise=self.cfg.noise, seed=seed)
 
     def _new_slot(self, k: int) -> dict:
         seed = int(self.rng.integers(0, 2**31))
@@ -154,6 +163,7 @@ class Trainer:
             cmd = to_cmd_vel(action, world.config)
             active = obs.active
             cmd[~active] = 0.0
+            d_prev = np.hypot(*(obs.goal - obs.pose[:, :2]).T)
             ev = world.step(cmd)
             slot["t"] += 1
             scans = world.scans()
@@ -162,12 +172,20 @@ class Trainer:
             hit[ev.collided] = True
             arrived = np.zeros(world.n_robots, bool)
             arrived[ev.arrived] = True
-            r = collision_reward(scans, hit, nobs.range_max_m)
             cap = slot["t"] >= self.cfg.episode_steps
-            terminated = hit
-            truncated = (arrived | cap) & ~hit
+            if self.cfg.variant == "plus":
+                # hnrn-plus: arrival is the goal of this reward, so it ends the robot's episode.
+                d_now = np.hypot(*(nobs.goal - nobs.pose[:, :2]).T)
+                r = self.hybrid(d_prev, d_now, arrived, hit, world.state.w)
+                terminated = hit | arrived
+                nx = residual_input(scans, nobs.range_max_m, target_velocity(nobs.pose, nobs.goal))
+            else:
+                r = collision_reward(scans, hit, nobs.range_max_m)
+                terminated = hit
+                nx = actor_input(scans, nobs.range_max_m)
+            truncated = (arrived | cap) & ~terminated
             a = active
-            self.agent.add(x[a], a_col[a], r[a], actor_input(scans, nobs.range_max_m)[a], terminated[a], truncated[a])
+            self.agent.add(x[a], a_col[a], r[a], nx[a], terminated[a], truncated[a])
             rewards.append(r[a])
             if cap or world.all_done:
                 self._slots[k] = self._new_slot(k)
@@ -246,11 +264,11 @@ class Trainer:
 
 
 def make_eval_fn(hazard: HazardModel | None, scenario: str, episodes: int, seed: int = 10_000,
-                 lambda_mode: str = "rank") -> Callable[[NumpyActor], float]:
+                 lambda_mode: str = "rank", variant: str = "hnrn") -> Callable[[NumpyActor], float]:
     """Success rate of the full HNRN policy with a given actor (seeds distinct from the final evaluation's)."""
 
     def fn(actor: NumpyActor) -> float:
-        pol = HNRNPolicy(actor, hazard, lambda_mode=lambda_mode)
+        pol = (HNRNPlusPolicy if variant == "plus" else HNRNPolicy)(actor, hazard, lambda_mode=lambda_mode)
         eps = [run_episode(World(make_scenario(scenario, seed + e)), pol, seed=seed + e).metrics for e in range(episodes)]
         return aggregate(eps)["success_rate"]
 
