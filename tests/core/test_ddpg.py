@@ -82,3 +82,27 @@ def test_rewards_eq5_normalized_plus_penalty():
     scan[1] = [0.0, 3.5, 1.75, 3.5]
     np.testing.assert_allclose(coverage_reward(scan, 3.5), [0.0, -(3.5 + 1.75) / 14])
     np.testing.assert_allclose(collision_reward(scan, [True, False], 3.5), [COLLISION_PENALTY, -(3.5 + 1.75) / 14])
+
+
+def test_trainer_runs_and_resumes(tmp_path):
+    from hnrn_core.training.collision_only import TrainConfig, Trainer, training_scenario
+    from hnrn_core.training.logs import CsvLog, read_csv
+
+    for name in ("ring-6", "dense-8"):
+        sc = training_scenario(name, 3)
+        assert sc.n_robots == int(name.split("-")[1]) and np.all(np.abs(sc.starts) < 6) and np.all(np.abs(sc.goals) < 6)
+    cfg = TrainConfig(seed=0, updates=20, worlds=2, scenario_mix=("random-4", "ring-4"), behaviour="actor",
+                      learning_starts=128, eval_every=0, checkpoint_every=10, log_every=10,
+                      ddpg=DDPGConfig(batch_size=32, hidden=(16,), buffer_size=2000))
+    first = Trainer(cfg, None, tmp_path, CsvLog(tmp_path / "train.csv"))
+    res = first.run()
+    assert res["updates"] == 20 and (tmp_path / "checkpoint.pt").exists() and (tmp_path / "actor_final.npz").exists()
+    cfg.updates = 30
+    again = Trainer(cfg, None, tmp_path, CsvLog(tmp_path / "train.csv", resume=True))
+    assert again.resume() and again.agent.updates == 20 and again.steps == first.steps
+    for k, v in first.agent.actor_params().items():
+        np.testing.assert_array_equal(again.agent.actor_params()[k], v)
+    assert again.run()["updates"] == 30
+    log = read_csv(tmp_path / "train.csv")
+    assert log["update"] == [10.0, 20.0, 30.0]
+    assert set(log) >= {"update", "wall_s", "actor_loss", "critic_loss", "reward", "eval_success_rate"}
