@@ -312,6 +312,10 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
                 Path(cfg.record).parent.mkdir(parents=True, exist_ok=True)
                 sup.spawn("recorder", "recorder", ["recorder", "--output", str(cfg.record), "--world", worlds[0],
                                                    "--connect", endpoint])
+            if cfg.foxglove:
+                sup.spawn("foxglove", "foxglove", ["foxglove", "--port", str(cfg.foxglove_port), "--connect", endpoint])
+                print(f"hnrn launch: Foxglove live view on ws://127.0.0.1:{cfg.foxglove_port} "
+                      f"(layout deploy/foxglove/hnrn-layout.json)", file=out)
             if cfg.learn:
                 sup.spawn("learner", "learner", ["learner", "--connect", endpoint, "--result",
                                                  str(log_dir / "learner-result.json"), *cfg.learner_args])
@@ -379,7 +383,7 @@ def _supervise(cfg: LaunchConfig, sup: Supervisor, monitor: Monitor, worlds, n, 
     shown = 0
     try:
         while True:
-            failed = sup.failed(("router", "agent", "recorder", "learner", "world"))
+            failed = sup.failed(("router", "agent", "recorder", "learner", "world", "foxglove"))
             if failed:
                 name, code = failed
                 print(f"hnrn launch: {name} exited with code {code}; last lines of its log:\n{sup.log_tail(name)}", file=out)

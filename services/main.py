@@ -14,7 +14,7 @@ import sys
 
 from hnrn_core.errors import UserError
 
-ROLES = ("router", "world", "agent", "learner", "recorder")
+ROLES = ("router", "world", "agent", "learner", "recorder", "foxglove")
 
 
 def _zenoh_args(p: argparse.ArgumentParser, mode: str, listen: bool = False) -> None:
@@ -102,6 +102,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--flush-every", type=float, default=1.0, help="seconds between forced chunk flushes")
     _zenoh_args(p, "client")
 
+    p = sub.add_parser("foxglove", help="serve every hnrn/** message live to Foxglove (WebSocket)")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
+    p.add_argument("--port", type=int, default=8765)
+    _zenoh_args(p, "client")
+
 
 def run(args) -> int:
     from services.transport import apply_launcher_environment
@@ -143,6 +148,10 @@ def run(args) -> int:
 
         return main(RecorderConfig(output=args.output, key=args.key, world=args.world,
                                    flush_every_s=args.flush_every, zenoh=_zenoh_from(args)))
+    if role == "foxglove":
+        from services.foxglove_bridge import FoxgloveConfig, main
+
+        return main(FoxgloveConfig(host=args.host, port=args.port, zenoh=_zenoh_from(args)))
     raise UserError(f"unknown role {role!r}: use one of {', '.join(ROLES)}")
 
 
