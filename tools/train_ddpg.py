@@ -109,7 +109,7 @@ def run(args) -> int:
         suffix = "_plus" if cfg.variant == "plus" else ""
         actor_name, ckpt_name = f"actor{suffix}.npz", f"ddpg{suffix}.pt"
         NumpyActor.from_npz(src).save_npz(out / actor_name)
-        trainer.agent.save(out / ckpt_name, {"note": f"final DDPG state; {actor_name} is {src.name}"})
+        trainer.agent.save(out / ckpt_name, {"note": f"final DDPG state (float16); {actor_name} is {src.name}"}, half=True)
         record_manifest(out, [actor_name, ckpt_name], cfg.seed, result["wall_s"],
                         {"updates": result["updates"], "transitions": result["transitions"], "selected": src.name,
                          "best_eval": list(result["best"])})

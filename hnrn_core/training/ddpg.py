@@ -172,11 +172,14 @@ class DDPG:
             "rng": self.rng.bit_generator.state,
         }
 
-    def save(self, path, extra: dict | None = None) -> None:
-        """Full checkpoint (nets, targets, optimizers, counters); not the buffer rows."""
+    def save(self, path, extra: dict | None = None, half: bool = False) -> None:
+        """Full checkpoint (nets, targets, optimizers, counters); not the buffer rows.
+        `half` stores float tensors as float16 (the shipped copy: half the bytes; `load` casts back)."""
         sd = self.state_dict()
         if extra:
             sd["extra"] = extra
+        if half:
+            sd = _to_half(sd)
         tmp = Path(str(path) + ".tmp")
         torch.save(sd, tmp)
         tmp.replace(path)
@@ -205,6 +208,16 @@ class DDPG:
         self.buffer.added = int(sd.get("buffer_added", 0))
         if "rng" in sd:
             self.rng.bit_generator.state = sd["rng"]
+
+
+def _to_half(obj):
+    if isinstance(obj, torch.Tensor):
+        return obj.half() if obj.is_floating_point() and obj.dim() > 0 else obj
+    if isinstance(obj, dict):
+        return {k: _to_half(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_to_half(v) for v in obj]
+    return obj
 
 
 def _read(path) -> dict:
