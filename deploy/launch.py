@@ -270,6 +270,8 @@ def _world_argv(cfg: LaunchConfig, world: str, seed: int, endpoint: str, result:
         argv += ["--max-steps", str(cfg.max_steps)]
     if cfg.record:
         argv += ["--wait-for", "recorder"]
+    if cfg.learn:  # the learner imports torch: the first experience must not find nobody listening
+        argv += ["--wait-for", "learner"]
     return argv + list(cfg.extra_world_args)
 
 
@@ -310,14 +312,14 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
                 monitor.watch_experience(session)
             if cfg.record:
                 Path(cfg.record).parent.mkdir(parents=True, exist_ok=True)
-                sup.spawn("recorder", "recorder", ["recorder", "--output", str(cfg.record), "--world", worlds[0],
+                sup.spawn("recorder", "recorder", ["recorder", "--output", str(cfg.record), "--world", ",".join(worlds),
                                                    "--connect", endpoint])
             if cfg.foxglove:
                 sup.spawn("foxglove", "foxglove", ["foxglove", "--port", str(cfg.foxglove_port), "--connect", endpoint])
                 print(f"hnrn launch: Foxglove live view on ws://127.0.0.1:{cfg.foxglove_port} "
                       f"(layout deploy/foxglove/hnrn-layout.json)", file=out)
             if cfg.learn:
-                sup.spawn("learner", "learner", ["learner", "--connect", endpoint, "--result",
+                sup.spawn("learner", "learner", ["learner", "--connect", endpoint, "--worlds", ",".join(worlds), "--result",
                                                  str(log_dir / "learner-result.json"), *cfg.learner_args])
             # Agents first: the world's numba laser import would slow their start.
             agent_argv = ["--policy", policy, "--policy-options", json.dumps(policy_options), "--connect", endpoint]

@@ -46,32 +46,53 @@ def _evaluate(weights_dir: Path, scenario: str, episodes: int, seed: int) -> flo
     return float(np.mean(ok))
 
 
-def run(args) -> int:
+def initial_weights(run_dir: Path, seed: int) -> Path:
+    """DDPG's initial actor for `seed` next to the shipped HMM: what agents and learner start from."""
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
     from hnrn_core.policies.numpy_actor import ACTOR_BEAMS
     from hnrn_core.training.collision_only import TrainConfig
     from hnrn_core.training.ddpg import DDPG
 
-    from deploy.launch import LaunchConfig, launch, summary_lines
+    if not (WEIGHTS_DIR / "hmm.npz").exists():
+        raise UserError(f"{WEIGHTS_DIR}/hmm.npz missing: run `hnrn train hmm` first")
+    init = Path(run_dir) / "init"
+    init.mkdir(parents=True, exist_ok=True)
+    np.savez(init / "actor.npz", **DDPG(ACTOR_BEAMS, 2, TrainConfig().ddpg, seed=seed).actor_params())
+    shutil.copy(WEIGHTS_DIR / "hmm.npz", init / "hmm.npz")
+    return init
+
+
+def learning_run(scenario: str, worlds: int, duration_s: float, run_dir: Path, seed: int = 0, max_steps: int = 30,
+                 exploration_noise: float = 0.3, updates_per_transition: float = 0.25, progress: bool = True):
+    """`hnrn launch --learn` with `worlds` worlds feeding one learner, from `initial_weights`."""
+    from deploy.launch import LaunchConfig, launch
+
+    run_dir = Path(run_dir)
+    init = initial_weights(run_dir, seed)
+    return launch(LaunchConfig(
+        scenario=scenario, learn=True, seed=seed, episodes=0, duration_s=duration_s, max_steps=max_steps,
+        policy="hnrn", policy_options={"weights_dir": str(init), "exploration_noise": exploration_noise},
+        worlds=worlds, log_dir=str(run_dir / "logs"), progress=progress,
+        learner_args=["--checkpoint-dir", str(run_dir / "checkpoint"), "--init-actor", str(init / "actor.npz"),
+                      "--seed", str(seed), "--log", str(run_dir / "learner.csv"),
+                      "--updates-per-batch", str(updates_per_transition)]))
+
+
+def run(args) -> int:
+    from hnrn_core.policies.hnrn import WEIGHTS_DIR
+    from hnrn_core.training.ddpg import DDPG
+
+    from deploy.launch import summary_lines
 
     seed = int(args.seed)
     if args.duration <= 0 or args.worlds < 1:
         raise UserError("--duration must be > 0 and --worlds >= 1")
-    if not (WEIGHTS_DIR / "hmm.npz").exists():
-        raise UserError(f"{WEIGHTS_DIR}/hmm.npz missing: run `hnrn train hmm` first")
     run_dir = Path(args.run_dir)
     init = run_dir / "init"
-    init.mkdir(parents=True, exist_ok=True)
-    np.savez(init / "actor.npz", **DDPG(ACTOR_BEAMS, 2, TrainConfig().ddpg, seed=seed).actor_params())
-    shutil.copy(WEIGHTS_DIR / "hmm.npz", init / "hmm.npz")
     ckpt = run_dir / "checkpoint"
     t0 = time.monotonic()
-    res = launch(LaunchConfig(
-        scenario=args.scenario, learn=True, seed=seed, episodes=0, duration_s=args.duration, max_steps=args.max_steps,
-        policy="hnrn", policy_options={"weights_dir": str(init), "exploration_noise": args.exploration_noise},
-        worlds=args.worlds, log_dir=str(run_dir / "logs"),
-        learner_args=["--checkpoint-dir", str(ckpt), "--init-actor", str(init / "actor.npz"), "--seed", str(seed),
-                      "--log", str(run_dir / "learner.csv"), "--updates-per-batch", str(args.updates_per_transition)]))
+    res = learning_run(args.scenario, args.worlds, args.duration, run_dir, seed, args.max_steps,
+                       args.exploration_noise, args.updates_per_transition)
     if res.returncode != 0:
         for line in summary_lines(res):
             print(line)

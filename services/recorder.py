@@ -26,7 +26,7 @@ class RecorderConfig:
     output: str = "run.mcap"
     key: str = "hnrn/**"
     world: str = "w0"
-    """Its liveliness token is `hnrn/<world>/recorder/alive` (a world can wait for it)."""
+    """Comma-separated worlds; a token `hnrn/<world>/recorder/alive` for each (a world can wait for it)."""
     flush_every_s: float = 1.0
     chunk_size: int = 512 * 1024
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
@@ -95,7 +95,8 @@ def main(config: RecorderConfig) -> int:
     try:
         with open_session(config.zenoh) as session:
             sub = session.declare_subscriber(config.key, on_sample)
-            token = session.liveliness().declare_token(msg.alive_key(config.world, "recorder"))
+            tokens = [session.liveliness().declare_token(msg.alive_key(w.strip(), "recorder"))
+                      for w in config.world.split(",")]
             last_flush = time.monotonic()
             while not stop.is_set():
                 try:
@@ -106,7 +107,8 @@ def main(config: RecorderConfig) -> int:
                 if time.monotonic() - last_flush >= config.flush_every_s:
                     sink.flush()
                     last_flush = time.monotonic()
-            token.undeclare()
+            for token in tokens:
+                token.undeclare()
             sub.undeclare()
         while True:  # what was received before the stop is written too
             try:

@@ -32,6 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--policy", default="hnrn")
     parser.add_argument("--pings", type=int, default=2000, help="Zenoh round trips to time")
+    parser.add_argument("--scale-out", default=None, metavar="1,2,4",
+                        help="instead: learning runs with this many worlds feeding one learner; experience/s for each")
+    parser.add_argument("--scale-agents", type=int, default=4, help="agents per world in --scale-out runs")
+    parser.add_argument("--scale-duration", type=float, default=40.0, help="seconds per --scale-out run")
     parser.add_argument("--json", action="store_true")
 
 
@@ -103,9 +107,35 @@ def in_process_final_pose(scenario: str, seed: int, steps: int, policy: str, opt
     return ref.world.state.pose()
 
 
+def scale_out(worlds_list: list[int], agents: int, duration_s: float, seed: int) -> dict:
+    """Experience/s reaching the learner with k worlds (distinct <world> keys) of `agents` each."""
+    import tempfile
+
+    from deploy.train_distributed import learning_run
+
+    rows = []
+    for k in worlds_list:
+        res = learning_run(f"random-{agents}", k, duration_s, tempfile.mkdtemp(prefix=f"hnrn-scale{k}-"), seed, progress=False)
+        learner = res.learner or {}
+        rows.append({"worlds": k, "agents": k * agents, "experience_per_s": learner.get("experience_per_s"),
+                     "experience_per_s_seen_by_launcher": res.experience_per_s, "rows": learner.get("rows"),
+                     "updates": learner.get("updates"), "weight_version": learner.get("version"),
+                     "startup_s": res.startup_s, "returncode": res.returncode})
+    return {"scale_out": rows, "agents_per_world": agents, "duration_s": duration_s}
+
+
 def run(args) -> int:
     from deploy.launch import LaunchConfig, launch, resolve_policy
     from hnrn_core.errors import UserError
+
+    if args.scale_out:
+        out = scale_out([int(x) for x in args.scale_out.split(",")], args.scale_agents, args.scale_duration, args.seed)
+        try:
+            out["load_average_1min"] = float(open("/proc/loadavg").read().split()[0])
+        except OSError:
+            pass
+        print(json.dumps(out) if args.json else "\n".join(json.dumps(r) for r in out["scale_out"]))
+        return 0
 
     if args.agents < 1 or args.steps < 1:
         raise UserError("--agents and --steps must be >= 1")
