@@ -14,6 +14,8 @@ import numpy as np
 from numba import njit
 
 TWO_PI = 2.0 * math.pi
+PARALLEL_SIN = 1e-12
+"""A beam within this sine of a segment's direction runs along it and does not hit it."""
 
 
 @njit(cache=True, inline="always")
@@ -42,8 +44,8 @@ def _ray_segment(ox, oy, ux, uy, x1, y1, x2, y2):
     ex = x2 - x1
     ey = y2 - y1
     den = ux * ey - uy * ex
-    if den == 0.0:
-        return np.inf
+    if abs(den) <= PARALLEL_SIN * math.sqrt(ex * ex + ey * ey):
+        return np.inf  # (nearly) parallel: t would be a ratio of rounding errors
     wx = x1 - ox
     wy = y1 - oy
     t = (wx * ey - wy * ex) / den
@@ -129,7 +131,8 @@ def cast_scans(px, py, yaw, radius, cast_mask, circles, segments, n_beams, range
             u = min(1.0, max(0.0, u))
             qx = x1 + u * ex - ox
             qy = y1 + u * ey - oy
-            if math.sqrt(qx * qx + qy * qy) > range_max:
+            dist = math.sqrt(qx * qx + qy * qy)
+            if dist > range_max:
                 continue
             a1 = math.atan2(y1 - oy, x1 - ox)
             a2 = math.atan2(y2 - oy, x2 - ox)
@@ -137,8 +140,9 @@ def cast_scans(px, py, yaw, radius, cast_mask, circles, segments, n_beams, range
             if span < 0.0:
                 a1 = a2
                 span = -span
-            if span >= math.pi - 1e-9:
-                # the robot's centre is on the segment: every beam can meet it at t = 0
+            if dist <= 1e-9 or span >= math.pi - 1e-9:
+                # the robot's centre is on the segment (or an end of it, where atan2 means
+                # nothing): every beam can meet it at t = 0
                 k0 = 0
                 count = n_beams
             else:
@@ -182,6 +186,6 @@ def brute_force_scans(px, py, yaw, radius, circles, segments, n_beams, range_min
             wx, wy = x1 - px[:, None], y1 - py[:, None]
             t = (wx * ey - wy * ex) / den
             s = (wx * uy - wy * ux) / den
-        ok = (den != 0) & (t >= 0) & (s >= -1e-12) & (s <= 1 + 1e-12)
+        ok = (np.abs(den) > PARALLEL_SIN * np.hypot(ex, ey)) & (t >= 0) & (s >= -1e-12) & (s <= 1 + 1e-12)
         best = np.minimum(best, np.where(ok, t, np.inf))
     return np.clip(best, range_min, range_max)

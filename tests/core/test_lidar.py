@@ -152,3 +152,10 @@ def test_centre_on_a_box_edge_sees_it_in_every_direction():
     out, ref = cast([0.0], [0.0], [0.0], [0.25], boxes=[[0.0, 1.0, 1.0, 1.0, 0.0]])
     np.testing.assert_allclose(out, ref, rtol=0, atol=1e-6)
     assert out[0, 270] == LID.range_min_m  # pointing away from the box, still on its edge
+
+
+def test_centre_on_a_box_corner_sees_it_in_every_direction():
+    """Regression (found by hypothesis): a centre exactly at a segment's end point."""
+    out, ref = cast([0.0], [0.0], [0.0], [0.1], boxes=[[1.0, -1.0, 1.0, 1.0, 0.0]])
+    np.testing.assert_allclose(out, ref, rtol=0, atol=1e-6)
+    assert out[0, 45] == LID.range_min_m
