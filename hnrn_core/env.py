@@ -178,3 +178,10 @@ class NavigationParallelEnv(ParallelEnv):
 def parallel_env(scenario: str = "circle-8", seed: int = 0, **kwargs) -> NavigationParallelEnv:
     """The PettingZoo parallel environment of one scenario family (see NavigationParallelEnv)."""
     return NavigationParallelEnv(scenario=scenario, seed=seed, **kwargs)
+
+
+def env(scenario: str = "circle-8", seed: int = 0, **kwargs):
+    """The same environment through PettingZoo's AEC (turn-by-turn) API, for libraries that want it."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(scenario, seed, **kwargs))

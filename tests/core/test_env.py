@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test, parallel_seed_test
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
+from hnrn_core.env import env as aec_env
 from hnrn_core.env import parallel_env, robot_frame_goal
 from hnrn_core.policies.target import TargetPolicy
 from hnrn_core.rollout import observe, run_episode
@@ -21,6 +22,10 @@ def test_pettingzoo_parallel_api_test_passes():
 
 def test_pettingzoo_parallel_api_test_passes_with_flat_observations():
     parallel_api_test(parallel_env(scenario="obstacles-4", seed=1, flat_obs=True), num_cycles=100)
+
+
+def test_pettingzoo_aec_api_test_passes_through_the_conversion():
+    api_test(aec_env("circle-4", seed=0, flat_obs=True), num_cycles=30)
 
 
 def test_pettingzoo_seed_test_passes():

@@ -118,6 +118,15 @@ def test_circle_polygon_error_is_balanced():
     assert vertex_r.max() - 0.3 < 2e-5  # r (1 - cos(pi / 256)) / 2
 
 
+def test_pybullet_env_backends_pass_the_pettingzoo_api_test():
+    from pettingzoo.test import parallel_api_test
+
+    from hnrn_core.env import parallel_env
+
+    for backend in ("pybullet", "pybullet-wheeled"):
+        parallel_api_test(parallel_env("circle-2", seed=0, backend=backend), num_cycles=8)
+
+
 def test_pybullet_env_backend_runs():
     from hnrn_core.env import parallel_env
 
