@@ -146,8 +146,6 @@ class WorldService:
     def _on_cmd(self, sample) -> None:
         recv = now_ns()
         key = str(sample.key_expr)
-        if not self.guard.admit(key):
-            return
         try:
             robot = key.split("/")[2]
             index = msg.robot_index(robot)
@@ -155,7 +153,11 @@ class WorldService:
                 raise msg.DecodeError("unknown_robot", f"{robot} is not in this {self.n}-robot world", key)
             cmd = msg.decode_cmd_vel(sample.payload.to_bytes(), key, robot=robot)
         except msg.DecodeError as exc:
-            self.guard.reject(exc.reason, key, exc.detail)
+            # Only rejected input spends a key's flood allowance (over it, it is counted as "flood"):
+            # a burst of garbage on robot A's key must not crowd out A's own valid commands, since
+            # a sample does not say who sent it (keeping strangers off a key is the ACL's job).
+            if self.guard.admit(key):
+                self.guard.reject(exc.reason, key, exc.detail)
             return
         self.guard.ok()
         self.inbox.put(("cmd", index, cmd, recv))
