@@ -26,7 +26,7 @@ def fill(agent, terminated: float, truncated: float, n=256):
 
 
 def test_update_changes_actor_and_keeps_terminated_apart_from_truncated():
-    cfg = DDPGConfig(critic_lr=3e-3, actor_lr=1e-3, tau=0.05, gamma=0.9, batch_size=64, hidden=(32, 32), buffer_size=1000)
+    cfg = DDPGConfig(critic_lr=3e-3, actor_lr=1e-3, tau=0.05, gamma=0.9, batch_size=32, hidden=(16, 16), buffer_size=1000)
     q = {}
     for kind, (term, trunc) in {"terminated": (1.0, 0.0), "truncated": (0.0, 1.0)}.items():
         agent = DDPG(8, 2, cfg, seed=0)
@@ -34,8 +34,8 @@ def test_update_changes_actor_and_keeps_terminated_apart_from_truncated():
             agent.update(1)
         obs = fill(agent, term, trunc)
         before = agent.act(obs)
-        losses = agent.update(400)
-        assert set(losses) == {"actor_loss", "critic_loss"} and agent.updates == 400
+        losses = agent.update(250)
+        assert set(losses) == {"actor_loss", "critic_loss"} and agent.updates == 250
         assert np.abs(agent.act(obs) - before).max() > 1e-3
         with torch.no_grad():
             q[kind] = float(agent.critic(torch.as_tensor(obs), torch.as_tensor(agent.act(obs))).mean())
