@@ -1,8 +1,8 @@
 """The agent service: one process per robot, running the same policy object as in-process.
 
-It subscribes to its own `state` and `scan` only, builds a one-robot `Observation` once both of
-step k have arrived, calls `policy.act`, and answers with `cmd_vel` for step k (nothing for the
-episode's final observation). With `learn`, it turns consecutive observations into transitions
+It subscribes to its own `state` only (one message per step: pose, velocity, target, status and
+the scan), builds a one-robot `Observation`, calls `policy.act`, and answers with `cmd_vel` for
+step k (nothing for the episode's final observation). With `learn`, it turns consecutive observations into transitions
 (actor input, the DDPG action actually used, collision reward, next input, terminated vs
 truncated) and publishes them in batches on `experience`. Actor weights from the learner are
 checked (version, layout, sha256) and swapped in between steps; every command reports the
@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hnrn_core.config import WorldConfig
+from hnrn_core.errors import UserError
 from hnrn_core.policies.base import Observation, to_cmd_vel
 from hnrn_core.policies.registry import make_policy
 from services import messages as msg
@@ -44,8 +45,8 @@ class AgentConfig:
     """Transitions per experience message (and always at an episode's end)."""
     n_beams: int = 360
     inline: bool = True
-    """Act in the Zenoh callback of the second message of a step (saves a thread hand-off per
-    message); False hands every message to the main thread instead."""
+    """Act in the Zenoh callback (saves a thread hand-off per step); False hands each
+    observation to the main thread instead."""
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
 
 
@@ -59,7 +60,10 @@ class Agent:
         self.cfg = config
         self.session = session
         self.stop = stop
-        self.index = msg.robot_index(config.robot)
+        try:
+            self.index = msg.robot_index(config.robot)
+        except msg.DecodeError:
+            raise UserError(f"--robot {config.robot!r} is not a robot id: use robot0, robot1, ...") from None
         self.world_config = WorldConfig()
         self.policy = make_policy(config.policy, **config.policy_options)
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -71,7 +75,8 @@ class Agent:
         self._weights = None  # latest ActorWeights message, swapped in between steps
         self.episode = -1
         self.steps_answered = 0
-        self._pending: dict[tuple[int, int], dict] = {}
+        self._last_key: tuple[int, int] | None = None
+        self._last_step = -1
         self._prev = None  # (actor input, action, active) of the last step, for experience
         self._rows: list[tuple] = []
         self._declare()
@@ -89,55 +94,65 @@ class Agent:
             congestion_control=block)
         self.subs = [
             self.session.declare_subscriber(msg.robot_key(w, r, "state"), self._on_state),
-            self.session.declare_subscriber(msg.robot_key(w, r, "scan"), self._on_scan),
             self.session.declare_subscriber(msg.actor_key(w), self._on_actor),
         ]
         # Declared last: once the world sees the token, our subscribers are already in place.
         self.token = self.session.liveliness().declare_token(msg.alive_key(w, r))
 
-    # Callbacks decode and hand over; the main thread acts (never block in a callback).
+    # The state callback decodes and acts at once (inline) or hands over to the main thread.
     def _on_state(self, sample) -> None:
         key = str(sample.key_expr)
         try:
-            s = msg.decode_state(sample.payload.to_bytes(), key, robot=self.cfg.robot)
+            s = msg.decode_state(sample.payload.to_bytes(), key, robot=self.cfg.robot, n_beams=self.cfg.n_beams)
         except msg.DecodeError as exc:
             self.guard.reject(exc.reason, key, exc.detail)
             return
-        self._deliver("state", s)
-
-    def _on_scan(self, sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            s = msg.decode_scan(sample.payload.to_bytes(), key, n_beams=self.cfg.n_beams)
-        except msg.DecodeError as exc:
-            self.guard.reject(exc.reason, key, exc.detail)
-            return
-        att = msg.decode_attachment(sample.attachment.to_bytes() if sample.attachment is not None else None)
-        if att is None:
-            self.guard.reject("schema", key, "scan without the (stamp, step, episode) attachment")
-            return
-        self._deliver("scan", (att, s))
+        if self.cfg.inline:
+            with self._lock:  # held for one policy step (~0.1 ms), never waiting on anything else
+                self._step(s)
+        else:
+            self.inbox.put(s)
 
     def _on_actor(self, sample) -> None:
         key = str(sample.key_expr)
         try:
-            self._weights = msg.decode_actor(sample.payload.to_bytes(), key)
+            w = msg.decode_actor(sample.payload.to_bytes(), key)
         except msg.DecodeError as exc:
             self.guard.reject(exc.reason, key, exc.detail)
+            return
+        if not hasattr(self.policy, "set_actor_params"):
+            return
+        # Checked on arrival (one subscriber: callbacks in sequence), so every bad update is
+        # counted, not only the last before a step; the newest good one waits for the swap.
+        problem = self.gate.offer(w.params, w.version, w.sha256)
+        if problem is not None:
+            self.guard.reject("weights", key, problem)
+            return
+        self._weights = w
 
     # -- main thread ---------------------------------------------------------------------
     def _maybe_swap_weights(self) -> None:
         w, self._weights = self._weights, None
-        if w is None or not hasattr(self.policy, "set_actor_params"):
-            return
-        problem = self.gate.offer(w.params, w.version, w.sha256)
-        if problem is not None:
-            self.guard.reject("weights", msg.actor_key(self.cfg.world), problem)
+        if w is None:
             return
         self.policy.set_actor_params(w.params, w.version)
         self.weight_version = int(w.version)
 
-    def _act(self, state: msg.RobotState, scan: msg.Scan) -> None:
+    def _step(self, state: msg.RobotState) -> None:
+        """One observation in, one command out (a repeated observation is ignored; a step going
+        back is a restarted world, which `_act` handles)."""
+        key = (state.episode, state.step)
+        if key == self._last_key:
+            return
+        self._last_key = key
+        self._act(state)
+
+    def _act(self, state: msg.RobotState) -> None:
+        if state.episode == self.episode and state.step < self._last_step:
+            # The step went back within an episode: a restarted world. Start over as for a new
+            # episode (filters reset, no transition across the two worlds).
+            self.episode = -1
+        self._last_step = state.step
         if state.episode != self.episode:
             self._flush_experience(state)
             self.episode = state.episode
@@ -145,7 +160,7 @@ class Agent:
             self._prev = None
         self._maybe_swap_weights()
         obs = Observation(
-            scan=scan.ranges[None, :], pose=np.array([[state.x, state.y, state.yaw]]),
+            scan=state.ranges[None, :], pose=np.array([[state.x, state.y, state.yaw]]),
             velocity=np.array([[state.v_mps, state.w_rps]]), goal=np.array([[state.goal_x, state.goal_y]]),
             radius=np.array([state.radius_m]), active=np.array([state.active]), range_max_m=state.range_max_m,
             robot_ids=np.array([self.index]),
@@ -209,40 +224,16 @@ class Agent:
             terminated=np.array([r[4] for r in rows]), truncated=np.array([r[5] for r in rows]))
         self.exp_pub.put(msg.encode_experience(e), attachment=msg.encode_attachment(state.stamp_ns, state.step, state.episode))
 
-    def _offer(self, kind: str, item) -> None:
-        """Pair state and scan of the same (episode, step); act once both are in."""
-        if kind == "state":
-            key = (item.episode, item.step)
-            self._pending.setdefault(key, {})["state"] = item
-        else:
-            att, scan = item
-            key = (att[2], att[1])
-            self._pending.setdefault(key, {})["scan"] = scan
-        slot = self._pending.get(key)
-        if slot is not None and "state" in slot and "scan" in slot:
-            del self._pending[key]
-            # Anything older than a step we just answered can never complete: drop it.
-            for old in [k for k in self._pending if k < key]:
-                del self._pending[old]
-            self._act(slot["state"], slot["scan"])
-
-    def _deliver(self, kind: str, item) -> None:
-        if self.cfg.inline:
-            with self._lock:  # held for one policy step (~0.1 ms): no waiting on anything else
-                self._offer(kind, item)
-        else:
-            self.inbox.put((kind, item))
-
     def run(self) -> None:
         while not self.stop.is_set():
             if self.cfg.inline:
                 self.stop.wait(0.2)
                 continue
             try:
-                kind, item = self.inbox.get(timeout=0.2)
+                state = self.inbox.get(timeout=0.2)
             except queue.Empty:
                 continue
-            self._offer(kind, item)
+            self._step(state)
 
 
 def main(config: AgentConfig) -> int:

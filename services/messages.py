@@ -121,6 +121,7 @@ _OWN = {
         ("goal_y", _D.TYPE_DOUBLE), ("radius_m", _D.TYPE_DOUBLE), ("status", _D.TYPE_UINT32),
         ("range_max_m", _D.TYPE_DOUBLE), ("final", _D.TYPE_BOOL), ("seed", _D.TYPE_UINT64),
         ("schema_version", _D.TYPE_UINT32), ("applied_v_mps", _D.TYPE_DOUBLE), ("applied_w_rps", _D.TYPE_DOUBLE),
+        ("ranges", _D.TYPE_DOUBLE, "repeated"),
     ],
     "CmdVel": [
         ("stamp_ns", _D.TYPE_UINT64), ("step", _D.TYPE_UINT32), ("episode", _D.TYPE_UINT32),
@@ -342,17 +343,8 @@ def encode_scan(stamp: int, robot: str, ranges: np.ndarray, x: float, y: float, 
 
 def decode_scan(payload, key: str = "", n_beams: int | None = None, range_max_m: float | None = None) -> Scan:
     msg = _parse(LaserScan, payload, key)
-    n = len(msg.ranges)
-    if n_beams is not None and n != n_beams:
-        raise DecodeError("size", f"scan has {n} beams, expected {n_beams}", key)
-    if n == 0:
-        raise DecodeError("size", "scan has no beams", key)
     ranges = np.array(msg.ranges, dtype=np.float64)
-    top = MAX_ABS_VALUE if range_max_m is None else range_max_m + 1e-9
-    if not (ranges.min() >= 0.0 and ranges.max() <= top):
-        if not np.all(np.isfinite(ranges)):
-            raise DecodeError("nonfinite", "scan ranges have NaN or infinite values", key)
-        raise DecodeError("range", f"scan ranges outside [0, {top:g}] m", key)
+    _check_ranges(ranges, key, n_beams, range_max_m)
     p = msg.pose.position
     _finite_scalars("scan pose", (p.x, p.y), key)
     robot = parse_key(key)[1] if key else ""
@@ -380,7 +372,9 @@ def decode_pose(payload, key: str = "") -> tuple[int, float, float, float]:
 
 
 # --------------------------------------------------------------------------------------------
-# state: what an agent needs besides its scan, exact float64 (the lockstep equality needs it).
+# state: everything an agent needs for one step in ONE message (exact float64: the lockstep
+# equality needs it), its scan included, so an agent wakes once per step. The same ranges also
+# go out as a foxglove.LaserScan on .../scan for Foxglove and recordings.
 
 @dataclass(frozen=True)
 class RobotState:
@@ -404,6 +398,8 @@ class RobotState:
     applied_v_mps: float = 0.0
     """The command the world applied on the step that led here (replay --verify re-applies it)."""
     applied_w_rps: float = 0.0
+    ranges: np.ndarray | None = None
+    """The robot's laser scan (B,) in metres, beam 0 straight ahead, counter-clockwise."""
 
     @property
     def active(self) -> bool:
@@ -411,15 +407,32 @@ class RobotState:
 
 
 def encode_state(s: RobotState) -> bytes:
-    return RobotStatePb(
+    m = RobotStatePb(
         stamp_ns=s.stamp_ns, step=s.step, episode=s.episode, robot=s.robot, x=s.x, y=s.y, yaw=s.yaw,
         v_mps=s.v_mps, w_rps=s.w_rps, goal_x=s.goal_x, goal_y=s.goal_y, radius_m=s.radius_m,
         status=s.status, range_max_m=s.range_max_m, final=s.final, seed=s.seed, schema_version=SCHEMA_VERSION,
         applied_v_mps=s.applied_v_mps, applied_w_rps=s.applied_w_rps,
-    ).SerializeToString()
+    )
+    if s.ranges is not None:
+        m.ranges.extend(np.asarray(s.ranges, dtype=np.float64).tolist())
+    return m.SerializeToString()
 
 
-def decode_state(payload, key: str = "", robot: str | None = None) -> RobotState:
+def _check_ranges(ranges: np.ndarray, key: str, n_beams: int | None, range_max_m: float | None) -> None:
+    n = ranges.size
+    if n_beams is not None and n != n_beams:
+        raise DecodeError("size", f"scan has {n} beams, expected {n_beams}", key)
+    if n == 0:
+        raise DecodeError("size", "scan has no beams", key)
+    top = MAX_ABS_VALUE if range_max_m is None else range_max_m + 1e-9
+    if not (ranges.min() >= 0.0 and ranges.max() <= top):
+        if not np.all(np.isfinite(ranges)):
+            raise DecodeError("nonfinite", "scan ranges have NaN or infinite values", key)
+        raise DecodeError("range", f"scan ranges outside [0, {top:g}] m", key)
+
+
+def decode_state(payload, key: str = "", robot: str | None = None, n_beams: int | None = None) -> RobotState:
+    """`n_beams` given: the state must carry a scan of that many beams (what an agent needs)."""
     m = _parse(RobotStatePb, payload, key)
     _check_robot(m.robot, robot, key)
     _finite_scalars("state", (m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x, m.goal_y, m.radius_m, m.range_max_m,
@@ -428,8 +441,13 @@ def decode_state(payload, key: str = "", robot: str | None = None) -> RobotState
         raise DecodeError("range", f"status {m.status}", key)
     if not (m.radius_m > 0 and m.range_max_m > 0):
         raise DecodeError("range", "radius and range_max must be positive", key)
+    ranges = None
+    if len(m.ranges) or n_beams is not None:
+        ranges = np.array(m.ranges, dtype=np.float64)
+        _check_ranges(ranges, key, n_beams, m.range_max_m)
     return RobotState(m.stamp_ns, m.step, m.episode, m.robot, m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x,
-                      m.goal_y, m.radius_m, m.status, m.range_max_m, m.final, m.seed, m.applied_v_mps, m.applied_w_rps)
+                      m.goal_y, m.radius_m, m.status, m.range_max_m, m.final, m.seed, m.applied_v_mps, m.applied_w_rps,
+                      ranges)
 
 
 # --------------------------------------------------------------------------------------------

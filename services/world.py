@@ -1,7 +1,8 @@
 """The world service: owns the simulation and the clock, steps `hnrn_core` World over Zenoh.
 
-Per step k it publishes, for every robot, `state` (exact pose, velocity, target, status),
-`scan`, `pose` and `goal`, then `clock` and the `scene`; it collects each robot's `cmd_vel` for
+Per step k it publishes, for every robot, `state` (exact pose, velocity, target, status and the
+scan: the agent's one message per step), and for Foxglove and the recorder `scan`
+(foxglove.LaserScan), `pose` and `goal`, then `clock` and the `scene`; it collects each robot's `cmd_vel` for
 step k and calls `World.step` exactly as `hnrn_core.rollout.run_episode` does, so a lockstep run
 equals the in-process episode. Modes:
 
@@ -235,7 +236,7 @@ class WorldService:
         rmax = cfg.lidar.range_max_m
         pose = st.pose()
         sent = np.zeros(self.n, dtype=np.int64)
-        # pose / goal / scene are for the recorder and Foxglove: skipped when nobody listens.
+        # scan / pose / goal / scene are for the recorder and Foxglove: skipped when nobody listens.
         viz = self._recording or self.pubs[self.names[0]]["pose"].matching_status.matching
         goal_now = viz and (step % self.cfg.goal_every == 0 or final)
         for i, name in enumerate(self.names):
@@ -245,10 +246,10 @@ class WorldService:
             p["state"].put(msg.encode_state(msg.RobotState(
                 stamp, step, episode, name, x, y, yaw, float(st.v[i]), float(st.w[i]), gx, gy,
                 float(st.radius[i]), int(status[i]), rmax, final, seed,
-                float(self._applied[i, 0]), float(self._applied[i, 1]))), attachment=att)
-            p["scan"].put(msg.encode_scan(stamp, name, scans[i], x, y, yaw), attachment=att)
+                float(self._applied[i, 0]), float(self._applied[i, 1]), scans[i])), attachment=att)
             sent[i] = time.time_ns()
             if viz:
+                p["scan"].put(msg.encode_scan(stamp, name, scans[i], x, y, yaw), attachment=att)
                 p["pose"].put(msg.encode_pose(stamp, x, y, yaw), attachment=att)
             if goal_now:
                 p["goal"].put(msg.encode_pose(stamp, gx, gy), attachment=att)
