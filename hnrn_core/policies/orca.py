@@ -71,10 +71,11 @@ PAPER = OrcaConfig()
 """Table 1: max speed 1, max neighbors 10, neighbor distance 2, radius 0.1 + protect radius 0.4,
 time horizon 0.1 s (the paper gives no obstacle horizon; we use the same 0.1 s)."""
 
-TUNED = OrcaConfig(radius_m=None, radius_margin_m=0.05, time_horizon_s=2.0, time_horizon_obst_s=1.0,
+TUNED = OrcaConfig(radius_m=None, radius_margin_m=0.02, time_horizon_s=2.0, time_horizon_obst_s=1.0,
                    neighbor_dist_m=4.0, max_neighbors=16, heading_gain=3.0, stopped_as_obstacles=True,
-                   pref_bias_rad=-0.2, feasible_forward=True, stuck_speed_mps=0.05)
-"""Chosen with `python -m tools.tune_orca` on seeds 1000+ (never the evaluation seeds 0..E-1)."""
+                   pref_bias_rad=-0.2, feasible_forward=True, stuck_speed_mps=0.05, detour_steps=30)
+"""Chosen with `python -m tools.tune_orca` (one parameter at a time, 20 episodes, seeds 1000+)
+and a check of the combined choice on seeds 1100-1129 (never the evaluation seeds 0..E-1)."""
 
 
 def holonomic_to_action(velocity_xy: np.ndarray, yaw: np.ndarray, config: WorldConfig,
