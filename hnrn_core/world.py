@@ -59,13 +59,16 @@ class StepEvents:
 
 
 def integrate_unicycle(x, y, yaw, v, w, dt):
-    """Exact arc integration of the unicycle model over dt (arrays of equal shape)."""
-    theta = yaw + w * dt
-    straight = np.abs(w) < 1e-9
-    w_safe = np.where(straight, 1.0, w)
-    nx = np.where(straight, x + v * dt * np.cos(yaw), x + v / w_safe * (np.sin(theta) - np.sin(yaw)))
-    ny = np.where(straight, y + v * dt * np.sin(yaw), y - v / w_safe * (np.cos(theta) - np.cos(yaw)))
-    return nx, ny, geometry.wrap_angle(theta)
+    """Exact arc integration of the unicycle model over dt (arrays of equal shape).
+
+    The arc's chord is v dt sinc(w dt / 2) long and points along yaw + w dt / 2 (half-angle
+    form of v / w (sin(yaw + w dt) - sin(yaw)), ...): the same arc, but without the v / w
+    cancellation that loses digits for small nonzero w, and w = 0 needs no special case.
+    """
+    half = 0.5 * w * dt
+    chord = v * dt * np.sinc(half / np.pi)  # np.sinc(u) = sin(pi u) / (pi u)
+    mid = yaw + half
+    return x + chord * np.cos(mid), y + chord * np.sin(mid), geometry.wrap_angle(yaw + w * dt)
 
 
 def check_array(name: str, value, shape: tuple) -> np.ndarray:

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hnrn_core.config import WorldConfig
@@ -43,6 +43,13 @@ def test_arc_from_any_heading_against_closed_form():
     assert yaw[0] == pytest.approx(th + w * dt, abs=1e-14)
 
 
+def test_tiny_turn_rate_is_as_precise_as_a_straight_line():
+    """|w| = 1e-7 rad/s bends a 0.1 m step by 5e-10 m: the result must show exactly that."""
+    x, y, yaw = integrate_unicycle(np.array([0.0]), np.array([0.0]), np.array([0.0]), np.array([1.0]), np.array([1e-7]), 0.1)
+    assert x[0] == pytest.approx(0.1, abs=1e-15)
+    assert y[0] == pytest.approx(0.5 * 1e-7 * 0.1 ** 2, abs=1e-17)
+
+
 def test_straight_line_and_turn_in_place():
     x, y, yaw = integrate_unicycle(np.array([0.0, 1.0]), np.array([0.0, 1.0]), np.array([math.pi / 2, 0.0]),
                                    np.array([1.0, 0.0]), np.array([0.0, 1.0]), 0.1)
@@ -52,15 +59,18 @@ def test_straight_line_and_turn_in_place():
 
 @settings(max_examples=100)
 @given(st.floats(-3, 3), st.floats(-math.pi, math.pi), st.floats(-1, 1), st.floats(-1, 1))
+@example(0.0, 2.0, 1.0, 1.192092896e-07)  # small nonzero turn rates: the v / w form lost digits here
+@example(0.0, -1.0, 1.0, -1e-12)
+@example(0.5, 0.3, -1.0, 1e-5)
 def test_arcs_compose_exactly(x0, th, v, w):
     """Ten steps of dt/10 land where one step of dt does: the integration is exact, not Euler."""
     one = integrate_unicycle(np.array([x0]), np.array([0.0]), np.array([th]), np.array([v]), np.array([w]), 0.1)
     s = (np.array([x0]), np.array([0.0]), np.array([th]))
     for _ in range(10):
         s = integrate_unicycle(*s, np.array([v]), np.array([w]), 0.01)
-    np.testing.assert_allclose(s[0], one[0], atol=1e-9)
-    np.testing.assert_allclose(s[1], one[1], atol=1e-9)
-    assert abs(math.remainder(s[2][0] - one[2][0], 2 * math.pi)) < 1e-9
+    np.testing.assert_allclose(s[0], one[0], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(s[1], one[1], rtol=0, atol=1e-13)
+    assert abs(math.remainder(s[2][0] - one[2][0], 2 * math.pi)) < 1e-13
 
 
 def test_full_circle_returns_home_and_yaw_stays_wrapped():
