@@ -169,6 +169,15 @@ class WorldService:
         who = str(sample.key_expr).split("/")[2]
         self.inbox.put(("alive" if sample.kind == zenoh.SampleKind.PUT else "gone", who, None, now_ns()))
 
+    def _report_rejected(self, step: int, episode: int, every_s: float = 1.0) -> None:
+        """The diagnostics report: a `rejected` event with the counts per kind, when they changed
+        (at most once per `every_s`), so a monitor or the recording sees bad input as it comes."""
+        now = time.monotonic()
+        total = sum(self.guard.rejected.values())
+        if total != getattr(self, "_reported_total", 0) and now - getattr(self, "_reported_at", 0.0) >= every_s:
+            self._reported_total, self._reported_at = total, now
+            self._event("rejected", step, episode, "", self.guard.snapshot())
+
     def _event(self, kind: str, step: int, episode: int, robot: str = "", detail: dict | None = None) -> None:
         stamp = msg.stamp_ns(self.tick, self.world_config.dt_s)
         self.events_pub.put(msg.encode_event(msg.Event(stamp, step, episode, kind, robot, detail or {})),
@@ -344,6 +353,7 @@ class WorldService:
                 self._event("arrived", steps, episode, self.names[i])
             for i in events.collided:
                 self._event("collided", steps, episode, self.names[i])
+            self._report_rejected(steps, episode)
         wall = time.monotonic() - t0
         st = world.state
         straight = np.hypot(*(st.goal - start).T)
