@@ -194,6 +194,7 @@ def test_fuzzing_a_live_lockstep_run_changes_no_motion(tmp_path):
         for r in ROBOTS:
             assert cluster.stop(r) == 0, cluster.log(r)
         logs = {name: cluster.log(name, 400) for name in ["world", *ROBOTS]}
+        reports = [e.detail for _, e in obs.events("rejected")]
     result = json.loads((tmp_path / "world.json").read_text())
     complete = [e for e in result["episodes"][:episodes_done]]
     assert len(complete) >= 1
@@ -205,5 +206,8 @@ def test_fuzzing_a_live_lockstep_run_changes_no_motion(tmp_path):
     assert sum(result["rejected"].values()) == sent_world, (result["rejected"], sent_world)
     agent_counts = [_agent_rejections(logs[r]) for r in ROBOTS]
     assert sum(sum(c.values()) for c in agent_counts) == sent_agents, (agent_counts, sent_agents)
+    # reported as it happened on the diagnostics channel (`rejected` events), never more than counted
+    assert reports and 0 < reports[-1]["rejected_total"] <= sent_world
+    assert all(a["rejected_total"] <= b["rejected_total"] for a, b in zip(reports, reports[1:]))
     for kind in result["rejected"]:
         assert len(re.findall(rf"rejected {kind} on", logs["world"])) == 1, kind
