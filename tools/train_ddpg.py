@@ -21,6 +21,8 @@ def add_arguments(p) -> None:
     p.add_argument("--max-wall-s", type=float, default=d.max_wall_s, help="wall-time budget in s (default: %(default)s)")
     p.add_argument("--worlds", type=int, default=d.worlds, help="worlds stepped side by side (default: %(default)s)")
     p.add_argument("--episode-steps", type=int, default=d.episode_steps, help="training episode cap (Table 1: 30)")
+    p.add_argument("--world-steps", type=int, default=d.world_steps,
+                   help="steps a world lives before a new layout (default %(default)s = fresh layout per episode)")
     p.add_argument("--scenarios", default=",".join(d.scenario_mix),
                    help="scenario mix: registry names, ring-N, dense-N (default: %(default)s)")
     p.add_argument("--behaviour", choices=["hnrn", "actor"], default=d.behaviour,
@@ -85,7 +87,7 @@ def run(args) -> int:
             raise UserError(f"bad training scenario {s!r}: {exc}") from None
     hidden = tuple(int(h) for h in args.hidden.split(","))
     cfg = TrainConfig(seed=args.seed, updates=args.updates, max_wall_s=args.max_wall_s, worlds=args.worlds,
-                      episode_steps=args.episode_steps, scenario_mix=mix, behaviour=args.behaviour, variant=args.variant, noise=args.noise,
+                      episode_steps=args.episode_steps, world_steps=args.world_steps, scenario_mix=mix, behaviour=args.behaviour, variant=args.variant, noise=args.noise,
                       noise_final=args.noise_final, learning_starts=args.learning_starts,
                       updates_per_step=args.updates_per_step, eval_every=args.eval_every,
                       eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,

@@ -100,9 +100,16 @@ class HNRNPolicy:
         return fuse(v_target, a_col, hazard, self.lambda1, self.lambda2)
 
 
-def residual_input(scan_m: np.ndarray, range_max_m: float, v_target: np.ndarray) -> np.ndarray:
-    """hnrn-plus actor input: the scan features plus the target controller's command (N, 60 + 2)."""
-    return np.concatenate([actor_input(scan_m, range_max_m), np.asarray(v_target, np.float32)], axis=1)
+PLUS_EXTRA = 4
+"""hnrn-plus actor inputs beyond the scan: target command (2) and own velocity (2)."""
+
+
+def residual_input(obs: Observation, v_target: np.ndarray, v_max_mps: float = 1.0, w_max_rps: float = 1.0) -> np.ndarray:
+    """hnrn-plus actor input (N, 60 + 4): scan features, the target controller's command, and the
+    robot's own velocity / limits (without it a scan cannot tell approaching from backing off)."""
+    vel = np.asarray(obs.velocity, float) / np.array([v_max_mps, w_max_rps])
+    return np.concatenate([actor_input(obs.scan, obs.range_max_m), np.asarray(v_target, np.float32),
+                           vel.astype(np.float32)], axis=1)
 
 
 class HNRNPlusPolicy(HNRNPolicy):
@@ -119,7 +126,7 @@ class HNRNPlusPolicy(HNRNPolicy):
     name = "hnrn-plus"
 
     def actor_features(self, obs: Observation, v_target: np.ndarray) -> np.ndarray:
-        return residual_input(obs.scan, obs.range_max_m, v_target)
+        return residual_input(obs, v_target)
 
 
 class ActorOnlyPolicy(HNRNPolicy):

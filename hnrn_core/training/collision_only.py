@@ -28,7 +28,7 @@ import numpy as np
 from hnrn_core.metrics import aggregate
 from hnrn_core.policies.base import to_cmd_vel
 from hnrn_core.policies.hazard import HazardModel
-from hnrn_core.policies.hnrn import ActorOnlyPolicy, HNRNPlusPolicy, HNRNPolicy, residual_input
+from hnrn_core.policies.hnrn import PLUS_EXTRA, ActorOnlyPolicy, HNRNPlusPolicy, HNRNPolicy, residual_input
 from hnrn_core.policies.target import target_velocity
 from hnrn_core.training.hybrid_reward import HybridReward
 from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, NumpyActor, actor_input
@@ -51,7 +51,12 @@ class TrainConfig:
     worlds: int = 4
     """Worlds stepped side by side."""
     episode_steps: int = 30
-    """Training episode cap (Table 1)."""
+    """Training episode cap (Table 1): a robot's episode is truncated (bootstrapped) every 30 steps."""
+    world_steps: int = 30
+    """How long a world lives before a new layout replaces it (a multiple of episode_steps).
+    Design choice: 30 = every episode starts from a fresh layout; longer lets the 30-step
+    episodes start mid-run, among robots already parked on their targets (which the evaluation
+    is full of and fresh layouts never show)."""
     scenario_mix: tuple[str, ...] = ("random-24", "random-32", "dense-16", "ring-12", "ring-8", "obstacles-16")
     """Registry names, plus `ring-N` (N robots on a 1.2-3 m circle) and `dense-N` (random in a 6-8 m square)."""
     behaviour: str = "hnrn"
@@ -114,7 +119,7 @@ class Trainer:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         if cfg.variant not in ("hnrn", "plus"):
             raise ValueError(f"unknown variant {cfg.variant!r}")
-        self.agent = DDPG(ACTOR_BEAMS + (2 if cfg.variant == "plus" else 0), 2, cfg.ddpg, cfg.seed)
+        self.agent = DDPG(ACTOR_BEAMS + (PLUS_EXTRA if cfg.variant == "plus" else 0), 2, cfg.ddpg, cfg.seed)
         self.hybrid = HybridReward()
         self.rng = np.random.default_rng(cfg.seed + 7)
         self.log = log
@@ -172,13 +177,13 @@ class Trainer:
             hit[ev.collided] = True
             arrived = np.zeros(world.n_robots, bool)
             arrived[ev.arrived] = True
-            cap = slot["t"] >= self.cfg.episode_steps
+            cap = slot["t"] % self.cfg.episode_steps == 0
             if self.cfg.variant == "plus":
                 # hnrn-plus: arrival is the goal of this reward, so it ends the robot's episode.
                 d_now = np.hypot(*(nobs.goal - nobs.pose[:, :2]).T)
                 r = self.hybrid(d_prev, d_now, arrived, hit, world.state.w)
                 terminated = hit | arrived
-                nx = residual_input(scans, nobs.range_max_m, target_velocity(nobs.pose, nobs.goal))
+                nx = residual_input(nobs, target_velocity(nobs.pose, nobs.goal))
             else:
                 r = collision_reward(scans, hit, nobs.range_max_m)
                 terminated = hit
@@ -187,7 +192,7 @@ class Trainer:
             a = active
             self.agent.add(x[a], a_col[a], r[a], nx[a], terminated[a], truncated[a])
             rewards.append(r[a])
-            if cap or world.all_done:
+            if slot["t"] >= max(self.cfg.world_steps, self.cfg.episode_steps) or world.all_done:
                 self._slots[k] = self._new_slot(k)
             else:
                 slot["obs"] = nobs
