@@ -36,6 +36,8 @@ from services.input_guard import InputGuard
 from services.transport import ZenohConfig, now_ns, open_session, stop_on_signals
 
 BACKENDS = ("fast", "pybullet")
+WARMUP_STEPS = 10
+"""Latency and step-rate figures leave out each episode's first steps (first policy calls)."""
 
 
 @dataclass
@@ -301,9 +303,10 @@ class WorldService:
             if self.cfg.mode == "realtime" and (now - recv) > self.cfg.stale_s * 1e9:
                 continue  # watchdog: a stale command stops the robot
             cmd[i] = (c.v_mps, c.w_rps)
-        for i, (c, recv) in pending.items():
-            if c.step == step and c.episode == episode:
-                self.latencies_ns.append(recv - int(sent_ns[i]))
+        if step >= WARMUP_STEPS:
+            for i, (c, recv) in pending.items():
+                if c.step == step and c.episode == episode:
+                    self.latencies_ns.append(recv - int(sent_ns[i]))
         if self.cfg.mode == "realtime":
             missed = [i for i in range(self.n) if self.names[i] in self.live and not world.state.done[i]
                       and not (i in pending and pending[i][0].step == step)]
@@ -359,7 +362,7 @@ class WorldService:
         straight = np.hypot(*(st.goal - start).T)
         m = episode_metrics(st.arrived, st.collided, st.done_step, st.path_length_m, straight, dt,
                             self.world_config.v_max_mps, steps)
-        warm = 10  # the first steps pay for the agents' first policy calls
+        warm = WARMUP_STEPS
         steady = (steps - warm) / (stamps[-1] - stamps[warm]) if steps > 2 * warm and stamps[-1] > stamps[warm] else None
         result = {"episode": episode, "seed": seed, "steps": steps, "wall_s": wall, "lost": int(st.lost.sum()),
                   "steps_per_s_after_10": steady,
