@@ -111,3 +111,41 @@ def test_replay_verify_render_and_recover(run, tmp_path):
     cut.write_bytes(data[:-200])  # what a SIGKILLed writer leaves: no footer, a torn summary
     part = load(str(cut), recover=True)
     assert part.truncated and part.messages == rec.messages
+
+
+def test_replay_republishes_every_message_with_its_sim_time(run):
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    from services import messages as msg
+    from services.transport import ZenohConfig, free_port, open_session, wait_for_port
+    from tools.replay import load, republish
+
+    rec = load(run.record, keep_raw=True)
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    router = subprocess.Popen([sys.executable, "-m", "services.main", "router", "--listen", endpoint],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        assert wait_for_port("127.0.0.1", port, 10)
+        got, lock = [], threading.Lock()
+
+        def on(sample):
+            with lock:
+                got.append((str(sample.key_expr), msg.decode_attachment(sample.attachment.to_bytes())))
+
+        with open_session(ZenohConfig(connect=[endpoint])) as s:
+            sub = s.declare_subscriber("hnrn/**", on)
+            sent = republish(rec, speed=20.0, endpoint=[endpoint], listen=[])
+            deadline = time.monotonic() + 5
+            while len(got) < sent and time.monotonic() < deadline:
+                time.sleep(0.05)
+            del sub
+    finally:
+        router.terminate()
+        router.wait()
+    assert sent == rec.messages and len(got) == sent
+    states = [a for k, a in got if k == "hnrn/w0/robot0/state"]
+    assert [a[1] for a in states] == list(range(len(states))) and all(a[0] == a[1] * 100_000_000 for a in states)
