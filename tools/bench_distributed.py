@@ -31,6 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default=None, help="default random-<agents>")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--policy", default="hnrn")
+    parser.add_argument("--weights-dir", default=None, help="HNRN weights (actor.npz, hmm.npz) to use instead of the shipped ones")
     parser.add_argument("--pings", type=int, default=2000, help="Zenoh round trips to time")
     parser.add_argument("--scale-out", default=None, metavar="1,2,4",
                         help="instead: learning runs with this many worlds feeding one learner; experience/s for each")
@@ -140,14 +141,15 @@ def run(args) -> int:
     if args.agents < 1 or args.steps < 1:
         raise UserError("--agents and --steps must be >= 1")
     scenario = args.scenario or f"random-{args.agents}"
-    policy, options, warning = resolve_policy(args.policy, {})
-    out: dict = {"agents": args.agents, "scenario": scenario, "policy": policy, "steps": args.steps}
+    policy, options, warning = resolve_policy(args.policy, {"weights_dir": args.weights_dir} if args.weights_dir else {})
+    out: dict = {"agents": args.agents, "scenario": scenario, "policy": policy, "steps": args.steps,
+                 "weights_dir": options.get("weights_dir")}
     if warning:
         out["note"] = warning
     out.update(zenoh_round_trip(args.pings))
 
     lock = launch(LaunchConfig(scenario=scenario, agents=args.agents, seed=args.seed, max_steps=args.steps,
-                               policy=args.policy, progress=False, extra_world_args=["--no-early-stop"]))
+                               policy=policy, policy_options=options, progress=False, extra_world_args=["--no-early-stop"]))
     if lock.returncode != 0:
         raise UserError(f"the lockstep run failed: see {lock.log_dir}")
     ep = lock.worlds[0]["episodes"][0]
@@ -163,7 +165,8 @@ def run(args) -> int:
     out["matches_in_process"] = bool(diff <= 1e-9)
 
     rt = launch(LaunchConfig(scenario=scenario, agents=args.agents, seed=args.seed, max_steps=args.realtime_steps,
-                             mode="realtime", policy=args.policy, progress=False, extra_world_args=["--no-early-stop"]))
+                             mode="realtime", policy=policy, policy_options=options, progress=False,
+                             extra_world_args=["--no-early-stop"]))
     if rt.returncode != 0:
         raise UserError(f"the realtime run failed: see {rt.log_dir}")
     w = rt.worlds[0]
