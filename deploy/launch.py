@@ -70,6 +70,7 @@ class LaunchResult:
     log_dir: str
     learner: dict | None = None
     experience_per_s: float | None = None
+    """Transitions per second that reached the learner (its own count)."""
     pids: list[int] = field(default_factory=list)
     """Every child's pid (all gone when `launch` returns)."""
     cpu_s_by_role: dict = field(default_factory=dict)
@@ -218,17 +219,11 @@ class Monitor:
         self.live: set[tuple[str, str]] = set()
         self.all_live_at: float | None = None
         self.clock: dict[str, tuple[int, int, bool]] = {}
-        self.experience_rows = 0
-        self.first_exp: float | None = None
-        self.last_exp: float | None = None
         self.lock = threading.Lock()
         self._zenoh = zenoh
         self.subs = [session.liveliness().declare_subscriber("hnrn/*/*/alive", self._on_alive, history=True)]
         for w in worlds:
             self.subs.append(session.declare_subscriber(msg.world_key(w, "clock"), self._on_clock))
-
-    def watch_experience(self, session) -> None:
-        self.subs.append(session.declare_subscriber("hnrn/*/*/experience", self._on_experience))
 
     def _on_alive(self, sample) -> None:
         parts = str(sample.key_expr).split("/")
@@ -248,18 +243,6 @@ class Monitor:
             return
         with self.lock:
             self.clock[str(sample.key_expr).split("/")[1]] = (c.episode, c.step, c.done)
-
-    def _on_experience(self, sample) -> None:
-        # Counting rows without decoding: the rows field is cheap to read via the decoder anyway.
-        try:
-            e = self.msg.decode_experience(sample.payload.to_bytes(), str(sample.key_expr))
-        except self.msg.DecodeError:
-            return
-        now = time.monotonic()
-        with self.lock:
-            self.experience_rows += e.rows
-            self.first_exp = self.first_exp or now
-            self.last_exp = now
 
 
 def _world_argv(cfg: LaunchConfig, world: str, seed: int, endpoint: str, result: Path) -> list[str]:
@@ -308,8 +291,6 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
         zc = ZenohConfig(mode="client", connect=[endpoint])
         with open_session(zc) as session:
             monitor = Monitor(session, worlds, n)
-            if cfg.learn:
-                monitor.watch_experience(session)
             if cfg.record:
                 Path(cfg.record).parent.mkdir(parents=True, exist_ok=True)
                 sup.spawn("recorder", "recorder", ["recorder", "--output", str(cfg.record), "--world", ",".join(worlds),
@@ -351,13 +332,11 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
     if interrupted:
         raise KeyboardInterrupt
     startup = (monitor.all_live_at - t0) if monitor and monitor.all_live_at else None
-    exp_rate = None
-    if monitor and monitor.first_exp and monitor.last_exp and monitor.last_exp > monitor.first_exp:
-        exp_rate = monitor.experience_rows / (monitor.last_exp - monitor.first_exp)
     learner = None
     lr = log_dir / "learner-result.json"
     if lr.exists():
         learner = json.loads(lr.read_text())
+    exp_rate = learner.get("experience_per_s") if learner else None
     return LaunchResult(rc, results, startup, time.monotonic() - t0, max_rss, cfg.record, str(log_dir), learner, exp_rate,
                         [p.pid for _, _, p in sup.procs], cpu_by_role)
 

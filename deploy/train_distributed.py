@@ -105,7 +105,7 @@ def run(args) -> int:
     report = {
         "command": "hnrn train --distributed", "seed": seed, "scenario": args.scenario, "worlds": args.worlds,
         "duration_s": args.duration, "wall_s": round(time.monotonic() - t0, 1),
-        "learner": res.learner, "experience_per_s_seen_by_launcher": res.experience_per_s,
+        "learner": res.learner, "experience_per_s": res.experience_per_s,
         "episodes": sum(len(w["episodes"]) for w in res.worlds),
         "eval_scenario": eval_scenario, "eval_episodes": args.eval_episodes,
         "success_rate_initial_actor": _evaluate(init, eval_scenario, args.eval_episodes, seed),

@@ -119,7 +119,7 @@ def scale_out(worlds_list: list[int], agents: int, duration_s: float, seed: int)
         res = learning_run(f"random-{agents}", k, duration_s, tempfile.mkdtemp(prefix=f"hnrn-scale{k}-"), seed, progress=False)
         learner = res.learner or {}
         rows.append({"worlds": k, "agents": k * agents, "experience_per_s": learner.get("experience_per_s"),
-                     "experience_per_s_seen_by_launcher": res.experience_per_s, "rows": learner.get("rows"),
+                     "rows": learner.get("rows"),
                      "updates": learner.get("updates"), "weight_version": learner.get("version"),
                      "startup_s": res.startup_s, "returncode": res.returncode})
     return {"scale_out": rows, "agents_per_world": agents, "duration_s": duration_s}
