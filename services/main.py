@@ -99,7 +99,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--output", required=True, metavar="FILE.mcap")
     p.add_argument("--key", default="hnrn/**")
     p.add_argument("--world", default="w0", help="its liveliness token lives under this world")
-    p.add_argument("--flush-every", type=float, default=1.0, help="seconds between forced chunk flushes")
+    p.add_argument("--flush-every", type=float, default=0.5, help="seconds between forced chunk flushes")
     _zenoh_args(p, "client")
 
     p = sub.add_parser("foxglove", help="serve every hnrn/** message live to Foxglove (WebSocket)")

@@ -27,7 +27,8 @@ class RecorderConfig:
     key: str = "hnrn/**"
     world: str = "w0"
     """Comma-separated worlds; a token `hnrn/<world>/recorder/alive` for each (a world can wait for it)."""
-    flush_every_s: float = 1.0
+    flush_every_s: float = 0.5
+    """Half the 1 s budget: a SIGKILL then loses at most ~0.6 s (the loop wakes every 0.1 s)."""
     chunk_size: int = 512 * 1024
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
 
