@@ -250,20 +250,22 @@ class WorldService:
         # scan / pose / goal / scene are for the recorder and Foxglove: skipped when nobody listens.
         viz = self._recording or self.pubs[self.names[0]]["pose"].matching_status.matching
         goal_now = viz and (step % self.cfg.goal_every == 0 or final)
+        # The agents' messages first, so that they compute while the rest goes out.
         for i, name in enumerate(self.names):
-            p = self.pubs[name]
             x, y, yaw = float(pose[i, 0]), float(pose[i, 1]), float(pose[i, 2])
-            gx, gy = float(st.goal[i, 0]), float(st.goal[i, 1])
-            p["state"].put(msg.encode_state(msg.RobotState(
-                stamp, step, episode, name, x, y, yaw, float(st.v[i]), float(st.w[i]), gx, gy,
-                float(st.radius[i]), int(status[i]), rmax, final, seed,
+            self.pubs[name]["state"].put(msg.encode_state(msg.RobotState(
+                stamp, step, episode, name, x, y, yaw, float(st.v[i]), float(st.w[i]), float(st.goal[i, 0]),
+                float(st.goal[i, 1]), float(st.radius[i]), int(status[i]), rmax, final, seed,
                 float(self._applied[i, 0]), float(self._applied[i, 1]), scans[i])), attachment=att)
             sent[i] = time.time_ns()
-            if viz:
+        if viz:
+            for i, name in enumerate(self.names):
+                p = self.pubs[name]
+                x, y, yaw = float(pose[i, 0]), float(pose[i, 1]), float(pose[i, 2])
                 p["scan"].put(msg.encode_scan(stamp, name, scans[i], x, y, yaw), attachment=att)
                 p["pose"].put(msg.encode_pose(stamp, x, y, yaw), attachment=att)
-            if goal_now:
-                p["goal"].put(msg.encode_pose(stamp, gx, gy), attachment=att)
+                if goal_now:
+                    p["goal"].put(msg.encode_pose(stamp, float(st.goal[i, 0]), float(st.goal[i, 1])), attachment=att)
         if (step % self.cfg.scene_every == 0 or final) and (self._recording or self.scene_pub.matching_status.matching):
             obs = world.scenario.obstacles
             static = step % 50 == 0 or final
@@ -397,6 +399,9 @@ class WorldService:
 
 def main(config: WorldServiceConfig) -> int:
     stop = stop_on_signals()
+    # Commands arrive on Zenoh's threads while the main thread encodes: let them have the GIL
+    # within 1 ms (default 5 ms), so a command's receipt is not held back by our own publishing.
+    sys.setswitchinterval(0.001)
     with open_session(config.zenoh) as session:
         service = WorldService(config, session, stop)
         results = service.run()
