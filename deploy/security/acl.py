@@ -75,6 +75,12 @@ def build_acl(dep: Deployment, identity: str = "usernames") -> dict:
     policies: list[dict] = []
 
     def grant(user: str, user_rules: list[dict]) -> None:
+        if user != dep.recorder_user:
+            # A client's declared publisher sends only once the router has told it of a matching
+            # subscriber, so publishers must hear of subscriptions (`hnrn/**`: the recorder's and
+            # the world's wildcards are supersets of any one key, which a narrower rule would not
+            # match). This says who listens, never lets anyone send: puts stay checked on ingress.
+            user_rules = [*user_rules, _rule(f"{user}:hear-subscribers", "egress", SUB, ["hnrn/**"])]
         subjects.append({"id": f"subject:{user}", identity: [user]})
         rules.extend(user_rules)
         policies.append({"id": f"policy:{user}", "rules": [r["id"] for r in user_rules], "subjects": [f"subject:{user}"]})
