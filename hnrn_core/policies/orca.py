@@ -25,6 +25,9 @@ from hnrn_core.scenarios.base import ARENA_HALF_M, Obstacles, Scenario
 
 CIRCLE_POLYGON_SIDES = 12
 FEASIBLE_TOL_MPS = 1e-4
+STOPPED_SIDES = 8
+"""A stopped robot becomes an octagon (a hexagon measured worse on seeds 1100-1109: 7/10 vs 9/10
+successes on random-32)."""
 
 
 @dataclass(frozen=True)
@@ -97,32 +100,41 @@ def holonomic_to_action(velocity_xy: np.ndarray, yaw: np.ndarray, config: WorldC
 
 def feasible_forward_speed(lines: list[tuple[tuple[float, float], tuple[float, float]]], heading: np.ndarray,
                            speed_max: float) -> float:
-    """Largest s in [0, speed_max] with s * heading inside every ORCA half-plane.
+    """One robot's `feasible_forward_speeds` (lines as pyrvo returns them: (direction, point))."""
+    if not lines:
+        return max(float(speed_max), 0.0)
+    arr = np.asarray(lines, dtype=np.float64)[None]  # (1, L, 2, 2)
+    return float(feasible_forward_speeds(arr[:, :, 0], arr[:, :, 1], np.ones(arr.shape[:2], bool),
+                                         np.asarray(heading, dtype=np.float64)[None], np.array([speed_max]))[0])
 
-    A line is (direction, point) as pyrvo returns it; velocity u is allowed when
-    det(direction, point - u) <= 0 (RVO2's convention). When no s is allowed, the s in
-    [0, speed_max] that violates the worst half-plane least (the spirit of RVO2's fallback LP).
+
+def feasible_forward_speeds(directions: np.ndarray, points: np.ndarray, valid: np.ndarray, heading: np.ndarray,
+                            speed_max: np.ndarray) -> np.ndarray:
+    """Largest s in [0, speed_max] with s * heading inside every ORCA half-plane, per robot.
+
+    directions, points (N, L, 2) and valid (N, L): each robot's ORCA lines, padded; heading (N, 2).
+    Velocity u is allowed when det(direction, point - u) <= 0 (RVO2's convention). When no s
+    is allowed: the s in [0, speed_max] whose worst violation is least (RVO2's fallback idea).
     """
-    hx, hy = float(heading[0]), float(heading[1])
-    if not lines or speed_max <= 0.0:
-        return max(speed_max, 0.0)
-    d = np.array([ln[0] for ln in lines], dtype=np.float64)
-    p = np.array([ln[1] for ln in lines], dtype=np.float64)
-    # violation(s) = det(d, p - s h) = a - s * b; RVO2 works in float32, so allow FEASIBLE_TOL
-    a = d[:, 0] * p[:, 1] - d[:, 1] * p[:, 0] - FEASIBLE_TOL_MPS
-    b = d[:, 0] * hy - d[:, 1] * hx
-    lo, hi = 0.0, float(speed_max)
-    pos, neg, par = b > 1e-9, b < -1e-9, np.abs(b) <= 1e-9
-    if pos.any():
-        lo = max(lo, float(np.max(a[pos] / b[pos])))
-    if neg.any():
-        hi = min(hi, float(np.min(a[neg] / b[neg])))
-    if lo <= hi and not np.any(a[par] > 0.0):
-        return hi
-    candidates = np.unique(np.clip(np.concatenate([[0.0, speed_max], a[~par] / b[~par]]), 0.0, speed_max))
-    worst = np.max(a[None, :] - candidates[:, None] * b[None, :], axis=1)
-    best = np.flatnonzero(worst <= worst.min() + 1e-9)
-    return float(candidates[best[-1]])
+    d, p = directions, points
+    # violation(s) = det(d, p - s h) = a - s b; RVO2 works in float32, so allow FEASIBLE_TOL_MPS
+    a = d[..., 0] * p[..., 1] - d[..., 1] * p[..., 0] - FEASIBLE_TOL_MPS
+    b = d[..., 0] * heading[:, None, 1] - d[..., 1] * heading[:, None, 0]
+    a = np.where(valid, a, -1e9)
+    b = np.where(valid, b, 0.0)
+    smax = np.maximum(np.asarray(speed_max, dtype=np.float64), 0.0)
+    pos, neg = b > 1e-9, b < -1e-9
+    par = ~pos & ~neg
+    ratio = a / np.where(par, 1.0, b)
+    lo = np.maximum(np.where(pos, ratio, -np.inf).max(axis=1, initial=-np.inf), 0.0)
+    hi = np.minimum(np.where(neg, ratio, np.inf).min(axis=1, initial=np.inf), smax)
+    feasible = (lo <= hi) & ~np.any(par & (a > 0.0), axis=1)
+    cand = np.concatenate([np.zeros_like(smax)[:, None], smax[:, None],
+                           np.clip(np.where(par, 0.0, ratio), 0.0, smax[:, None])], axis=1)  # (N, L + 2)
+    worst = np.max(a[:, None, :] - cand[:, :, None] * b[:, None, :], axis=2)  # (N, L + 2)
+    least = worst <= worst.min(axis=1, keepdims=True) + 1e-9
+    fallback = np.where(least, cand, -np.inf).max(axis=1)
+    return np.where(feasible, hi, fallback)
 
 
 def circle_polygon(x: float, y: float, r: float, sides: int = CIRCLE_POLYGON_SIDES) -> list[tuple[float, float]]:
@@ -189,7 +201,7 @@ class OrcaPolicy:
         agent_rows = np.flatnonzero(~stopped) if c.stopped_as_obstacles else np.arange(obs.n_robots)
         if c.stopped_as_obstacles:
             for i in np.flatnonzero(stopped):
-                polys.append(circle_polygon(float(obs.pose[i, 0]), float(obs.pose[i, 1]), float(obs.radius[i]), 8))
+                polys.append(circle_polygon(float(obs.pose[i, 0]), float(obs.pose[i, 1]), float(obs.radius[i]), STOPPED_SIDES))
         for poly in polys:
             sim.add_obstacle(poly)
         if polys:
@@ -253,11 +265,17 @@ class OrcaPolicy:
     def act(self, obs: Observation) -> np.ndarray:
         u = self.holonomic_velocities(obs)
         action = holonomic_to_action(u, obs.pose[:, 2], self.world_config, self.config.heading_gain)
-        if self.config.feasible_forward:
+        if self.config.feasible_forward and self._lines:
+            rows = np.fromiter(self._lines, dtype=np.int64)
+            width = max(1, max(len(v) for v in self._lines.values()))
+            pad = [((0.0, 0.0), (0.0, 0.0))]
+            lines = np.array([self._lines[i] + pad * (width - len(self._lines[i])) for i in rows], dtype=np.float64)
+            counts = np.array([len(self._lines[i]) for i in rows])
+            valid = np.arange(width)[None, :] < counts[:, None]
+            yaw = obs.pose[rows, 2]
+            heading = np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
             vmax = self.world_config.v_max_mps
-            for i, lines in self._lines.items():
-                heading = np.array([math.cos(obs.pose[i, 2]), math.sin(obs.pose[i, 2])])
-                action[i, 0] = feasible_forward_speed(lines, heading, action[i, 0] * vmax) / vmax
+            action[rows, 0] = feasible_forward_speeds(lines[:, :, 0], lines[:, :, 1], valid, heading, action[rows, 0] * vmax) / vmax
         return action
 
 
