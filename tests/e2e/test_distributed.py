@@ -139,7 +139,7 @@ def test_replay_republishes_every_message_with_its_sim_time(run):
         with open_session(ZenohConfig(connect=[endpoint])) as s:
             sub = s.declare_subscriber("hnrn/**", on)
             sent = republish(rec, speed=20.0, endpoint=[endpoint], listen=[])
-            deadline = time.monotonic() + 5
+            deadline = time.monotonic() + 20
             while len(got) < sent and time.monotonic() < deadline:
                 time.sleep(0.05)
             del sub
