@@ -37,13 +37,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--json", action="store_true")
 
 
-def _evaluate(weights_dir: Path, scenario: str, episodes: int, seed: int) -> float:
+def evaluate(weights_dir: Path, scenario: str, episodes: int, seed: int) -> dict:
+    """HNRN with these weights, in-process, on seeds no training episode used (seed + 50000 + k)."""
+    from hnrn_core.metrics import aggregate
     from hnrn_core.policies.registry import make_policy
     from hnrn_core.rollout import run_scenario
 
-    ok = [run_scenario(scenario, make_policy("hnrn", weights_dir=str(weights_dir)), seed=seed + 50_000 + k).metrics.success
-          for k in range(episodes)]
-    return float(np.mean(ok))
+    eps = [run_scenario(scenario, make_policy("hnrn", weights_dir=str(weights_dir)), seed=seed + 50_000 + k).metrics
+           for k in range(episodes)]
+    agg = aggregate(eps)
+    return {k: agg[k] for k in ("success_rate", "robot_success_rate", "collision_rate", "timeout_rate")}
 
 
 def initial_weights(run_dir: Path, seed: int) -> Path:
@@ -108,8 +111,8 @@ def run(args) -> int:
         "learner": res.learner, "experience_per_s": res.experience_per_s,
         "episodes": sum(len(w["episodes"]) for w in res.worlds),
         "eval_scenario": eval_scenario, "eval_episodes": args.eval_episodes,
-        "success_rate_initial_actor": _evaluate(init, eval_scenario, args.eval_episodes, seed),
-        "success_rate_learned_actor": _evaluate(learned, eval_scenario, args.eval_episodes, seed),
+        "eval_initial_actor": evaluate(init, eval_scenario, args.eval_episodes, seed),
+        "eval_learned_actor": evaluate(learned, eval_scenario, args.eval_episodes, seed),
         "actor": str(learned / "actor.npz"), "log": str(run_dir / "learner.csv"),
     }
     (run_dir / "report.json").write_text(json.dumps(report, indent=1, default=str))
