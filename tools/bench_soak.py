@@ -13,7 +13,9 @@ gracefully and the recordings are compared with what an observer saw published:
 - `messages_lost`: clock and per-robot state messages published while a recorder was up (from
   its token appearing until the end, or until one second before it was killed: the loss a
   SIGKILL is allowed) that no recording holds; 0 is the goal;
-- `faults_injected`, `faults_survived`, per kind; `collisions` during the run.
+- `faults_injected`, `faults_survived`, per kind; `collisions` during the run (robots that
+  collided, all causes) and `collisions_of_fault_victims` (a killed agent's robot colliding
+  between the kill and 3 s after its new agent joined: the collisions a fault may have caused).
 """
 
 from __future__ import annotations
@@ -165,6 +167,7 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
     rss_samples: list[dict] = []
     max_rss: dict[str, float] = {}
     pending_joins: list[tuple[str, float]] = []
+    kills: list[tuple[str, float]] = []
     duration = minutes * 60.0
 
     def sample_rss(cluster, t0):
@@ -235,6 +238,7 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
                     else:
                         victim = rng.choice(robots)
                         faults["agent_kill"][0] += 1
+                        kills.append((victim, time.monotonic()))
                         cluster.kill(victim, signal.SIGKILL)
                         time.sleep(1.0)
                         cluster.restart(victim)
@@ -260,6 +264,13 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
     world_result = json.loads((out / "world.json").read_text()) if (out / "world.json").exists() else {}
 
     joined = [(t, e.robot) for t, e in obs.events if e.kind == "joined"]
+    collided = [(t, e.robot) for t, e in obs.events if e.kind == "collided"]
+    # A killed agent's robot stands still until its new agent joins: a collision of that robot
+    # from the kill to 3 s after the rejoin is one the fault may have caused.
+    victim_collisions = 0
+    for victim, t_kill in kills:
+        t_join = min((t for t, r in joined if r == victim and t >= t_kill), default=float("inf"))
+        victim_collisions += sum(1 for t, r in collided if r == victim and t_kill <= t <= t_join + 3.0)
     for victim, t_restart in pending_joins:
         if any(r == victim and t >= t_restart - 0.5 for t, r in joined):
             faults["agent_kill"][1] += 1
@@ -293,7 +304,7 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
         "faults_injected": sum(v[0] for v in faults.values()),
         "faults_survived": sum(v[1] for v in faults.values()),
         "faults": {k: {"injected": v[0], "survived": v[1]} for k, v in faults.items()},
-        "collisions": collisions,
+        "collisions": collisions, "collisions_of_fault_victims": victim_collisions,
         "rejected": world_result.get("rejected"),
         "latency_ms_p50": world_result.get("latency_ms_p50"), "latency_ms_p99": world_result.get("latency_ms_p99"),
         "out_dir": str(out),
