@@ -92,3 +92,20 @@ def test_shipped_hnrn_succeeds_on_circle_4():
     for seed in (0, 1):
         m = run_scenario("circle-4", make_hnrn(), seed=seed).metrics
         assert m.success, m
+
+
+def test_plus_actor_sees_scan_target_command_and_velocity():
+    from hnrn_core.policies.hnrn import PLUS_EXTRA, HNRNPlusPolicy, residual_input
+
+    o = obs()
+    o = Observation(scan=o.scan, pose=o.pose, velocity=np.array([[0.5, -1.0], [0.0, 0.0]]), goal=o.goal,
+                    radius=o.radius, active=o.active)
+    x = residual_input(o, target_velocity(o.pose, o.goal))
+    assert x.shape == (2, ACTOR_BEAMS + PLUS_EXTRA)
+    np.testing.assert_allclose(x[0, ACTOR_BEAMS:], [0.0, 1.0, 0.5, -1.0], atol=1e-7)
+    w = np.zeros((2, ACTOR_BEAMS + PLUS_EXTRA))
+    w[1, ACTOR_BEAMS + 1] = 1.0  # turn = target's turn command
+    p = HNRNPlusPolicy(NumpyActor({"w0": w, "b0": np.zeros(2)}), None, lambda_mode="fixed", fixed_lambda=1.0)
+    p.reset(2, 0)
+    np.testing.assert_allclose(p.act(o), [[0.0, 1.0]] * 2, atol=1e-12)  # 1 + 0.4 * tanh(1), clipped
+    np.testing.assert_allclose(p.last_collision_action[:, 1], np.tanh(1.0))
