@@ -4,7 +4,9 @@ Two panels against DDPG updates (or wall time): actor loss (top) and success rat
 on random-20 (bottom), one line per regime (hybrid, two-stage, collision-only). Prints, as JSON,
 for each regime and curve the update at which it reaches its plateau: the first logged point
 after which the smoothed curve stays within `--tol` x (its range) of its final value (mean of
-the last 20 % of points). Scale-free, since the regimes' rewards (so actor losses) differ in scale.
+the last 20 % of points); null when the curve has not settled by the end of the log (its last
+20 % still spans more than the band) or never moved (e.g. a success rate that stays 0).
+Scale-free, since the regimes' rewards (so actor losses) differ in scale.
 """
 
 from __future__ import annotations
@@ -29,12 +31,15 @@ def smooth(y: np.ndarray, window: int) -> np.ndarray:
 
 
 def plateau_index(y: np.ndarray, tol: float) -> int:
-    """First index after which y stays within tol * (max - min) of its final value."""
-    if len(y) == 0:
+    """First index after which y stays within tol * (max - min) of its final value; -1 when the
+    curve has not settled (its last 20 % still spans more than that band) or never moved."""
+    if len(y) < 2:
         return -1
-    tail = max(1, int(math.ceil(0.2 * len(y))))
+    tail = max(2, int(math.ceil(0.2 * len(y))))
     final = float(np.mean(y[-tail:]))
-    band = tol * float(np.max(y) - np.min(y)) if len(y) > 1 else 0.0
+    band = tol * float(np.max(y) - np.min(y))
+    if band == 0.0 or float(np.ptp(y[-tail:])) > band:
+        return -1
     outside = np.flatnonzero(np.abs(y - final) > band)
     return 0 if outside.size == 0 else min(int(outside[-1]) + 1, len(y) - 1)
 

@@ -18,7 +18,8 @@ def _write(path, updates, loss, success):
 def test_plateau_index():
     y = np.array([5.0, 4.0, 2.0, 1.05, 1.0, 0.98, 1.0, 1.01, 1.0, 0.99])
     assert plateau_index(y, 0.1) == 3
-    assert plateau_index(np.ones(4), 0.1) == 0
+    assert plateau_index(np.ones(4), 0.1) == -1  # never moved
+    assert plateau_index(np.arange(10.0), 0.1) == -1  # still rising at the end
 
 
 def test_fig4_png_and_summary(tmp_path):
