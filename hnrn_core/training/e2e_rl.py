@@ -184,7 +184,11 @@ class E2ETrainer:
         self.env_rows = int(state.get("env_rows", 0))
         self.wall_offset_s = float(state["wall_s"])
         self.rng.bit_generator.state = state["rng"]
-        self.commands = list(state.get("commands", [f"(session(s) not recorded, up to iteration {self.iteration})"]))
+        if "commands" in state:
+            self.commands = list(state["commands"])
+        else:  # checkpoints written before sessions were recorded: an equivalent command from the saved config
+            self.commands = [f"{config_command(state['config'])}  (reconstructed from the checkpoint's config; up to iteration "
+                             f"{self.iteration})"]
         self.slots = [self._new_slot() for _ in range(self.cfg.worlds)]
 
     def export(self, path, wall_s: float) -> dict:
@@ -197,6 +201,16 @@ class E2ETrainer:
                  "env_rows": self.env_rows}
         record_manifest(path.parent, [path.name], self.cfg.seed, wall_s, extra, command=meta["command"])
         return {"path": str(path), **meta, "wall_s": round(wall_s, 1)}
+
+
+def config_command(cfg: dict) -> str:
+    """The `hnrn train e2e-rl` command line that gives this config (as saved in a checkpoint)."""
+    ppo = cfg["ppo"]
+    flags = {"--seed": cfg["seed"], "--iterations": cfg["iterations"], "--rows": cfg["rows_per_iteration"],
+             "--worlds": cfg["worlds"], "--scenarios": ",".join(cfg["scenarios"]), "--episode-cap": cfg["episode_cap"],
+             "--lr": ppo["lr"], "--epochs": ppo["epochs"], "--minibatch": ppo["minibatch"], "--eval-every": cfg["eval_every"],
+             "--eval-episodes": cfg["eval_episodes"], "--checkpoint-every": cfg["checkpoint_every"], "--run-dir": cfg["run_dir"]}
+    return "hnrn train e2e-rl " + " ".join(f"{k} {v}" for k, v in flags.items())
 
 
 def train_e2e_rl(cfg: E2ETrainConfig, resume: bool = False, progress: bool = True) -> dict:
