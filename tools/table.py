@@ -62,6 +62,9 @@ def add_table_arguments(p) -> None:
     g.add_argument("--name", default=None, help="file stem of the outputs (default: table2, or beyond with --beyond)")
     g.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     g.add_argument("--allow-missing", action="store_true", help="report methods without weights as missing instead of failing")
+    g.add_argument("--merge", action="store_true",
+                   help="keep the cells of other methods from an existing <out-dir>/<name>.csv of the same episodes and seed "
+                        "(re-run only the methods whose weights changed)")
     g.add_argument("--doc", default=None, help="also rewrite the generated block <!-- table:NAME --> of this Markdown file")
 
 
@@ -255,6 +258,26 @@ def replace_block(doc: Path, name: str, content: str) -> None:
     doc.write_text(text)
 
 
+NUMERIC = set(ROW_KEYS) - {"method", "scenario", "status", "error"}
+
+
+def merge_rows(old: list[dict], methods: list[str], scenarios: list[str], episodes: int, seed: int) -> list[dict]:
+    """Cells of an earlier CSV to keep: other methods, same scenarios, episodes and seed."""
+    kept = []
+    for r in old:
+        if r["method"] in methods or r["scenario"] not in scenarios:
+            continue
+        if int(float(r.get("episodes") or 0)) != episodes or int(float(r.get("seed") or -1)) != seed:
+            print(f"hnrn: --merge drops {r['method']} on {r['scenario']}: made with other episodes/seed", file=sys.stderr)
+            continue
+        row = {k: (_num(v) if k in NUMERIC and k not in ("episodes", "seed", "n_robots") else v) for k, v in r.items()}
+        for k in ("episodes", "seed", "n_robots"):
+            if row.get(k) not in (None, ""):
+                row[k] = int(float(row[k]))
+        kept.append(row)
+    return kept
+
+
 def _clean(v):
     return None if isinstance(v, float) and math.isnan(v) else v
 
@@ -285,23 +308,35 @@ def run_table(args) -> int:
     wall = time.time() - t0
     errors = [r for r in rows if r.get("status") == "error"]
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_csv(out_dir / f"{name}.csv", rows)
     from hnrn_core.training.logs import command_line
 
-    header = (f"`{command_line()}` (seeds {args.seed}..{args.seed + args.episodes - 1}; {len(methods)} methods x "
-              f"{len(scenarios)} scenarios; wall time {wall:.0f} s on {workers} workers; "
-              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})\n\n")
+    meta_path = out_dir / f"{name}.meta.json"
+    runs = [{"command": command_line(), "wall_s": round(wall, 1), "workers": workers, "methods": methods,
+             "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}]
+    if getattr(args, "merge", False) and (out_dir / f"{name}.csv").exists():
+        kept = merge_rows(read_csv(out_dir / f"{name}.csv"), methods, scenarios, args.episodes, args.seed)
+        rows = kept + rows
+        if kept and meta_path.exists():
+            runs = json.loads(meta_path.read_text()).get("runs", []) + runs
+        shown = [m for m in PAPER_METHODS if any(r["method"] == m for r in rows)]
+        methods = shown + [m for m in dict.fromkeys(r["method"] for r in rows) if m not in shown]
+        order = {(m, sc): i for i, (m, sc) in enumerate((m, sc) for m in methods for sc in scenarios)}
+        rows.sort(key=lambda r: order.get((r["method"], r["scenario"]), len(order)))
+    write_csv(out_dir / f"{name}.csv", rows)
+    header = "\n".join(
+        f"`{r['command']}` ({', '.join(r['methods'])}: wall time {r['wall_s']:.0f} s on {r['workers']} workers, {r['date_utc']})"
+        for r in runs) + f"\n\nSeeds {args.seed}..{args.seed + args.episodes - 1} for every cell.\n\n"
     md = header + markdown_table(rows, methods, scenarios)
     (out_dir / f"{name}.md").write_text(md)
-    (out_dir / f"{name}.meta.json").write_text(json.dumps({"wall_s": round(wall, 1), "workers": workers, "episodes": args.episodes,
-                                                          "seed": args.seed, "methods": methods, "scenarios": scenarios}) + "\n")
+    meta_path.write_text(json.dumps({"runs": runs, "episodes": args.episodes, "seed": args.seed, "methods": methods,
+                                     "scenarios": scenarios}, indent=1) + "\n")
     if getattr(args, "doc", None):
         replace_block(Path(args.doc), name, md)
         if tuple(scenarios) == PAPER_SCENARIOS:
             replace_block(Path(args.doc), "paper", paper_markdown())
             replace_block(Path(args.doc), "compare", comparison_markdown(rows))
     if args.json:
-        print(json.dumps({"rows": [{k: _clean(r.get(k)) for k in ROW_KEYS if k in r} for r in rows],
+        print(json.dumps({"rows": [{k: _clean(r.get(k)) for k in ROW_KEYS if k in r and r.get(k) != ""} for r in rows],
                           "wall_s": round(wall, 1), "workers": workers}, sort_keys=True))
     else:
         print(md)

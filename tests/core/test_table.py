@@ -9,12 +9,14 @@ from tools.cli import main
 from tools.table import markdown_table, paper_markdown, replace_block
 
 
-def test_table_tiny_budget(tmp_path, capsys):
+@pytest.mark.parametrize("workers", [pytest.param("1"), pytest.param("2", marks=pytest.mark.slow)])
+def test_table_tiny_budget(tmp_path, capsys, workers):
+    """workers=2 goes through the spawn pool (slow: each worker imports numba and the world)."""
     doc = tmp_path / "results.md"
     doc.write_text("intro\n\n<!-- table:tiny -->\nold\n<!-- /table:tiny -->\n\nafter\n")
     rc = main(["evaluate", "--table", "--episodes", "1", "--seed", "0", "--methods", "orca-paper,orca-tuned",
                "--scenarios", "circle-2,random-4", "--out-dir", str(tmp_path), "--name", "tiny", "--json",
-               "--workers", "2", "--doc", str(doc)])
+               "--workers", workers, "--doc", str(doc)])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     rows = out["rows"]
@@ -76,3 +78,18 @@ def test_replace_block_appends_when_absent(tmp_path):
 def test_table_bad_names(tmp_path, capsys, bad):
     assert main(["evaluate", "--table", "--episodes", "1", "--out-dir", str(tmp_path), *bad]) == 2
     assert "unknown" in capsys.readouterr().err
+
+
+def test_table_merge_keeps_other_methods(tmp_path, capsys):
+    base = ["evaluate", "--table", "--episodes", "1", "--seed", "3", "--scenarios", "circle-2", "--out-dir", str(tmp_path),
+            "--workers", "1", "--json"]
+    assert main(base + ["--methods", "orca-paper,orca-tuned"]) == 0
+    first = {r["method"]: r for r in json.loads(capsys.readouterr().out)["rows"]}
+    assert main(base + ["--methods", "orca-tuned", "--merge"]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert [r["method"] for r in rows] == ["orca-paper", "orca-tuned"]
+    assert rows[0]["success_rate"] == first["orca-paper"]["success_rate"] and rows[0]["episodes"] == 1
+    meta = json.loads((tmp_path / "table2.meta.json").read_text())
+    assert len(meta["runs"]) == 2
+    assert main(base[:3] + ["2"] + base[4:] + ["--methods", "orca-tuned", "--merge"]) == 0  # other episodes: dropped
+    assert [r["method"] for r in json.loads(capsys.readouterr().out)["rows"]] == ["orca-tuned"]
