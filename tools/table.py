@@ -28,7 +28,7 @@ CELLS = (("success_rate", "Success rate"), ("collision_rate", "Collision rate"),
 ROW_KEYS = ("method", "scenario", "n_robots", "episodes", "seed", "status", "success_rate", "success_rate_std",
             "collision_rate", "collision_rate_std", "timeout_rate", "timeout_rate_std", "robot_success_rate",
             "robot_success_rate_std", "time_spent_s", "time_spent_s_std", "path_length_m", "path_length_m_std",
-            "extra_time_s", "extra_time_s_std", "mean_speed_mps", "mean_speed_mps_std", "wall_s", "error")
+            "extra_time_s", "extra_time_s_std", "mean_speed_mps", "mean_speed_mps_std", "wall_s", "cpu_s", "error")
 
 # The paper's Table 2 (mean; SPEC 7), by N = 2, 4, 8, 16, 20, 32; None where the paper has no row.
 PAPER_TABLE2 = {
@@ -74,13 +74,14 @@ def _task(job: tuple) -> dict:
     from hnrn_core.errors import UserError
     from tools.evaluate import evaluate_method
 
-    t = time.time()
+    t, cpu = time.time(), time.process_time()
     try:
         res = evaluate_method(method, scenario, episodes, seed, max_steps=max_steps, **options)
         res["status"] = "ok"
     except UserError as exc:
         res = {"method": method, "scenario": scenario, "status": "error", "error": str(exc)}
     res["wall_s"] = round(time.time() - t, 2)
+    res["cpu_s"] = round(time.process_time() - cpu, 2)  # this worker's CPU time: the cost on an idle machine
     return res
 
 
@@ -311,7 +312,8 @@ def run_table(args) -> int:
     from hnrn_core.training.logs import command_line
 
     meta_path = out_dir / f"{name}.meta.json"
-    runs = [{"command": command_line(), "wall_s": round(wall, 1), "workers": workers, "methods": methods,
+    cpu = sum(float(r.get("cpu_s") or 0.0) for r in rows)
+    runs = [{"command": command_line(), "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "workers": workers, "methods": methods,
              "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}]
     if getattr(args, "merge", False) and (out_dir / f"{name}.csv").exists():
         kept = merge_rows(read_csv(out_dir / f"{name}.csv"), methods, scenarios, args.episodes, args.seed)
@@ -324,7 +326,8 @@ def run_table(args) -> int:
         rows.sort(key=lambda r: order.get((r["method"], r["scenario"]), len(order)))
     write_csv(out_dir / f"{name}.csv", rows)
     header = "\n".join(
-        f"`{r['command']}` ({', '.join(r['methods'])}: wall time {r['wall_s']:.0f} s on {r['workers']} workers, {r['date_utc']})"
+        f"`{r['command']}` ({', '.join(r['methods'])}: wall time {r['wall_s']:.0f} s on {r['workers']} workers, "
+        f"{r.get('cpu_s', float('nan')):.0f} CPU-s in the workers, {r['date_utc']})"
         for r in runs) + f"\n\nSeeds {args.seed}..{args.seed + args.episodes - 1} for every cell.\n\n"
     md = header + markdown_table(rows, methods, scenarios)
     (out_dir / f"{name}.md").write_text(md)
