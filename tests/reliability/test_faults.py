@@ -129,6 +129,17 @@ def test_recorder_sigkill_keeps_all_but_the_last_second_and_graceful_stop_keeps_
     assert before, "the kill came too early to say anything"
     assert set(before) <= set(recorded), sorted(set(before) - set(recorded))
     assert recorded == list(range(len(recorded)))  # no hole in what was kept
+    # the project's own recovery writes a valid file with the same clock ticks
+    import subprocess
+    import sys
+
+    fixed = tmp_path / "fixed.mcap"
+    p = subprocess.run([sys.executable, "-m", "tools.cli", "replay", str(killed), "--recover", "--output", str(fixed),
+                        "--json"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    with open(fixed, "rb") as f:
+        ticks = sorted({m.sequence for _, _, m in make_reader(f).iter_messages(topics=["hnrn/w0/clock"])})
+    assert ticks == recorded
 
 
 def _hnrn_weights(tmp_path):
