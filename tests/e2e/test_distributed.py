@@ -24,7 +24,7 @@ def run(tmp_path_factory, hnrn_weights):
     tmp = tmp_path_factory.mktemp("e2e")
     cfg = LaunchConfig(scenario=SCENARIO, seed=SEED, max_steps=STEPS, record=str(tmp / "run.mcap"), progress=False,
                        policy="hnrn", policy_options={"weights_dir": str(hnrn_weights)}, log_dir=str(tmp / "logs"),
-                       startup_timeout_s=60)
+                       startup_timeout_s=60, extra_world_args=["--lockstep-timeout", "20"])
     res = launch(cfg)
     assert res.returncode == 0, res.log_dir
     return res
