@@ -224,3 +224,33 @@ def test_world_killed_and_restarted_agents_wait_and_resume(tmp_path):
     assert second["deadline_misses"] == 0  # every agent answered every step of the new world
     reference = run_scenario("random-4", make_policy("target"), 0, max_steps=120).world.state.pose()
     np.testing.assert_allclose(np.array(second["episodes"][0]["final_pose"]), reference, atol=1e-9, rtol=0)
+
+
+def test_frozen_agent_is_stopped_by_the_watchdog_and_drives_again_when_thawed(tmp_path):
+    """SIGSTOP keeps the TCP link and the liveliness token: only the 0.3 s watchdog protects."""
+    with Cluster(tmp_path) as cluster, Observer(cluster.endpoint) as obs:
+        _agents(cluster, 4)
+        cluster.start("world", "world", ["--scenario", "random-4", "--seed", "0", "--mode", "realtime",
+                                         "--max-steps", "70", "--result", str(tmp_path / "world.json")])
+        obs.wait_for(lambda s: _step(s) >= 15, 60, "step 15")
+        t_freeze = time.monotonic()
+        cluster.kill("robot1", signal.SIGSTOP)
+        obs.wait_for(lambda s: _step(s) >= 15 + 20, 30, "twenty frozen steps")
+        t_thaw = time.monotonic()
+        with obs.lock:
+            step_thaw = _step(obs.seen)
+        cluster.kill("robot1", signal.SIGCONT)
+        assert cluster.wait("world", 60) == 0, cluster.log("world")
+        time.sleep(0.3)
+        with obs.lock:
+            r1 = {s.step: s for _, s in obs.seen.states["robot1"] if s.episode == 0}
+            last_cmd = max(c.step for t, c in obs.seen.cmds["robot1"] if t < t_freeze)
+        lost = [e for _, e in obs.events("lost") if e.robot == "robot1"]
+    assert not lost  # still live: not marked lost, just held
+    # at most the watchdog's 3 steps on its last command, then held until the thaw
+    frozen = [r1[k] for k in range(last_cmd + 4, step_thaw + 1) if k in r1]
+    assert len(frozen) >= 10, (last_cmd, step_thaw)
+    assert all(s.v_mps == 0.0 and s.w_rps == 0.0 and s.status == 0 for s in frozen)
+    assert len({(s.x, s.y) for s in frozen}) == 1
+    moved = [r1[k] for k in sorted(r1) if k > step_thaw + 5]
+    assert moved and np.hypot(moved[-1].x - frozen[-1].x, moved[-1].y - frozen[-1].y) > 0.1
