@@ -113,19 +113,21 @@ class HazardFilter:
         self.model = model
         self.n_robots = int(n_robots)
         self.mode = mode
-        self._log_start = np.log(np.maximum(model.startprob, 1e-300))
-        self._log_trans = np.log(np.maximum(model.transmat, 1e-300))
+        # log N(x | mu_k, diag var_k) = c_k + x . (mu_k / var_k) - 0.5 x^2 . (1 / var_k), constants cached
+        m, v = model.means, model.covars
+        self._c = -0.5 * (model.n_features * np.log(2 * np.pi) + np.log(v).sum(1) + (m ** 2 / v).sum(1))
+        self._w = np.ascontiguousarray(np.concatenate([(m / v).T, (-0.5 / v).T], axis=0))  # (2F, K)
         self.reset()
 
     def reset(self) -> None:
-        self.log_posterior = np.zeros((self.n_robots, self.model.n_states))
+        self._post = np.full((self.n_robots, self.model.n_states), 1.0 / self.model.n_states)
         self.started = np.zeros(self.n_robots, bool)
         self.hazard = np.ones(self.n_robots)
 
     @property
     def posterior(self) -> np.ndarray:
         """(N, K) filtered state probabilities P(z_t | x_1..t)."""
-        return np.exp(self.log_posterior)
+        return self._post.copy()
 
     def update(self, obs_features: np.ndarray, active: np.ndarray | None = None) -> np.ndarray:
         """One forward step for the active robots; returns hazard coefficients (N,) in [1, K]."""
@@ -135,19 +137,33 @@ class HazardFilter:
         act = np.ones(self.n_robots, bool) if active is None else np.asarray(active, bool)
         if not act.any():
             return self.hazard.copy()
-        le = self.model.log_emission(x[act])
-        prev = self.log_posterior[act]
-        # alpha_t(j) = b_j(x_t) * sum_i alpha_{t-1}(i) a_ij, started with pi_j b_j(x_1).
-        pred = _logsumexp(prev[:, :, None] + self._log_trans[None, :, :], axis=1)
-        pred = np.where(self.started[act][:, None], pred, self._log_start[None, :])
-        la = pred + le
-        la -= _logsumexp(la, axis=1)[:, None]
-        self.log_posterior[act] = la
-        self.started[act] = True
-        rank = self.model.rank.astype(float)
-        if self.mode == "rank":
-            h = rank[np.argmax(la, axis=1)]
+        all_active = bool(act.all())
+        xa = x if all_active else x[act]
+        if xa.shape[1] != self.model.n_features:
+            raise ValueError(f"hazard features must have {self.model.n_features} columns, got {xa.shape[1]}")
+        le = self._c + np.concatenate([xa, xa * xa], axis=1) @ self._w
+        prev = self._post if all_active else self._post[act]
+        started = self.started if all_active else self.started[act]
+        # alpha_t(j) = b_j(x_t) * sum_i alpha_{t-1}(i) a_ij, started with pi_j b_j(x_1), normalized
+        # each step. Linear space with the emission shifted by its row maximum: the same posterior
+        # as hmmlearn's log-space forward pass (to ~1e-15) at a fraction of the cost.
+        pred = np.where(started[:, None], prev @ self.model.transmat, self.model.startprob[None, :])
+        alpha = pred * np.exp(le - le.max(axis=1, keepdims=True))
+        total = alpha.sum(axis=1, keepdims=True)
+        bad = ~(total[:, 0] > 0)
+        if bad.any():  # every state underflowed: redo those rows in log space
+            la = np.log(np.maximum(pred[bad], 1e-300)) + le[bad]
+            la -= _logsumexp(la, axis=1)[:, None]
+            alpha[bad] = np.exp(la)
+            total[bad] = 1.0
+        post = alpha / total
+        if all_active:
+            self._post = post
+            self.started[:] = True
         else:
-            h = np.exp(la) @ rank
+            self._post[act] = post
+            self.started[act] = True
+        rank = self.model.rank.astype(float)
+        h = rank[np.argmax(post, axis=1)] if self.mode == "rank" else post @ rank
         self.hazard[act] = h
         return self.hazard.copy()
