@@ -204,9 +204,14 @@ PAPER_OF = (("orca-paper", "ORCA"), ("orca-tuned", "ORCA"), ("supervised", "Supe
 two-stage regime has no row of its own in the paper, so it is shown against that one too)."""
 
 
+TIME_REFERENCE = "orca-tuned"
+
+
 def comparison_markdown(rows: list[dict]) -> str:
     """Paper vs ours, cell by cell ("paper / ours"), for the methods the paper has, on its N.
-    Time is compared as the ratio against each side's own ORCA (SPEC 7: absolute times differ)."""
+    Time is compared as the ratio against each side's own ORCA (SPEC 7: absolute times differ);
+    our reference is `orca-tuned`, the ORCA that, like the paper's, solves most episodes
+    (`orca-paper` has no successful episode in some cells, so no time to divide by)."""
     by = {(r["method"], r["scenario"]): r for r in rows}
     lines = ["| Metric | Method (paper / ours) | " + " | ".join(f"N={n}" for n in PAPER_N) + " |",
              "|---|---|" + "---|" * len(PAPER_N)]
@@ -218,14 +223,15 @@ def comparison_markdown(rows: list[dict]) -> str:
     def fmt(a, b):
         return f"{a:.3f} / " + ("n/a" if math.isnan(b) else f"{b:.3f}")
 
-    for key, label in (("success_rate", "Success rate"), ("collision_rate", "Collision rate"), ("time_spent_s", "Time / ORCA time")):
+    for key, label in (("success_rate", "Success rate"), ("collision_rate", "Collision rate"),
+                       ("time_spent_s", "Time / ORCA time (ours: / orca-tuned)")):
         for i, (m, pm) in enumerate(PAPER_OF):
             cells = []
             for j, s in enumerate(PAPER_SCENARIOS):
                 p = PAPER_TABLE2[key][pm][j]
                 if key == "time_spent_s":
                     p = p / PAPER_TABLE2[key]["ORCA"][j]
-                    o = ours(m, s, key) / ours("orca-paper", s, key)
+                    o = ours(m, s, key) / ours(TIME_REFERENCE, s, key)
                 else:
                     o = ours(m, s, key)
                 cells.append(fmt(p, o))
