@@ -21,6 +21,7 @@ gracefully and the recordings are compared with what an observer saw published:
 from __future__ import annotations
 
 import json
+import os
 import random
 import signal
 import sys
@@ -169,14 +170,14 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
     pending_joins: list[tuple[str, float]] = []
     kills: list[tuple[str, float]] = []
     duration = minutes * 60.0
+    load_start = os.getloadavg()[0]
 
     def sample_rss(cluster, t0):
         groups: dict[str, list[float]] = {}
         for name, mb in cluster.rss().items():
             role = cluster.children[name].role
             groups.setdefault(role, []).append(mb)
-            key = role if role != "agent" else "agent"
-            max_rss[key] = max(max_rss.get(key, 0.0), mb)
+            max_rss[role] = max(max_rss.get(role, 0.0), mb)
         row = {"t_s": round(time.monotonic() - t0, 1)}
         for role, vals in groups.items():
             row[role] = round(max(vals), 1)
@@ -297,6 +298,8 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
         "agents": n, "minutes": minutes, "mode": "realtime", "scenario": scenario, "policy": policy,
         "steps": sum(e.get("steps", 0) for e in episodes), "episodes": len(episodes),
         "deadline_misses": world_result.get("deadline_misses"),
+        "deadline_miss_rate": (world_result["deadline_misses"] / max(1, n * sum(e.get("steps", 0) for e in episodes))
+                               if "deadline_misses" in world_result else None),
         "max_rss_mb": {k: round(v, 1) for k, v in max_rss.items()},
         "rss_growth_mb": growth,
         "rss_mb_over_time": rss_samples,
@@ -307,6 +310,7 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
         "collisions": collisions, "collisions_of_fault_victims": victim_collisions,
         "rejected": world_result.get("rejected"),
         "latency_ms_p50": world_result.get("latency_ms_p50"), "latency_ms_p99": world_result.get("latency_ms_p99"),
+        "loadavg_1min": [round(load_start, 1), round(os.getloadavg()[0], 1)],
         "out_dir": str(out),
     }
 
