@@ -237,7 +237,10 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
                         cluster.kill("recorder", signal.SIGKILL)
                         start_recorder(cluster, obs, len(recorders))
                     else:
-                        victim = rng.choice(robots)
+                        # not one whose new agent is still starting (that would be two faults at once)
+                        joined_now = {(e.robot, t) for t, e in list(obs.events) if e.kind == "joined"}
+                        starting = {v for v, tr in pending_joins if not any(r == v and t >= tr - 0.5 for r, t in joined_now)}
+                        victim = rng.choice([r for r in robots if r not in starting] or robots)
                         faults["agent_kill"][0] += 1
                         kills.append((victim, time.monotonic()))
                         cluster.kill(victim, signal.SIGKILL)
@@ -251,7 +254,12 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
                 time.sleep(0.05)
             if bar is not None:
                 bar.close()
-            time.sleep(3.0)  # let the last restarted agents join
+            deadline = time.monotonic() + 60.0  # let the last restarted agents join
+            while time.monotonic() < deadline:
+                joined_now = {(e.robot, t) for t, e in list(obs.events) if e.kind == "joined"}
+                if all(any(r == v and t >= tr - 0.5 for r, t in joined_now) for v, tr in pending_joins):
+                    break
+                time.sleep(0.2)
             sample_rss(cluster, t0)
             cluster.stop("world", timeout_s=30)
             world_stopped = time.monotonic()
@@ -272,12 +280,16 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
     for victim, t_kill in kills:
         t_join = min((t for t, r in joined if r == victim and t >= t_kill), default=float("inf"))
         victim_collisions += sum(1 for t, r in collided if r == victim and t_kill <= t <= t_join + 3.0)
+    not_rejoined = []
     for victim, t_restart in pending_joins:
         if any(r == victim and t >= t_restart - 0.5 for t, r in joined):
             faults["agent_kill"][1] += 1
+        else:
+            not_rejoined.append({"robot": victim, "restarted_at_s": round(t_restart - t0, 1)})
     published = 0
     lost = 0
     recorded_total = 0
+    per_recorder = []
     for i, rec in enumerate(recorders):
         ids, count, torn = _stream_ids(rec["file"])
         recorded_total += count
@@ -285,9 +297,13 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
             faults["recorder_drop"][1] += 1
         if rec["ready"] is None or rec["end"] is None:
             continue
-        expected = {(k, s) for t, k, s in obs.seen if rec["ready"] <= t <= rec["end"]}
+        expected = {(k, s): t for t, k, s in obs.seen if rec["ready"] <= t <= rec["end"]}
+        missing = sorted(round(t - t0, 2) for ks, t in expected.items() if ks not in ids)
         published += len(expected)
-        lost += len(expected - ids)
+        lost += len(missing)
+        per_recorder.append({"file": rec["file"].name, "from_s": round(rec["ready"] - t0, 1), "to_s": round(rec["end"] - t0, 1),
+                             "killed": rec["killed"], "expected": len(expected), "lost": len(missing),
+                             "lost_at_s": missing[:20]})
     episodes = world_result.get("episodes", [])
     collisions = sum(int(round(e["metrics"].get("collision_rate", 0) * n)) for e in episodes if "metrics" in e)
     growth = {}
@@ -304,6 +320,7 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
         "rss_growth_mb": growth,
         "rss_mb_over_time": rss_samples,
         "messages_published": published, "messages_recorded": recorded_total, "messages_lost": lost,
+        "recordings": per_recorder, "not_rejoined": not_rejoined,
         "faults_injected": sum(v[0] for v in faults.values()),
         "faults_survived": sum(v[1] for v in faults.values()),
         "faults": {k: {"injected": v[0], "survived": v[1]} for k, v in faults.items()},
