@@ -27,7 +27,8 @@ from hnrn_core.errors import UserError
 
 DEFAULT_PORT = 7447
 TX_QUEUE_BATCHES = 16
-"""Zenoh tx queue length (64 KB batches) of the data priority, see `zenoh_config`."""
+"""Zenoh tx queue length (64 KB batches) of the data priority, see `zenoh_config`; 16 is zenoh's
+maximum (a larger value passes config validation but panics the transport: RBLEN)."""
 
 
 @dataclass
