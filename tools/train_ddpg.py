@@ -103,7 +103,8 @@ def run(args) -> int:
         print(f"resumed from {run_dir / 'checkpoint.pt'} at update {trainer.agent.updates}")
     with tqdm(total=cfg.updates, initial=trainer.agent.updates, desc="ddpg", unit="upd", mininterval=5.0) as bar:
         result = trainer.run(bar)
-    plot_curves(run_dir / "train.csv", run_dir / "train.png", f"HNRN collision-only DDPG (seed {cfg.seed})")
+    title = "hnrn-plus DDPG (hybrid reward, residual actor)" if cfg.variant == "plus" else "HNRN DDPG (collision-only reward)"
+    plot_curves(run_dir / "train.csv", run_dir / "train.png", f"{title}, seed {cfg.seed}")
     print(json.dumps({k: (list(v) if isinstance(v, tuple) else v) for k, v in result.items()}))
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
