@@ -102,3 +102,33 @@ def test_tiny_training_run_writes_log_weights_and_resumes(tmp_path):
     pol = make_policy("e2e-rl", weights_dir=tmp_path / "w")
     res = run_scenario("circle-2", pol, seed=0, max_steps=20)
     assert res.metrics.steps == 20 or res.world.all_done
+
+
+def test_rollout_links_each_row_to_the_same_robots_next_step():
+    """next_index must join a robot's consecutive steps: the next row's older laser frame is this
+    row's newest one (the history shifts by one frame per step)."""
+    from hnrn_core.training.e2e_rl import E2ETrainConfig, E2ETrainer
+    from hnrn_core.training.ppo import PPOConfig
+
+    cfg = E2ETrainConfig(rows_per_iteration=600, worlds=2, scenarios=("circle-4", "random-6"), episode_cap=40,
+                         ppo=PPOConfig(hidden=(16,)))
+    trainer = E2ETrainer(cfg)
+    captured = {}
+    import hnrn_core.training.e2e_rl as mod
+
+    real_gae = mod.gae
+
+    def spy(r, v, nv, term, nxt, gamma, lam):
+        captured.update(nxt=np.asarray(nxt), term=np.asarray(term))
+        return real_gae(r, v, nv, term, nxt, gamma, lam)
+
+    mod.gae = spy
+    try:
+        batch = trainer.collect()
+    finally:
+        mod.gae = real_gae
+    obs, nxt, b = batch["obs"], captured["nxt"], cfg.input.beams
+    linked = np.flatnonzero(nxt >= 0)
+    assert linked.size > 300 and captured["term"].any()  # episodes of 40 steps: some robots end, most continue
+    np.testing.assert_array_equal(obs[nxt[linked], b:2 * b], obs[linked, :b])
+    assert np.all(nxt[captured["term"]] == -1)
