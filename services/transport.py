@@ -43,6 +43,11 @@ class ZenohConfig:
     """Endpoints to listen on (the router)."""
     config_file: str | None = None
     """A Zenoh json5 config used as the base (multi-host deployments, access control)."""
+    shared_memory: bool = False
+    """Zenoh's implicit shared memory for messages > 3 KB. Off: with it, every process maps the
+    16 MB pools of the processes it hears from (an agent receiving actor weights and sending
+    experience grew from 52 to 118 MB RSS, all /dev/shm/*.zenoh), and a SIGKILLed process
+    leaves its pool file behind; our messages are small enough for TCP."""
     connect_timeout_s: float = 10.0
     """Give up (with a clear error) when the router cannot be reached at start."""
 
@@ -60,6 +65,7 @@ def zenoh_config(cfg: ZenohConfig):
     conf.insert_json5("mode", json.dumps(cfg.mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
+    conf.insert_json5("transport/shared_memory/enabled", "true" if cfg.shared_memory else "false")
     if not cfg.config_file:
         # Realtime sensor streams are DROP: with zenoh's default 2-batch queue, a recorder that a
         # loaded host schedules late loses scans and states (seen at load 13 on 2 cores); 16
