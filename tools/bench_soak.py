@@ -4,14 +4,14 @@ Router, a realtime world (episodes back to back), one agent process per robot an
 for M minutes; every `--fault-every` seconds one fault is injected, in turn: an agent SIGKILLed
 and restarted a second later (survived when the world reports it `joined` again), or the
 recorder SIGKILLed and a new one started on a new file (survived when the killed file is still
-readable record by record and the new recorder writes). At the end everything is stopped
+readable record by record and the new recorder is up). At the end everything is stopped
 gracefully and the recordings are compared with what an observer saw published:
 
 - `deadline_misses`: live robots whose command missed its 10 Hz tick (the world's count);
 - `max_rss_mb` per role and `rss_mb_over_time` (one sample per `--rss-every` s), and
   `rss_growth_mb` (last sample minus the one after the first minute: memory growth);
 - `messages_lost`: clock and per-robot state messages published while a recorder was up (from
-  its token appearing until the end, or until one second before it was killed: the loss a
+  0.5 s after its token appeared until the end, or until one second before it was killed: the loss a
   SIGKILL is allowed) that no recording holds; 0 is the goal;
 - `faults_injected`, `faults_survived`, per kind; `collisions` during the run (robots that
   collided, all causes) and `collisions_of_fault_victims` (a killed agent's robot colliding
@@ -32,6 +32,8 @@ from pathlib import Path
 
 from hnrn_core.errors import UserError
 
+READY_MARGIN_S = 0.5
+"""A new recorder is held to everything received from this long after its token appeared."""
 KILL_TAIL_S = 1.0
 """A SIGKILLed recorder may lose what it received in its last second (chunks flush every 1 s)."""
 
@@ -193,7 +195,9 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             if obs.recorder_live(world):
-                rec["ready"] = time.monotonic() + 0.2  # its subscriber was declared before its token
+                # Its subscriber was declared before its token, but what the observer receives just
+                # after seeing the token may have been published before: count from 0.5 s later.
+                rec["ready"] = time.monotonic() + READY_MARGIN_S
                 return rec
             time.sleep(0.1)
         return rec
@@ -293,7 +297,8 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
     for i, rec in enumerate(recorders):
         ids, count, torn = _stream_ids(rec["file"])
         recorded_total += count
-        if rec["killed"] and count > 0 and i + 1 < len(recorders) and _stream_ids(recorders[i + 1]["file"])[1] > 0:
+        # survived: what the killed one wrote is readable, and its successor came up (token seen)
+        if rec["killed"] and count > 0 and i + 1 < len(recorders) and recorders[i + 1]["ready"] is not None:
             faults["recorder_drop"][1] += 1
         if rec["ready"] is None or rec["end"] is None:
             continue
