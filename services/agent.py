@@ -241,6 +241,12 @@ def main(config: AgentConfig) -> int:
     with open_session(config.zenoh) as session:
         agent = Agent(config, session, stop)
         agent.run()
+        # No step may publish on a closing session ("callback error: session closed" at exit):
+        # stop the callbacks, then let one still acting finish (it holds the lock).
+        for sub in agent.subs:
+            sub.undeclare()
+        with agent._lock:
+            pass
     rejected = agent.guard.snapshot()["rejected"]
     if rejected:
         print(f"agent {config.robot}: rejected input {rejected}", file=sys.stderr)
