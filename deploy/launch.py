@@ -267,11 +267,25 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
         raise UserError(f"--worlds must be >= 1, got {cfg.worlds}")
     if cfg.mode not in ("lockstep", "realtime"):
         raise UserError(f"unknown mode {cfg.mode!r}: use lockstep or realtime")
-    policy, policy_options, warning = resolve_policy(cfg.policy, cfg.policy_options)
-    if warning:
-        print(f"hnrn launch: {warning}", file=out)
     log_dir = Path(cfg.log_dir or tempfile.mkdtemp(prefix="hnrn-launch-"))
     log_dir.mkdir(parents=True, exist_ok=True)
+    policy, policy_options, warning = resolve_policy(cfg.policy, cfg.policy_options)
+    learner_args = list(cfg.learner_args)
+    if cfg.learn and cfg.policy == "hnrn" and policy != "hnrn":
+        # Learning without a trained actor: agents and learner start from DDPG's initial actor.
+        from deploy.train_distributed import initial_weights
+
+        init = initial_weights(log_dir, cfg.seed)
+        policy, policy_options = "hnrn", {**cfg.policy_options, "weights_dir": str(init)}
+        learner_args += ["--init-actor", str(init / "actor.npz")]
+        warning = f"no trained actor: agents and learner start from DDPG's initial actor ({init})"
+    elif cfg.learn and policy == "hnrn" and "--init-actor" not in learner_args:
+        from hnrn_core.policies.hnrn import WEIGHTS_DIR
+
+        # The learner continues from the actor the agents start with (unless it has a checkpoint).
+        learner_args += ["--init-actor", str(Path(policy_options.get("weights_dir") or WEIGHTS_DIR) / "actor.npz")]
+    if warning:
+        print(f"hnrn launch: {warning}", file=out)
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     worlds = [f"w{j}" for j in range(cfg.worlds)]
@@ -301,7 +315,7 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
                       f"(layout deploy/foxglove/hnrn-layout.json)", file=out)
             if cfg.learn:
                 sup.spawn("learner", "learner", ["learner", "--connect", endpoint, "--worlds", ",".join(worlds), "--result",
-                                                 str(log_dir / "learner-result.json"), *cfg.learner_args])
+                                                 str(log_dir / "learner-result.json"), *learner_args])
             # Agents first: the world's numba laser import would slow their start.
             agent_argv = ["--policy", policy, "--policy-options", json.dumps(policy_options), "--connect", endpoint]
             if cfg.learn:
