@@ -14,6 +14,7 @@ import json
 import math
 import multiprocessing as mp
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -119,6 +120,10 @@ def check_methods(methods: list[str], options: dict, allow_missing: bool) -> dic
     return missing
 
 
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def run_sweep(methods: list[str], scenarios: list[str], episodes: int, seed: int, workers: int,
               max_steps: int | None = None, options: dict | None = None, missing: dict | None = None,
               progress: bool = True) -> list[dict]:
@@ -135,11 +140,17 @@ def run_sweep(methods: list[str], scenarios: list[str], episodes: int, seed: int
             rows.append(_task(job))
             bar.update(1)
     else:
-        with mp.get_context("spawn").Pool(workers) as pool:
-            for res in pool.imap_unordered(_task, jobs):
-                rows.append(res)
-                bar.update(1)
-                bar.set_postfix_str(f"{res['method']} {res['scenario']}")
+        # SIGTERM unwinds like Ctrl-C, so that the pool's __exit__ terminates the workers
+        # (killed without unwinding, the parent would leave them running their cells).
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+        try:
+            with mp.get_context("spawn").Pool(workers) as pool:
+                for res in pool.imap_unordered(_task, jobs):
+                    rows.append(res)
+                    bar.update(1)
+                    bar.set_postfix_str(f"{res['method']} {res['scenario']}")
+        finally:
+            signal.signal(signal.SIGTERM, previous)
     bar.close()
     order = {(m, s): i for i, (m, s) in enumerate((m, s) for m in methods for s in scenarios)}
     rows.sort(key=lambda r: order[(r["method"], r["scenario"])])
