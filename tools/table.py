@@ -344,7 +344,7 @@ def run_table(args) -> int:
     write_csv(out_dir / f"{name}.csv", rows)
     header = "\n".join(
         f"`{r['command']}` ({', '.join(r['methods'])}: wall time {r['wall_s']:.0f} s on {r['workers']} workers, "
-        f"{r.get('cpu_s', float('nan')):.0f} CPU-s in the workers, {r['date_utc']})"
+        + (f"{r['cpu_s']:.0f} CPU-s in the workers, " if "cpu_s" in r else "") + f"{r['date_utc']})"
         for r in runs) + f"\n\nSeeds {args.seed}..{args.seed + args.episodes - 1} for every cell.\n\n"
     md = header + markdown_table(rows, methods, scenarios)
     (out_dir / f"{name}.md").write_text(md)
