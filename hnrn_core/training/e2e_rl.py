@@ -22,7 +22,7 @@ from hnrn_core.rollout import observe, run_episode
 from hnrn_core.scenarios import make_scenario
 from hnrn_core.training.hybrid_reward import HybridReward, goal_distance
 from hnrn_core.training.ppo import PPO, PPOConfig, gae
-from hnrn_core.training.logs import LOG_COLUMNS as FIG4_COLUMNS, CsvLog, command_line, plot_curves, record_manifest
+from hnrn_core.training.logs import LOG_COLUMNS as FIG4_COLUMNS, CsvLog, command_line, plot_curves, read_csv, record_manifest
 from hnrn_core.world import World
 
 TRAIN_SEED_BASE = 10_000_000
@@ -191,7 +191,18 @@ class E2ETrainer:
                              f"{self.iteration})"]
         self.slots = [self._new_slot() for _ in range(self.cfg.worlds)]
 
+    def total_env_rows(self) -> int:
+        """Robot-steps over all sessions, from the log (one row per iteration; the last row of an
+        iteration wins if a resumed run repeated it); the counter if there is no log."""
+        log = Path(self.cfg.run_dir) / "log.csv"
+        if not log.exists():
+            return self.env_rows
+        cols = read_csv(log)
+        per_iteration = {int(i): int(r) for i, r in zip(cols["iteration"], cols["env_rows"]) if i <= self.iteration}
+        return sum(per_iteration.values())
+
     def export(self, path, wall_s: float) -> dict:
+        self.env_rows = self.total_env_rows()
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {"command": command_line(), "seed": self.cfg.seed, "iterations": self.iteration, "updates": self.ppo.updates,
