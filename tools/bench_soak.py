@@ -10,8 +10,8 @@ gracefully and the recordings are compared with what an observer saw published:
 - `deadline_misses`: live robots whose command missed its 10 Hz tick (the world's count);
 - `max_rss_mb` per role and `rss_mb_over_time` (one sample per `--rss-every` s), and
   `rss_growth_mb` (last sample minus the one after the first minute: memory growth);
-- `messages_lost`: clock and per-robot state messages published while a recorder was up (from
-  0.5 s after its token appeared until the end, or until one second before it was killed: the loss a
+- `messages_lost`: clock and per-robot state messages published (by the tick's time stamp) while a
+  recorder was up (from its token appearing until the end, or until one second before it was killed: the loss a
   SIGKILL is allowed) that no recording holds; 0 is the goal;
 - `faults_injected`, `faults_survived`, per kind; `collisions` during the run (robots that
   collided, all causes) and `collisions_of_fault_victims` (a killed agent's robot colliding
@@ -32,8 +32,8 @@ from pathlib import Path
 
 from hnrn_core.errors import UserError
 
-READY_MARGIN_S = 0.5
-"""A new recorder is held to everything received from this long after its token appeared."""
+READY_MARGIN_S = 0.1
+"""A new recorder is held to everything published from this long after its token appeared."""
 KILL_TAIL_S = 1.0
 """A SIGKILLed recorder may lose what it received in its last second (chunks flush every 1 s)."""
 
@@ -92,6 +92,10 @@ class _Published:
         self.msg = msg
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self.seen: list[tuple[float, str, int]] = []
+        self.clock_pub: dict[int, float] = {}
+        """stamp_ns -> when the world published that tick, on this process's monotonic clock (the
+        clock message carries the world's wall time; same host, so one offset converts it)."""
+        self.wall_to_mono = time.monotonic() - time.time()
         self.events: list[tuple[float, object]] = []
         self.lock = threading.Lock()
         self.session = open_session(ZenohConfig(mode="client", connect=[endpoint]))
@@ -120,6 +124,7 @@ class _Published:
                     c = msg.decode_clock(data, key)
                     with self.lock:
                         self.seen.append((t, key, c.stamp_ns))
+                        self.clock_pub[c.stamp_ns] = c.wall_ns / 1e9 + self.wall_to_mono
                 else:
                     s = msg.decode_state(data, key)
                     with self.lock:
@@ -195,8 +200,8 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             if obs.recorder_live(world):
-                # Its subscriber was declared before its token, but what the observer receives just
-                # after seeing the token may have been published before: count from 0.5 s later.
+                # Its subscriber was declared before its token: whatever is published from now on
+                # is routed to it (a small margin for the token's own trip).
                 rec["ready"] = time.monotonic() + READY_MARGIN_S
                 return rec
             time.sleep(0.1)
@@ -302,7 +307,9 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
             faults["recorder_drop"][1] += 1
         if rec["ready"] is None or rec["end"] is None:
             continue
-        expected = {(k, s): t for t, k, s in obs.seen if rec["ready"] <= t <= rec["end"]}
+        # by publication time (the tick's clock), not by when this busy observer got round to it
+        expected = {(k, s): t for t, k, s in ((obs.clock_pub.get(s, t), k, s) for t, k, s in obs.seen)
+                    if rec["ready"] <= t <= rec["end"]}
         missing = sorted(round(t - t0, 2) for ks, t in expected.items() if ks not in ids)
         published += len(expected)
         lost += len(missing)
