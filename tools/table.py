@@ -120,6 +120,14 @@ def check_methods(methods: list[str], options: dict, allow_missing: bool) -> dic
     return missing
 
 
+def weights_digest(weights_dir: str | None) -> dict[str, str]:
+    """sha256 (first 12 hex digits) of every .npz in the weights directory: which weights made a cell."""
+    import hashlib
+
+    d = Path(weights_dir) if weights_dir else Path(__file__).resolve().parent.parent / "hnrn_core" / "weights"
+    return {f.name: hashlib.sha256(f.read_bytes()).hexdigest()[:12] for f in sorted(d.glob("*.npz"))}
+
+
 def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
 
@@ -320,10 +328,15 @@ def run_table(args) -> int:
     options = {k: v for k, v in options.items() if v is not None}
     missing = check_methods(methods, options, getattr(args, "allow_missing", False))
 
+    weights_before = weights_digest(options.get("weights_dir"))
     t0 = time.time()
     rows = run_sweep(methods, scenarios, args.episodes, args.seed, workers, getattr(args, "max_steps", None),
                      options, missing, progress=True)
     wall = time.time() - t0
+    weights_after = weights_digest(options.get("weights_dir"))
+    changed = sorted(k for k in set(weights_before) | set(weights_after) if weights_before.get(k) != weights_after.get(k))
+    if changed:
+        print(f"hnrn: warning: weights changed during the run: {', '.join(changed)} (re-run those methods)", file=sys.stderr)
     errors = [r for r in rows if r.get("status") == "error"]
     out_dir.mkdir(parents=True, exist_ok=True)
     from hnrn_core.training.logs import command_line
@@ -331,6 +344,7 @@ def run_table(args) -> int:
     meta_path = out_dir / f"{name}.meta.json"
     cpu = sum(float(r.get("cpu_s") or 0.0) for r in rows)
     runs = [{"command": command_line(), "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "workers": workers, "methods": methods,
+             "weights_sha256": weights_after, "weights_changed_during_run": changed,
              "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}]
     if getattr(args, "merge", False) and (out_dir / f"{name}.csv").exists():
         kept = merge_rows(read_csv(out_dir / f"{name}.csv"), methods, scenarios, args.episodes, args.seed)
