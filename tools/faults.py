@@ -20,18 +20,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from deploy.launch import rss_mb
+
 REPO = Path(__file__).resolve().parent.parent
-
-
-def rss_mb(pid: int) -> float | None:
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
 
 
 @dataclass

@@ -69,7 +69,7 @@ def run(args) -> int:
     from hnrn_core.policies.hazard import HazardModel
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
     from hnrn_core.policies.numpy_actor import NumpyActor
-    from hnrn_core.training.collision_only import Trainer, TrainConfig, make_eval_fn, training_scenario
+    from hnrn_core.training.collision_only import Trainer, TrainConfig, make_eval_fn, parse_scenario_mix
     from hnrn_core.training.ddpg import DDPGConfig
     from hnrn_core.training.logs import CsvLog, plot_curves, record_manifest
 
@@ -79,12 +79,7 @@ def run(args) -> int:
     out = None if (args.out or "").lower() == "none" else (Path(args.out) if args.out else WEIGHTS_DIR)
     hmm_path = Path(args.hmm) if args.hmm else ((out / "hmm.npz") if out is not None and (out / "hmm.npz").exists() else WEIGHTS_DIR / "hmm.npz")
     hazard = HazardModel.load(hmm_path) if args.behaviour == "hnrn" or args.eval_every else None
-    mix = tuple(s.strip() for s in args.scenarios.split(",") if s.strip())
-    for s in mix:
-        try:
-            training_scenario(s, 0)
-        except (ValueError, UserError) as exc:
-            raise UserError(f"bad training scenario {s!r}: {exc}") from None
+    mix = parse_scenario_mix(args.scenarios)
     hidden = tuple(int(h) for h in args.hidden.split(","))
     cfg = TrainConfig(seed=args.seed, updates=args.updates, max_wall_s=args.max_wall_s, worlds=args.worlds,
                       episode_steps=args.episode_steps, world_steps=args.world_steps, scenario_mix=mix, behaviour=args.behaviour, variant=args.variant, noise=args.noise,

@@ -25,6 +25,8 @@ from typing import Callable
 
 import numpy as np
 
+from hnrn_core.errors import UserError
+
 from hnrn_core.metrics import aggregate
 from hnrn_core.policies.base import to_cmd_vel
 from hnrn_core.policies.hazard import HazardModel
@@ -86,6 +88,17 @@ class TrainConfig:
     """Table 1 except the critic's learning rate: with Adam, a critic lr of 1e-5 moves Q by ~1e-5
     per step and cannot reach returns of -20..-100 within the 30-minute budget; 1e-3 (the usual
     DDPG value) does. tau = 0.01, the faster of the two values SPEC 3 allows."""
+
+
+def parse_scenario_mix(text: str) -> tuple[str, ...]:
+    """A comma-separated training mix (`random-20,ring-8`), each name checked at once."""
+    mix = tuple(s.strip() for s in text.split(",") if s.strip())
+    for s in mix:
+        try:
+            training_scenario(s, 0)
+        except (ValueError, UserError) as exc:
+            raise UserError(f"bad training scenario {s!r}: {exc}") from None
+    return mix
 
 
 def training_scenario(name: str, seed: int) -> Scenario:

@@ -29,7 +29,7 @@ from hnrn_core.policies.two_stage import INPUT_DIM, TargetAwarePolicy, target_aw
 from hnrn_core.rollout import observe, run_episode
 from hnrn_core.scenarios import make_scenario
 from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Scenario
-from hnrn_core.training.collision_only import Trainer, TrainConfig, training_scenario
+from hnrn_core.training.collision_only import Trainer, TrainConfig, training_scenario, parse_scenario_mix
 from hnrn_core.training.ddpg import DDPG
 from hnrn_core.training.hybrid_reward import HybridReward, goal_distance
 from hnrn_core.world import World
@@ -162,12 +162,7 @@ def train_regime(args) -> int:
     if regime not in REGIMES:
         raise UserError(f"unknown regime {regime!r}: use one of {', '.join(REGIMES)}")
     torch.set_num_threads(args.threads)
-    mix = tuple(s.strip() for s in args.scenarios.split(",") if s.strip())
-    for s in mix:
-        try:
-            training_scenario(s, 0)
-        except (ValueError, UserError) as exc:
-            raise UserError(f"bad training scenario {s!r}: {exc}") from None
+    mix = parse_scenario_mix(args.scenarios)
     hidden = tuple(int(h) for h in args.hidden.split(","))
     cfg = TrainConfig(seed=args.seed, updates=args.updates, max_wall_s=args.max_wall_s, worlds=args.worlds,
                       episode_steps=args.episode_steps, scenario_mix=mix, behaviour="actor", noise=args.noise,
