@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from deploy.launch import rss_mb
+from deploy.processes import signal_group, stop_process_group
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -87,25 +88,12 @@ class Cluster:
         """Signal the child's whole process group (what a crash or `kill -9` of the service does)."""
         p = self.children[name].proc
         if p.poll() is None:
-            try:
-                os.killpg(p.pid, sig)
-            except ProcessLookupError:
-                pass
+            signal_group(p, sig)
             if sig == signal.SIGKILL:
                 p.wait()
 
     def stop(self, name: str, timeout_s: float = 10.0) -> int | None:
-        p = self.children[name].proc
-        if p.poll() is None:
-            try:
-                os.killpg(p.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-            try:
-                p.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.kill(name)
-        return p.returncode
+        return stop_process_group(self.children[name].proc, timeout_s)
 
     def alive(self, name: str) -> bool:
         return self.children[name].proc.poll() is None

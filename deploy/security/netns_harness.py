@@ -21,6 +21,8 @@ import signal
 import subprocess
 import time
 
+from deploy.processes import stop_process_group
+
 SUBNET = "10.77.0"
 
 
@@ -98,20 +100,7 @@ class NetnsLab:
 
     def stop(self, proc: subprocess.Popen, timeout: float = 5.0) -> int | None:
         """SIGTERM the process group, then SIGKILL after `timeout`; returns the exit code."""
-        if proc.poll() is None:
-            try:
-                os.killpg(proc.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-            try:
-                proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                try:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-                proc.wait()
-        return proc.returncode
+        return stop_process_group(proc, timeout)
 
     def close(self) -> None:
         for proc in self._procs:

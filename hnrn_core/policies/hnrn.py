@@ -147,22 +147,24 @@ def _dir(weights_dir) -> Path:
     return WEIGHTS_DIR if weights_dir is None else Path(weights_dir)
 
 
+def _make_fused(cls, actor_file: str, weights_dir, lambda_mode: str, exploration_noise: float, seed: int,
+                fixed_lambda: float | None, **kw):
+    d = _dir(weights_dir)
+    actor = NumpyActor.from_npz(d / actor_file)
+    hmm = None if lambda_mode == "fixed" else HazardModel.load(d / "hmm.npz")
+    return cls(actor, hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
+               exploration_noise=exploration_noise, seed=seed, **kw)
+
+
 def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
               fixed_lambda: float | None = None, **kw) -> HNRNPolicy:
-    d = _dir(weights_dir)
-    actor = NumpyActor.from_npz(d / "actor.npz")
-    hmm = None if lambda_mode == "fixed" else HazardModel.load(d / "hmm.npz")
-    return HNRNPolicy(actor, hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
-                      exploration_noise=exploration_noise, seed=seed, **kw)
+    return _make_fused(HNRNPolicy, "actor.npz", weights_dir, lambda_mode, exploration_noise, seed, fixed_lambda, **kw)
 
 
 def make_hnrn_plus(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
                    fixed_lambda: float | None = None, **kw) -> HNRNPlusPolicy:
-    d = _dir(weights_dir)
-    actor = NumpyActor.from_npz(d / "actor_plus.npz")
-    hmm = None if lambda_mode == "fixed" else HazardModel.load(d / "hmm.npz")
-    return HNRNPlusPolicy(actor, hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
-                          exploration_noise=exploration_noise, seed=seed, **kw)
+    return _make_fused(HNRNPlusPolicy, "actor_plus.npz", weights_dir, lambda_mode, exploration_noise, seed,
+                       fixed_lambda, **kw)
 
 
 def make_ddpg_only(weights_dir=None, exploration_noise: float = 0.0, seed: int = 0, **_ignored) -> ActorOnlyPolicy:
