@@ -28,7 +28,7 @@ from hnrn_core.policies.base import Observation, to_cmd_vel
 from hnrn_core.policies.registry import make_policy
 from services import messages as msg
 from services.input_guard import InputGuard
-from services.transport import ZenohConfig, open_session, stop_on_signals
+from services.transport import ZenohConfig, declare_recorded_publisher, open_session, stop_on_signals
 from services.weights_verify import WeightsGate
 
 
@@ -86,12 +86,15 @@ class Agent:
 
         w, r = self.cfg.world, self.cfg.robot
         block = zenoh.CongestionControl.BLOCK
-        self.cmd_pub = self.session.declare_publisher(
-            msg.robot_key(w, r, "cmd_vel"), encoding=zenoh.Encoding(msg.MESSAGE_TYPES["cmd_vel"].zenoh_encoding),
-            congestion_control=block, express=True)
-        self.exp_pub = self.session.declare_publisher(
-            msg.robot_key(w, r, "experience"), encoding=zenoh.Encoding(msg.MESSAGE_TYPES["experience"].zenoh_encoding),
-            congestion_control=block)
+        # Both streams are recorded, so both are sequenced (see `declare_recorded_publisher`: the
+        # recorder's AdvancedSubscriber orders unsequenced samples by router timestamp and drops
+        # the "late" ones); commands are small, a batch of experience is not (a short cache).
+        self.cmd_pub = declare_recorded_publisher(
+            self.session, msg.robot_key(w, r, "cmd_vel"), zenoh.Encoding(msg.MESSAGE_TYPES["cmd_vel"].zenoh_encoding),
+            block, express=True)
+        self.exp_pub = declare_recorded_publisher(
+            self.session, msg.robot_key(w, r, "experience"),
+            zenoh.Encoding(msg.MESSAGE_TYPES["experience"].zenoh_encoding), block, cache_samples=4)
         self.subs = [
             self.session.declare_subscriber(msg.robot_key(w, r, "state"), self._on_state),
             self.session.declare_subscriber(msg.actor_key(w), self._on_actor),

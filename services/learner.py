@@ -24,7 +24,7 @@ import numpy as np
 
 from services import messages as msg
 from services.input_guard import InputGuard
-from services.transport import ZenohConfig, open_session, stop_on_signals
+from services.transport import ZenohConfig, declare_recorded_publisher, open_session, stop_on_signals
 
 
 @dataclass
@@ -151,9 +151,12 @@ class Learner:
 
         pub = self.pubs.get(world)
         if pub is None:
-            pub = self.pubs[world] = self.session.declare_publisher(
-                msg.actor_key(world), encoding=zenoh.Encoding(msg.MESSAGE_TYPES["actor"].zenoh_encoding),
-                congestion_control=zenoh.CongestionControl.BLOCK)
+            # Recorded, so sequenced like every recorded stream (the recorder's AdvancedSubscriber
+            # would order unsequenced samples by router timestamp and drop "late" ones); the
+            # weights are megabytes: the cache holds the latest version only.
+            pub = self.pubs[world] = declare_recorded_publisher(
+                self.session, msg.actor_key(world), zenoh.Encoding(msg.MESSAGE_TYPES["actor"].zenoh_encoding),
+                zenoh.CongestionControl.BLOCK, cache_samples=1)
         return pub
 
     def drain(self) -> int:

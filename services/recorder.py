@@ -6,13 +6,14 @@ protobuf FileDescriptorSet, Foxglove well-known where one fits); log_time = wall
 16-byte attachment (no payload is decoded or re-encoded). Chunks are zstd-compressed and the
 file is flushed at least every `flush_every_s`, so a SIGKILL loses at most that much; a graceful
 stop (SIGTERM/SIGINT) drains the queue and writes the summary, losing nothing it received.
+Nothing is lost on the way either: the world publishes through cached zenoh-ext
+AdvancedPublishers and this is an AdvancedSubscriber (history on start, recovery of gaps).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import queue
 import sys
 import time
 from dataclasses import dataclass, field
@@ -30,6 +31,10 @@ class RecorderConfig:
     flush_every_s: float = 0.5
     """Half the 1 s budget: a SIGKILL then loses at most ~0.6 s (the loop wakes every 0.1 s)."""
     chunk_size: int = 512 * 1024
+    history_s: float = 5.0
+    """On start, fetch what the recorded streams' caches hold from this far back."""
+    queue_capacity: int = 1 << 16
+    """Samples the receive FIFO holds while we write (a few seconds of a 32-robot run)."""
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
 
 
@@ -83,42 +88,58 @@ class McapSink:
 
 
 def main(config: RecorderConfig) -> int:
-    stop = stop_on_signals()
-    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    import zenoh
+    import zenoh.ext as zx
 
-    def on_sample(sample) -> None:
-        att = sample.attachment
-        inbox.put((str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes(),
-                   att.to_bytes() if att is not None else None, time.time_ns()))
+    stop = stop_on_signals()
+    missed = [0]
+
+    def on_miss(miss) -> None:  # samples the publisher's cache no longer had: lost for good
+        missed[0] += int(miss.nb)
 
     sink = McapSink(config.output, config.chunk_size)
     started = time.time_ns()
     try:
         with open_session(config.zenoh) as session:
-            sub = session.declare_subscriber(config.key, on_sample)
+            # A Rust-side FIFO: Zenoh's receive thread never waits for our GIL (a Python callback
+            # did, and under CPU load the router then dropped realtime samples for us). History
+            # fetches what the recorded streams' caches hold from before we started (a restarted
+            # recorder loses nothing published in its start-up); recovery fetches any sample a
+            # DROP stream lost on its way (gaps in the sequence numbers, or after a heartbeat).
+            sub = zx.declare_advanced_subscriber(
+                session, config.key, zenoh.handlers.FifoChannel(config.queue_capacity),
+                history=zx.HistoryConfig(detect_late_publishers=True, max_age=config.history_s),
+                recovery=zx.RecoveryConfig(periodic_queries=None, heartbeat=True))
+            miss_listener = sub.sample_miss_listener(on_miss)
             tokens = [session.liveliness().declare_token(msg.alive_key(w.strip(), "recorder"))
                       for w in config.world.split(",")]
             last_flush = time.monotonic()
+
+            def drain() -> int:
+                n = 0
+                while (sample := sub.try_recv()) is not None:
+                    att = sample.attachment
+                    sink.write(str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes(),
+                               att.to_bytes() if att is not None else None, time.time_ns())
+                    n += 1
+                return n
+
             while not stop.is_set():
-                try:
-                    item = inbox.get(timeout=0.1)
-                    sink.write(*item)
-                except queue.Empty:
-                    pass
+                if not drain():
+                    stop.wait(0.005)
                 if time.monotonic() - last_flush >= config.flush_every_s:
                     sink.flush()
                     last_flush = time.monotonic()
             for token in tokens:
                 token.undeclare()
+            drain()  # what was received before the stop is written too (the FIFO dies with `sub`)
+            miss_listener.undeclare()
             sub.undeclare()
-        while True:  # what was received before the stop is written too
-            try:
-                sink.write(*inbox.get_nowait())
-            except queue.Empty:
-                break
     finally:
         sink.close({"key": config.key, "started_ns": started, "stopped_ns": time.time_ns(),
-                    "messages": sink.messages, "config": json.dumps({"flush_every_s": config.flush_every_s})})
-    print(f"recorder: {sink.messages} messages on {len(sink.channels)} channels -> {config.output}",
+                    "messages": sink.messages, "unrecovered_misses": missed[0],
+                    "config": json.dumps({"flush_every_s": config.flush_every_s, "history_s": config.history_s})})
+    print(f"recorder: {sink.messages} messages on {len(sink.channels)} channels -> {config.output}"
+          f"{f'; {missed[0]} samples missed and not recoverable' if missed[0] else ''}",
           file=sys.stderr, flush=True)
     return 0

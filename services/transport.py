@@ -94,6 +94,31 @@ def open_session(cfg: ZenohConfig):
                         f"(is the port free / the router running?)") from None
 
 
+RECORDED_CACHE_SAMPLES = 50
+"""Samples a recorded stream's publisher keeps per key (5 s at 10 Hz): what a recorder that missed
+them (dropped under load, or started/restarted late) can still fetch."""
+HEARTBEAT_S = 0.5
+"""A recorded stream announces its last sequence number this often (only when it changed), so a
+subscriber also notices a lost LAST sample of a stream and asks for it."""
+
+
+def declare_recorded_publisher(session, key: str, encoding, congestion_control, express: bool = False,
+                               cache_samples: int = RECORDED_CACHE_SAMPLES):
+    """A publisher for a stream the recorder must not lose: a zenoh-ext AdvancedPublisher with a
+    cache of the last `cache_samples` samples, sequence numbers + heartbeat (sample-miss
+    detection) and a liveliness token (publisher detection). Plain subscribers (the agents) get
+    its samples as from any publisher; the recorder's AdvancedSubscriber uses the extras to fetch
+    what it missed from the cache, from the publisher's own process (Rust side, no GIL).
+    Its key expressions live under `<key>/@adv/**` (see `deploy/security/acl.py`)."""
+    import zenoh.ext as zx
+
+    return zx.declare_advanced_publisher(
+        session, key, encoding=encoding, congestion_control=congestion_control, express=express,
+        cache=zx.CacheConfig(max_samples=cache_samples),
+        sample_miss_detection=zx.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=HEARTBEAT_S),
+        publisher_detection=True)
+
+
 def free_port(host: str = "127.0.0.1") -> int:
     with socket.socket() as s:
         s.bind((host, 0))

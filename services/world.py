@@ -33,7 +33,8 @@ from hnrn_core.rollout import EVAL_CAP_S
 from hnrn_core.scenarios import make_scenario
 from services import messages as msg
 from services.input_guard import InputGuard
-from services.transport import ZenohConfig, now_ns, open_session, stop_on_signals
+from services.transport import (HEARTBEAT_S, RECORDED_CACHE_SAMPLES, ZenohConfig, declare_recorded_publisher, now_ns,
+                                open_session, stop_on_signals)
 
 BACKENDS = ("fast", "pybullet")
 WARMUP_STEPS = 10
@@ -71,6 +72,8 @@ class WorldServiceConfig:
     """End an episode once every robot is done; False runs to the cap (benchmarks: a fixed step count)."""
     result_file: str | None = None
     """Write the final metrics and timing figures here (JSON) when done."""
+    cache_samples: int = RECORDED_CACHE_SAMPLES
+    """Samples per key each publisher keeps for a recorder to recover (5 s at 10 Hz)."""
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
 
 
@@ -86,6 +89,43 @@ def make_world(backend: str, scenario, config: WorldConfig | None = None):
             raise UserError(f"backend pybullet is not available ({exc}): use --backend fast") from None
         return PyBulletWorld(scenario, config)
     raise UserError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
+
+
+def tick_topics(cfg: WorldServiceConfig, step: int, final: bool) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """What a recorded world publishes at a step: (per-robot topics, world topics), events aside.
+    The one place that says it (the soak bench derives its expected messages from it)."""
+    robot = ("state", "scan", "pose") + (("goal",) if step % cfg.goal_every == 0 or final else ())
+    world = ("clock",) + (("scene",) if step % cfg.scene_every == 0 or final else ())
+    return robot, world
+
+
+def collision_detail(world, i: int, names: list[str], cmd: np.ndarray) -> dict:
+    """What robot i touched (wall, obstacle, robots with their status), so a collision can be
+    told apart: moving into a stopped (lost, arrived, collided) robot is the mover's policy."""
+    st = world.state
+    h = world.scenario.arena_half_m
+    r = float(st.radius[i])
+    hit: list = []
+    if abs(st.x[i]) + r > h or abs(st.y[i]) + r > h:
+        hit.append("wall")
+    d = np.hypot(st.x - st.x[i], st.y - st.y[i])
+    status = _status(st)
+    for j in np.flatnonzero(d < st.radius + r):
+        if j != i:
+            hit.append({"robot": names[j], "status": msg.STATUS_NAMES[int(status[j])],
+                        "cmd": [round(float(c), 3) for c in cmd[j]]})
+    obstacles = world.scenario.obstacles
+    circles = np.asarray(obstacles.circles).reshape(-1, 3)
+    if circles.size and (np.hypot(circles[:, 0] - st.x[i], circles[:, 1] - st.y[i]) < circles[:, 2] + r).any():
+        hit.append("obstacle")
+    boxes = np.asarray(obstacles.boxes).reshape(-1, 5)
+    if boxes.size:
+        from hnrn_core.geometry import point_box_distance
+
+        if (point_box_distance(st.x[i:i + 1], st.y[i:i + 1], boxes) < r).any():
+            hit.append("obstacle")
+    return {"hit": hit, "cmd": [round(float(c), 3) for c in cmd[i]], "x": round(float(st.x[i]), 3),
+            "y": round(float(st.y[i]), 3)}
 
 
 def _status(st) -> np.ndarray:
@@ -133,7 +173,10 @@ class WorldService:
             enc = zenoh.Encoding(msg.MESSAGE_TYPES[topic].zenoh_encoding)
             # Not express: the ~2N messages of a step leave in a few batches (measured: less CPU in
             # world and router, same or better step rate than one TCP write per message).
-            return self.session.declare_publisher(key, encoding=enc, congestion_control=cc, express=False)
+            # Every stream is recorded: a cached AdvancedPublisher, so a recorder recovers what a
+            # DROP stream lost on its way, or what was published while it was starting.
+            return declare_recorded_publisher(self.session, key, enc, cc, express=False,
+                                              cache_samples=self.cfg.cache_samples)
 
         self.pubs = {
             name: {t: pub(msg.robot_key(w, name, t), t) for t in ("state", "scan", "pose", "goal")}
@@ -143,6 +186,10 @@ class WorldService:
         self.clock_pub = pub(msg.world_key(w, "clock"), "clock", block)
         self.events_pub = pub(msg.world_key(w, "events"), "events", block)
         self.scene_pub = pub(msg.world_key(w, "scene"), "scene")
+        # Advanced publishers have no matching status: plain publishers that never put tell
+        # whether anybody (Foxglove, an observer) listens to the visualisation streams.
+        self.viz_probe = self.session.declare_publisher(msg.robot_key(w, self.names[0], "pose"))
+        self.scene_probe = self.session.declare_publisher(msg.world_key(w, "scene"))
         self.cmd_sub = self.session.declare_subscriber(f"hnrn/{w}/*/cmd_vel", self._on_cmd)
         self.alive_sub = self.session.liveliness().declare_subscriber(f"hnrn/{w}/*/alive", self._on_alive, history=True)
 
@@ -248,8 +295,9 @@ class WorldService:
         pose = st.pose()
         sent = np.zeros(self.n, dtype=np.int64)
         # scan / pose / goal / scene are for the recorder and Foxglove: skipped when nobody listens.
-        viz = self._recording or self.pubs[self.names[0]]["pose"].matching_status.matching
-        goal_now = viz and (step % self.cfg.goal_every == 0 or final)
+        viz = self._recording or self.viz_probe.matching_status.matching
+        robot_topics, world_topics = tick_topics(self.cfg, step, final)
+        goal_now = viz and "goal" in robot_topics
         # The agents' messages first, so that they compute while the rest goes out.
         for i, name in enumerate(self.names):
             x, y, yaw = float(pose[i, 0]), float(pose[i, 1]), float(pose[i, 2])
@@ -266,7 +314,7 @@ class WorldService:
                 p["pose"].put(msg.encode_pose(stamp, x, y, yaw), attachment=att)
                 if goal_now:
                     p["goal"].put(msg.encode_pose(stamp, float(st.goal[i, 0]), float(st.goal[i, 1])), attachment=att)
-        if (step % self.cfg.scene_every == 0 or final) and (self._recording or self.scene_pub.matching_status.matching):
+        if "scene" in world_topics and (self._recording or self.scene_probe.matching_status.matching):
             obs = world.scenario.obstacles
             static = step % 50 == 0 or final
             self.scene_pub.put(msg.encode_scene(stamp, pose, st.radius, st.goal, status, obs.circles, obs.boxes,
@@ -357,7 +405,7 @@ class WorldService:
             for i in events.arrived:
                 self._event("arrived", steps, episode, self.names[i])
             for i in events.collided:
-                self._event("collided", steps, episode, self.names[i])
+                self._event("collided", steps, episode, self.names[i], collision_detail(world, i, self.names, cmd))
             self._report_rejected(steps, episode)
         wall = time.monotonic() - t0
         st = world.state
@@ -411,4 +459,8 @@ def main(config: WorldServiceConfig) -> int:
             with open(config.result_file, "w") as f:
                 json.dump(out, f)
         print(json.dumps({k: v for k, v in out.items() if k != "episodes"}), file=sys.stderr, flush=True)
+        if config.mode == "realtime" and service._recording:
+            # Realtime streams may drop on the way: keep the caches up past the next heartbeat, so
+            # a recorder that lost one of the last samples notices and fetches it before we go.
+            time.sleep(3 * HEARTBEAT_S)
     return 0

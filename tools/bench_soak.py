@@ -10,9 +10,12 @@ gracefully and the recordings are compared with what an observer saw published:
 - `deadline_misses`: live robots whose command missed its 10 Hz tick (the world's count);
 - `max_rss_mb` per role and `rss_mb_over_time` (one sample per `--rss-every` s), and
   `rss_growth_mb` (last sample minus the one after the first minute: memory growth);
-- `messages_lost`: clock and per-robot state messages published (by the tick's time stamp) while a
-  recorder was up (from its token appearing until the end, or until one second before it was killed: the loss a
-  SIGKILL is allowed) that no recording holds; 0 is the goal;
+- `messages_published` / `messages_lost`: every message the world published (derived from its
+  clock ticks: state, scan, pose, goal, scene, clock for each tick), and the events and commands
+  the observer received, against the union of the recordings; `messages_lost` =
+  `messages_lost_graceful` (published while a recorder was up: the goal is 0) +
+  `messages_lost_during_faults` (published from 1 s before a recorder's SIGKILL until its
+  successor's token, or on a killed agent's keys until it rejoined); `messages_by_topic` splits it;
 - `faults_injected`, `faults_survived`, per kind; `collisions` during the run (robots that
   collided, all causes) and `collisions_of_fault_victims` (a killed agent's robot colliding
   between the kill and 3 s after its new agent joined: the collisions a fault may have caused).
@@ -28,14 +31,18 @@ import sys
 import tempfile
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 from hnrn_core.errors import UserError
 
-READY_MARGIN_S = 0.1
-"""A new recorder is held to everything published from this long after its token appeared."""
 KILL_TAIL_S = 1.0
-"""A SIGKILLed recorder may lose what it received in its last second (chunks flush every 1 s)."""
+"""A SIGKILLed recorder may lose what it received in its last second (chunks flush every 0.5 s):
+a recorder fault's window opens this long before the kill and closes when the successor's
+liveliness token is seen (its subscriber is declared before the token; what was published in
+between is still in the publishers' caches and fetched by its history query)."""
+AGENT_TAIL_S = 0.5
+"""An agent fault's window (for that robot's own keys): from this long before the kill to the rejoin."""
 
 
 def add_arguments(p) -> None:
@@ -51,18 +58,22 @@ def add_arguments(p) -> None:
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
-def _stream_ids(path: Path) -> tuple[set, int, bool]:
-    """{(topic, publish_time)} of clock/state messages in an MCAP read record by record (works on
-    a killed writer's file), the message count, and whether the tail was torn."""
+def _recorded(path: Path) -> tuple[Counter, dict, int, bool]:
+    """What one MCAP holds, read record by record (works on a killed writer's file): a Counter of
+    (topic, publish_time) ids, the clock ticks it saw {stamp: (step, final, wall_ns)}, the
+    message count, and whether the tail was torn."""
     from mcap.reader import NonSeekingReader
 
-    ids: set = set()
+    from services import messages as msg
+
+    ids: Counter = Counter()
+    ticks: dict = {}
     count = 0
     torn = False
     try:
         f = open(path, "rb")
     except OSError:
-        return ids, 0, True
+        return ids, ticks, 0, True
     with f:
         it = NonSeekingReader(f).iter_messages(log_time_order=False)
         while True:
@@ -74,74 +85,168 @@ def _stream_ids(path: Path) -> tuple[set, int, bool]:
                 torn = True
                 break
             count += 1
-            topic = channel.topic
-            if topic.endswith("/state") or topic.endswith("/clock"):
-                ids.add((topic, message.publish_time))
-    return ids, count, torn
+            ids[(channel.topic, message.publish_time)] += 1
+            if channel.topic.endswith("/clock"):
+                try:
+                    c = msg.decode_clock(message.data, channel.topic)
+                except msg.DecodeError:
+                    continue
+                ticks[c.stamp_ns] = (c.step, c.done, c.wall_ns)
+    return ids, ticks, count, torn
 
 
 class _Published:
-    """Observer side: (topic, stamp) and receipt time of every clock/state message, plus events."""
+    """Observer side of the ledger. The world's streams are derived from its clock ticks (every
+    tick publishes `services.world.tick_topics` for every robot), so a sample the observer itself
+    missed still counts as published; the clock, events and the agents' cmd_vel are BLOCK streams
+    and are taken as received here. The subscriber hands samples to a Rust FIFO (this process is
+    busy too: a Python callback would make the router wait for our GIL)."""
 
     def __init__(self, endpoint: str, world: str):
-        import queue
+        import zenoh
 
         from services import messages as msg
         from services.transport import ZenohConfig, open_session
 
         self.msg = msg
-        self.q: queue.SimpleQueue = queue.SimpleQueue()
-        self.seen: list[tuple[float, str, int]] = []
-        self.clock_pub: dict[int, float] = {}
-        """stamp_ns -> when the world published that tick, on this process's monotonic clock (the
-        clock message carries the world's wall time; same host, so one offset converts it)."""
+        self.ticks: dict[int, tuple[int, bool, int]] = {}
+        """clock stamp_ns -> (step, final, the world's wall ns when it published the tick)."""
         self.wall_to_mono = time.monotonic() - time.time()
         self.events: list[tuple[float, object]] = []
+        self.counted: Counter = Counter()
+        """(topic, stamp_ns) of every event and cmd_vel message received."""
+        self.received_at: dict = {}
+        """(topic, stamp_ns) -> monotonic receipt time of the first such message."""
         self.lock = threading.Lock()
         self.session = open_session(ZenohConfig(mode="client", connect=[endpoint]))
-        put = lambda s: self.q.put((time.monotonic(), str(s.key_expr), s.payload.to_bytes()))  # noqa: E731
-        self.subs = [self.session.declare_subscriber(k, put)
-                     for k in (f"hnrn/{world}/*/state", msg.world_key(world, "clock"), msg.world_key(world, "events"))]
+        self.subs = [self.session.declare_subscriber(k, zenoh.handlers.FifoChannel(1 << 16))
+                     for k in (msg.world_key(world, "clock"), msg.world_key(world, "events"), f"hnrn/{world}/*/cmd_vel")]
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._drain, daemon=True)
         self.thread.start()
 
-    def _drain(self) -> None:
-        import queue
+    @property
+    def seen(self) -> bool:
+        return bool(self.ticks)
 
+    def _drain(self) -> None:
         msg = self.msg
-        while not self._stop.is_set() or not self.q.empty():
-            try:
-                t, key, data = self.q.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            try:
-                if key.endswith("/events"):
-                    e = msg.decode_event(data, key)
-                    with self.lock:
-                        self.events.append((t, e))
-                elif key.endswith("/clock"):
-                    c = msg.decode_clock(data, key)
-                    with self.lock:
-                        self.seen.append((t, key, c.stamp_ns))
-                        self.clock_pub[c.stamp_ns] = c.wall_ns / 1e9 + self.wall_to_mono
-                else:
-                    s = msg.decode_state(data, key)
-                    with self.lock:
-                        self.seen.append((t, key, s.stamp_ns))
-            except msg.DecodeError:
-                continue
+        while True:
+            got = 0
+            for sub in self.subs:
+                while (sample := sub.try_recv()) is not None:
+                    got += 1
+                    self._take(msg, time.monotonic(), str(sample.key_expr), sample)
+            if not got:
+                if self._stop.is_set():
+                    return
+                time.sleep(0.005)
+
+    def _take(self, msg, t: float, key: str, sample) -> None:
+        att = msg.decode_attachment(sample.attachment.to_bytes() if sample.attachment is not None else None)
+        try:
+            if key.endswith("/clock"):
+                c = msg.decode_clock(sample.payload.to_bytes(), key)
+                with self.lock:
+                    self.ticks[c.stamp_ns] = (c.step, c.done, c.wall_ns)
+                return
+            if key.endswith("/events"):
+                e = msg.decode_event(sample.payload.to_bytes(), key)
+                with self.lock:
+                    self.events.append((t, e))
+        except msg.DecodeError:
+            return
+        if att is not None:
+            with self.lock:
+                self.counted[(key, att[0])] += 1
+                self.received_at.setdefault((key, att[0]), t)
 
     def recorder_live(self, world: str) -> bool:
         replies = self.session.liveliness().get(self.msg.alive_key(world, "recorder"), timeout=1.0)
         return any(r.ok is not None for r in replies)
 
     def close(self) -> None:
+        self._stop.set()
+        self.thread.join(10.0)
         for s in self.subs:
             s.undeclare()
         self.session.close()
-        self._stop.set()
-        self.thread.join(10.0)
+
+
+def ledger(obs: "_Published", recordings: list[tuple[Counter, dict]], robots: list[str], world: str,
+           fault_windows: list[tuple[float, float]], agent_windows: dict[str, list[tuple[float, float]]],
+           t0: float) -> dict:
+    """Published vs recorded, per topic, split by whether the message left while a fault had the
+    recorder down or starting (`fault_windows`, monotonic s; for an agent's own keys also its
+    `agent_windows`) or on a graceful path (everything else). A message counts as recorded when
+    any recording holds it (a restarted recorder fetches its predecessor's last second from the
+    publishers' caches); one recorded twice counts once."""
+    from services.world import WorldServiceConfig, tick_topics
+
+    cfg = WorldServiceConfig()
+    ticks = dict(obs.ticks)
+    for _, rec_ticks in recordings:
+        for stamp, v in rec_ticks.items():
+            ticks.setdefault(stamp, v)
+    expected: Counter = Counter()
+    when: dict = {}
+    for stamp, (step, final, wall_ns) in ticks.items():
+        t = wall_ns / 1e9 + obs.wall_to_mono
+        robot_topics, world_topics = tick_topics(cfg, step, final)
+        for topic in world_topics:
+            expected[(f"hnrn/{world}/{topic}", stamp)] += 1
+            when[(f"hnrn/{world}/{topic}", stamp)] = t
+        for r in robots:
+            for topic in robot_topics:
+                expected[(f"hnrn/{world}/{r}/{topic}", stamp)] += 1
+                when[(f"hnrn/{world}/{r}/{topic}", stamp)] = t
+    for ident, n in obs.counted.items():  # events and cmd_vel: as many as the observer received
+        expected[ident] = max(expected[ident], n)
+        when.setdefault(ident, obs.received_at.get(ident, t0))
+    recorded: Counter = Counter()
+    for ids, _ in recordings:
+        recorded |= ids  # max per id
+
+    def in_fault(ident, t) -> bool:
+        if any(a <= t <= b for a, b in fault_windows):
+            return True
+        robot = ident[0].split("/")[2]
+        return any(a <= t <= b for a, b in agent_windows.get(robot, ()))
+
+    by_topic: dict = {}
+    lost_graceful, lost_faults = [], []
+    for ident, n in expected.items():
+        topic = ident[0].rsplit("/", 1)[1]
+        row = by_topic.setdefault(topic, {"published": 0, "recorded": 0, "lost_graceful": 0, "lost_during_faults": 0})
+        got = min(n, recorded.get(ident, 0))
+        row["published"] += n
+        row["recorded"] += got
+        if got < n:
+            t = when[ident]
+            fault = in_fault(ident, t)
+            row["lost_during_faults" if fault else "lost_graceful"] += n - got
+            (lost_faults if fault else lost_graceful).append((round(t - t0, 2), ident[0]))
+    return {
+        "messages_published": sum(expected.values()),
+        "messages_lost_graceful": sum(r["lost_graceful"] for r in by_topic.values()),
+        "messages_lost_during_faults": sum(r["lost_during_faults"] for r in by_topic.values()),
+        "messages_by_topic": by_topic,
+        "lost_graceful_at_s": sorted(lost_graceful)[:20],
+        "lost_during_faults_at_s": sorted(lost_faults)[:20],
+    }
+
+
+def _collision_kinds(events) -> dict:
+    """Collisions by what was hit: wall, obstacle, a moving robot, a stopped one (lost/arrived/collided)."""
+    kinds: Counter = Counter()
+    for e in events:
+        for h in e.detail.get("hit", ["unknown"]):
+            if isinstance(h, dict):
+                moving = h.get("status") == "active" or any(abs(c) > 1e-9 for c in h.get("cmd", []))
+                kinds["robot_" + ("moving" if moving else h.get("status", "stopped"))] += 1
+            else:
+                kinds[h] += 1
+    return dict(kinds)
 
 
 def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every: int = 4, scenario: str = "random",
@@ -176,6 +281,7 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
     max_rss: dict[str, float] = {}
     pending_joins: list[tuple[str, float]] = []
     kills: list[tuple[str, float]] = []
+    fault_windows: list[tuple[float, float]] = []
     duration = minutes * 60.0
     load_start = os.getloadavg()[0]
 
@@ -200,11 +306,9 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             if obs.recorder_live(world):
-                # Its subscriber was declared before its token: whatever is published from now on
-                # is routed to it (a small margin for the token's own trip).
-                rec["ready"] = time.monotonic() + READY_MARGIN_S
+                rec["ready"] = time.monotonic()
                 return rec
-            time.sleep(0.1)
+            time.sleep(0.05)
         return rec
 
     with Cluster(out / "logs") as cluster:
@@ -217,7 +321,7 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
                                              "--episodes", "0", "--startup-timeout", "180", "--wait-for", "recorder",
                                              "--result", str(out / "world.json")])
             deadline = time.monotonic() + 240
-            while not obs.seen or not any(k.endswith("/clock") for _, k, _ in obs.seen[-50:]):
+            while not obs.seen:
                 if time.monotonic() > deadline or not cluster.alive("world"):
                     raise UserError(f"the soak run did not start: {cluster.log('world', 5)}")
                 time.sleep(0.2)
@@ -241,10 +345,12 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
                     k_fault += 1
                     if k_fault % recorder_every == 0:
                         faults["recorder_drop"][0] += 1
-                        recorders[-1]["end"] = time.monotonic() - KILL_TAIL_S
+                        t_kill = time.monotonic()
+                        recorders[-1]["end"] = t_kill
                         recorders[-1]["killed"] = True
                         cluster.kill("recorder", signal.SIGKILL)
-                        start_recorder(cluster, obs, len(recorders))
+                        rec = start_recorder(cluster, obs, len(recorders))
+                        fault_windows.append((t_kill - KILL_TAIL_S, rec["ready"] or float("inf")))
                     else:
                         # not one whose new agent is still starting (that would be two faults at once)
                         joined_now = {(e.robot, t) for t, e in list(obs.events) if e.kind == "joined"}
@@ -286,36 +392,44 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
     # A killed agent's robot stands still until its new agent joins: a collision of that robot
     # from the kill to 3 s after the rejoin is one the fault may have caused.
     victim_collisions = 0
+    victim_detail = []  # the evidence: when it died, was stopped, rejoined, collided, and with what
+    lost_at = [(t, e.robot) for t, e in obs.events if e.kind == "lost"]
+    collided_events = [(t, e) for t, e in obs.events if e.kind == "collided"]
     for victim, t_kill in kills:
         t_join = min((t for t, r in joined if r == victim and t >= t_kill), default=float("inf"))
-        victim_collisions += sum(1 for t, r in collided if r == victim and t_kill <= t <= t_join + 3.0)
+        t_lost = min((t for t, r in lost_at if r == victim and t >= t_kill), default=None)
+        for t, e in collided_events:
+            if e.robot == victim and t_kill <= t <= t_join + 3.0:
+                victim_collisions += 1
+                victim_detail.append({"robot": victim, "killed_s": round(t_kill - t0, 2),
+                                      "lost_s": round(t_lost - t0, 2) if t_lost is not None else None,
+                                      "joined_s": round(t_join - t0, 2) if t_join != float("inf") else None,
+                                      "collided_s": round(t - t0, 2), "step": e.step, "episode": e.episode,
+                                      "detail": e.detail})
     not_rejoined = []
     for victim, t_restart in pending_joins:
         if any(r == victim and t >= t_restart - 0.5 for t, r in joined):
             faults["agent_kill"][1] += 1
         else:
             not_rejoined.append({"robot": victim, "restarted_at_s": round(t_restart - t0, 1)})
-    published = 0
-    lost = 0
+    agent_windows: dict[str, list[tuple[float, float]]] = {}
+    for victim, t_kill in kills:
+        t_join = min((t for t, r in joined if r == victim and t >= t_kill), default=float("inf"))
+        agent_windows.setdefault(victim, []).append((t_kill - AGENT_TAIL_S, t_join))
     recorded_total = 0
     per_recorder = []
+    recordings = []
     for i, rec in enumerate(recorders):
-        ids, count, torn = _stream_ids(rec["file"])
+        ids, ticks, count, torn = _recorded(rec["file"])
+        recordings.append((ids, ticks))
         recorded_total += count
         # survived: what the killed one wrote is readable, and its successor came up (token seen)
         if rec["killed"] and count > 0 and i + 1 < len(recorders) and recorders[i + 1]["ready"] is not None:
             faults["recorder_drop"][1] += 1
-        if rec["ready"] is None or rec["end"] is None:
-            continue
-        # by publication time (the tick's clock), not by when this busy observer got round to it
-        expected = {(k, s): t for t, k, s in ((obs.clock_pub.get(s, t), k, s) for t, k, s in obs.seen)
-                    if rec["ready"] <= t <= rec["end"]}
-        missing = sorted(round(t - t0, 2) for ks, t in expected.items() if ks not in ids)
-        published += len(expected)
-        lost += len(missing)
-        per_recorder.append({"file": rec["file"].name, "from_s": round(rec["ready"] - t0, 1), "to_s": round(rec["end"] - t0, 1),
-                             "killed": rec["killed"], "expected": len(expected), "lost": len(missing),
-                             "lost_at_s": missing[:20]})
+        per_recorder.append({"file": rec["file"].name, "from_s": round(rec["ready"] - t0, 1) if rec["ready"] else None,
+                             "to_s": round(rec["end"] - t0, 1) if rec["end"] else None, "killed": rec["killed"],
+                             "messages": count, "torn_tail": torn})
+    book = ledger(obs, recordings, robots, world, fault_windows, agent_windows, t0)
     episodes = world_result.get("episodes", [])
     collisions = sum(int(round(e["metrics"].get("collision_rate", 0) * n)) for e in episodes if "metrics" in e)
     growth = {}
@@ -331,12 +445,20 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
         "max_rss_mb": {k: round(v, 1) for k, v in max_rss.items()},
         "rss_growth_mb": growth,
         "rss_mb_over_time": rss_samples,
-        "messages_published": published, "messages_recorded": recorded_total, "messages_lost": lost,
+        "messages_published": book["messages_published"], "messages_recorded": recorded_total,
+        "messages_lost": book["messages_lost_graceful"] + book["messages_lost_during_faults"],
+        "messages_lost_graceful": book["messages_lost_graceful"],
+        "messages_lost_during_faults": book["messages_lost_during_faults"],
+        "messages_by_topic": book["messages_by_topic"],
+        "lost_graceful_at_s": book["lost_graceful_at_s"], "lost_during_faults_at_s": book["lost_during_faults_at_s"],
+        "fault_windows_s": [[round(a - t0, 1), round(b - t0, 1)] for a, b in fault_windows],
         "recordings": per_recorder, "not_rejoined": not_rejoined,
         "faults_injected": sum(v[0] for v in faults.values()),
         "faults_survived": sum(v[1] for v in faults.values()),
         "faults": {k: {"injected": v[0], "survived": v[1]} for k, v in faults.items()},
         "collisions": collisions, "collisions_of_fault_victims": victim_collisions,
+        "fault_victim_collisions": victim_detail,
+        "collisions_by_what": _collision_kinds([e for _, e in collided_events]),
         "rejected": world_result.get("rejected"),
         "latency_ms_p50": world_result.get("latency_ms_p50"), "latency_ms_p99": world_result.get("latency_ms_p99"),
         "loadavg_1min": [round(load_start, 1), round(os.getloadavg()[0], 1)],
@@ -354,4 +476,4 @@ def run(args) -> int:
         for k, v in res.items():
             print(f"{k}: {v}")
         print(f"rss samples: {len(over)} (see --json)")
-    return 0 if res["faults_survived"] == res["faults_injected"] and res["messages_lost"] == 0 else 1
+    return 0 if res["faults_survived"] == res["faults_injected"] and res["messages_lost_graceful"] == 0 else 1

@@ -15,12 +15,11 @@ def test_short_soak_survives_every_fault_and_loses_no_message(tmp_path):
     assert res["faults_injected"] >= 5
     assert res["faults"]["agent_kill"]["injected"] >= 3 and res["faults"]["recorder_drop"]["injected"] >= 1
     assert res["faults_survived"] == res["faults_injected"], res["faults"]
-    assert res["messages_published"] > 500
+    assert res["messages_published"] > 3000
     assert res["steps"] > 100
     assert set(res["max_rss_mb"]) >= {"router", "world", "agent", "recorder"}
-    # Known gap (issue 6): on a busy 2-core machine Zenoh drops a few realtime messages on their
-    # way to the recorder (the send queue is at its 16-batch maximum). Every check above stays
-    # strict; a loss is reported as an expected failure with its detail, not hidden.
-    if res["messages_lost"]:
-        pytest.xfail(f"{res['messages_lost']} of {res['messages_published']} realtime messages not recorded: "
-                     f"{[r for r in res['recordings'] if r['lost']]}")
+    # every kind of recorded message was accounted for, and the split adds up
+    assert set(res["messages_by_topic"]) >= {"state", "scan", "pose", "goal", "clock", "scene", "cmd_vel", "events"}
+    assert res["messages_lost"] == res["messages_lost_graceful"] + res["messages_lost_during_faults"]
+    # The goal of issue 6: nothing published while a recorder was up is missing from the recordings.
+    assert res["messages_lost_graceful"] == 0, (res["lost_graceful_at_s"], res["messages_by_topic"])
