@@ -4,13 +4,16 @@ Every process except the router is a Zenoh *client* of one router, so every mess
 router and its ACL; a stranger cannot bypass it by connecting to a peer. The router's default is
 `deny`; each role gets exactly the keys SPEC section 8 gives it:
 
-- agent of robot R: publishes only `hnrn/<w>/R/cmd_vel` and `hnrn/<w>/R/experience`, holds its
+- agent of robot R: publishes only `hnrn/<w>/R/cmd_vel`, `.../experience` and `.../diagnostics`
+  (its rejected-input counts), holds its
   liveliness token under `hnrn/<w>/R/...`, subscribes only to its own scan/pose/goal, the clock and
   the actor weights;
 - world: the only publisher of scans, poses, goals, the clock and its events/diagnostics;
   subscribes to the commands and the agents' liveliness;
 - learner: the only publisher of actor weights; subscribes to experience;
-- recorder: subscribes to everything, publishes nothing.
+- recorder: subscribes to everything, publishes nothing; it alone may query the publishers'
+  caches (zenoh-ext history/recovery, `<key>/@adv/**`), and each publisher may answer only with
+  its own keys.
 
 Identities are usernames (user/password authentication) or TLS certificate common names (mutual
 TLS); the same names serve both, see `make_credentials.py`.
@@ -24,12 +27,18 @@ PUT = ["put"]
 SUB = ["declare_subscriber"]
 TOKEN = ["liveliness_token"]
 LIVE_SUB = ["declare_liveliness_subscriber", "liveliness_query"]
+ADV = "@adv/**"
+"""zenoh-ext's machinery under a recorded stream's key (`services.transport.declare_recorded_publisher`):
+the publisher's liveliness token, cache queryable and heartbeat puts live on `<key>/@adv/pub/...`;
+the recorder's history and recovery queries and heartbeat subscription on `hnrn/**/@adv/**`
+(`**` never matches an `@` chunk, so these need rules of their own)."""
+ANY_ADV = f"hnrn/**/{ADV}"
 
 # Who publishes which topic of `services/messages.py` (SPEC section 8); a test checks that every
 # topic there has its publisher here.
 WORLD_ROBOT_KEYS = ("scan", "pose", "goal", "state")
 WORLD_KEYS = ("clock", "events", "scene", "diagnostics")
-AGENT_PUBLISHES = ("cmd_vel", "experience")
+AGENT_PUBLISHES = ("cmd_vel", "experience", "diagnostics")
 AGENT_SUBSCRIBES = ("scan", "pose", "goal", "state")
 LEARNER_KEY = "learner/actor"
 ALIVE = "alive"
@@ -61,6 +70,18 @@ def _rule(rule_id: str, flow: str, messages: list[str], keys: list[str]) -> dict
     return {"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": keys}
 
 
+def _recorded(user: str, keys: list[str]) -> list[dict]:
+    """What a publisher of recorded streams `keys` needs for zenoh-ext: its token, cache
+    queryable and heartbeats under each key's `@adv`, replies with its own samples, and to be
+    asked (the recorder's queries; only the recorder may send them)."""
+    adv = [f"{k}/{ADV}" for k in keys]
+    return [
+        _rule(f"{user}:adv-declare", "ingress", TOKEN + ["declare_queryable", "put"], adv),
+        _rule(f"{user}:adv-reply", "ingress", ["reply"], keys + adv),
+        _rule(f"{user}:adv-asked", "egress", ["query"], [ANY_ADV]),
+    ]
+
+
 def build_acl(dep: Deployment, identity: str = "usernames") -> dict:
     """The router's `access_control` section. `identity` is "usernames" or "cert_common_names".
 
@@ -80,7 +101,7 @@ def build_acl(dep: Deployment, identity: str = "usernames") -> dict:
             # subscriber, so publishers must hear of subscriptions (`hnrn/**`: the recorder's and
             # the world's wildcards are supersets of any one key, which a narrower rule would not
             # match). This says who listens, never lets anyone send: puts stay checked on ingress.
-            user_rules = [*user_rules, _rule(f"{user}:hear-subscribers", "egress", SUB, ["hnrn/**"])]
+            user_rules = [*user_rules, _rule(f"{user}:hear-subscribers", "egress", SUB, ["hnrn/**", ANY_ADV])]
         subjects.append({"id": f"subject:{user}", identity: [user]})
         rules.extend(user_rules)
         policies.append({"id": f"policy:{user}", "rules": [r["id"] for r in user_rules], "subjects": [f"subject:{user}"]})
@@ -94,6 +115,7 @@ def build_acl(dep: Deployment, identity: str = "usernames") -> dict:
         _rule("world:subscribe", "ingress", SUB + LIVE_SUB, cmd_keys + live_keys),
         _rule("world:receive", "egress", PUT, cmd_keys),
         _rule("world:liveliness", "egress", TOKEN + ["reply"], live_keys),
+        *_recorded(dep.world_user, world_pub),
     ])
     actor_keys = [f"hnrn/{w}/{LEARNER_KEY}" for w in ws]
     exp_keys = [f"hnrn/{w}/*/experience" for w in ws]
@@ -102,20 +124,26 @@ def build_acl(dep: Deployment, identity: str = "usernames") -> dict:
         _rule("learner:token", "ingress", TOKEN, [f"hnrn/{w}/learner/{ALIVE}" for w in ws]),
         _rule("learner:subscribe", "ingress", SUB, exp_keys),
         _rule("learner:receive", "egress", PUT, exp_keys),
+        *_recorded(dep.learner_user, actor_keys),
     ])
     grant(dep.recorder_user, [
         _rule("recorder:token", "ingress", TOKEN, [f"hnrn/{w}/recorder/{ALIVE}" for w in ws]),
         _rule("recorder:subscribe", "ingress", SUB + LIVE_SUB, ["hnrn/**"]),
         _rule("recorder:receive", "egress", PUT + TOKEN + ["reply"], ["hnrn/**"]),
+        # history and recovery: ask the publishers' caches, hear their tokens and heartbeats
+        _rule("recorder:adv-ask", "ingress", ["query", *SUB, *LIVE_SUB], [ANY_ADV]),
+        _rule("recorder:adv-hear", "egress", PUT + TOKEN + ["reply"], [ANY_ADV]),
     ])
     for w in ws:
         for r in dep.robots:
             user = dep.agent_user(w, r)
             own_in = [f"hnrn/{w}/{r}/{k}" for k in AGENT_SUBSCRIBES] + [f"hnrn/{w}/clock", f"hnrn/{w}/{LEARNER_KEY}"]
+            own_out = [f"hnrn/{w}/{r}/{k}" for k in AGENT_PUBLISHES]
             grant(user, [
-                _rule(f"{user}:publish", "ingress", PUT, [f"hnrn/{w}/{r}/{k}" for k in AGENT_PUBLISHES]),
+                _rule(f"{user}:publish", "ingress", PUT, own_out),
                 _rule(f"{user}:token", "ingress", TOKEN, [f"hnrn/{w}/{r}/{ALIVE}"]),
                 _rule(f"{user}:subscribe", "ingress", SUB, own_in),
                 _rule(f"{user}:receive", "egress", PUT, own_in),
+                *_recorded(user, own_out),
             ])
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

@@ -124,3 +124,41 @@ def test_every_topic_of_the_message_module_has_exactly_one_publishing_role():
         key = msg.alive_key("w0", who)
         owners = [u for u in DEP.users() if _may(acl, u, "ingress", "liveliness_token", key)]
         assert owners == [{"robot0": DEP.agent_user("w0", "robot0")}.get(who, who)]
+
+
+def test_a_late_recorder_gets_the_worlds_history_through_the_acl_and_nothing_from_an_impostor(tmp_path):
+    """zenoh-ext history through the ACL router: the recorder fetches what the world published
+    before it started (cache under `<key>/@adv`); robot1's agent offering a cache for robot0's
+    commands gets none of it to the recorder."""
+    import zenoh.ext as zx
+
+    from services.transport import declare_recorded_publisher
+
+    paths = write_deployment(tmp_path, DEP, auth="usrpwd", router_hosts=["127.0.0.1"], router_port=_free_port(),
+                             listen_host="127.0.0.1")
+    with zenoh.open(_conf(paths["router"])):
+        with zenoh.open(_conf(paths["world"])) as world, zenoh.open(_conf(paths["agent-robot1"])) as a1, \
+                zenoh.open(_conf(paths["recorder"])) as rec:
+            drop = zenoh.CongestionControl.DROP
+            state = declare_recorded_publisher(world, "hnrn/w0/robot0/state", None, drop)
+            rogue = declare_recorded_publisher(a1, "hnrn/w0/robot0/cmd_vel", None, drop)
+            for k in range(5):
+                state.put(f"s{k}".encode())
+                rogue.put(f"rogue{k}".encode())
+            time.sleep(0.3)
+            sub = zx.declare_advanced_subscriber(rec, "hnrn/**", zenoh.handlers.FifoChannel(1000),
+                                                 history=zx.HistoryConfig(detect_late_publishers=True, max_age=10.0),
+                                                 recovery=zx.RecoveryConfig(periodic_queries=None, heartbeat=True))
+            got = []
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline and len(got) < 5:
+                s = sub.try_recv()
+                if s is None:
+                    time.sleep(0.02)
+                    continue
+                got.append(f"{s.key_expr}={s.payload.to_bytes().decode()}")
+            time.sleep(0.3)
+            while (s := sub.try_recv()) is not None:
+                got.append(f"{s.key_expr}={s.payload.to_bytes().decode()}")
+            sub.undeclare()
+    assert got == [f"hnrn/w0/robot0/state=s{k}" for k in range(5)], got
