@@ -21,12 +21,26 @@ HAZARD_BEAMS = 36
 Fewer dimensions than the actor: the hazard is a coarse 'how cluttered' judgement, and a 36-D
 diagonal Gaussian per state fits reliably from a few minutes of roll-outs."""
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: adds `range_m`; version 1 files (without it) still load, with the laser's full range."""
+
+HAZARD_RANGE_M = 1.5
+"""Design choice (ours): the HMM observes the scan clipped at 1.5 m (its L_max in eq 5 is then
+1.5 m). With the full 3.5 m the arena walls, in view from most of the arena, dominate every
+scan's coverage, and the eq-5 ranking tracked walls more than neighbours: lambda_s averaged 5.7
+with a robot within 0.5 m and 4.5 with nothing within 1.5 m (correlation with the nearest
+return -0.17). Clipped at 1.5 m, open space is one state of rank 1 (lambda_s = 1 whenever nothing
+is within 1.5 m) and lambda_s rises with proximity (correlation -0.57), which is what eq 9 means:
+open space drives to the target, clutter drives avoidance (measured on random-20/32 and circle-16
+roll-outs of the noisy target controller)."""
 
 
-def hazard_features(scan_m: np.ndarray, range_max_m: float, beams: int = HAZARD_BEAMS) -> np.ndarray:
-    """(N, beams) float64 features of the HMM: min-pooled scan / max range."""
-    return actor_input(scan_m, range_max_m, beams).astype(np.float64)
+def hazard_features(scan_m: np.ndarray, range_max_m: float, beams: int = HAZARD_BEAMS,
+                    range_m: float | None = None) -> np.ndarray:
+    """(N, beams) float64 features of the HMM: min-pooled scan clipped at `range_m` (default the
+    laser's max range), divided by that range -> [0, 1]."""
+    r = float(range_max_m if range_m is None else min(range_m, range_max_m))
+    return actor_input(np.minimum(np.asarray(scan_m, dtype=np.float64), r), r, beams).astype(np.float64)
 
 
 @dataclass
@@ -41,6 +55,8 @@ class HazardModel:
     state_reward: np.ndarray  # (K,) mean eq-5 reward of the training scans of each state
     beams: int = HAZARD_BEAMS
     version: str = "0"
+    range_m: float | None = None
+    """Features are the scan clipped at this range (None = the laser's max range)."""
 
     def __post_init__(self):
         self.startprob = np.asarray(self.startprob, float)
@@ -78,7 +94,8 @@ class HazardModel:
     def save(self, path) -> None:
         np.savez(path, startprob=self.startprob, transmat=self.transmat, means=self.means, covars=self.covars,
                  rank=self.rank, state_reward=self.state_reward, beams=np.int64(self.beams),
-                 version=np.array(self.version), format_version=np.int64(FORMAT_VERSION))
+                 version=np.array(self.version), format_version=np.int64(FORMAT_VERSION),
+                 range_m=np.float64(np.nan if self.range_m is None else self.range_m))
 
     @classmethod
     def load(cls, path) -> "HazardModel":
@@ -87,10 +104,16 @@ class HazardModel:
             raise MissingWeights(f"hazard model {path} not found: run `hnrn train hmm` or pass --weights-dir")
         with np.load(path) as d:
             fv = int(d["format_version"]) if "format_version" in d.files else -1
-            if fv != FORMAT_VERSION:
+            if fv not in (1, FORMAT_VERSION):
                 raise UserError(f"hazard model {path} has format version {fv}, this build reads {FORMAT_VERSION}: retrain with `hnrn train hmm`")
+            r = float(d["range_m"]) if "range_m" in d.files else float("nan")  # version 1: full range
             return cls(startprob=d["startprob"], transmat=d["transmat"], means=d["means"], covars=d["covars"],
-                       rank=d["rank"], state_reward=d["state_reward"], beams=int(d["beams"]), version=str(d["version"]))
+                       rank=d["rank"], state_reward=d["state_reward"], beams=int(d["beams"]), version=str(d["version"]),
+                       range_m=None if np.isnan(r) else r)
+
+    def features(self, scan_m: np.ndarray, range_max_m: float) -> np.ndarray:
+        """This model's observation of raw scans (N, beams_in) metres."""
+        return hazard_features(scan_m, range_max_m, self.beams, self.range_m)
 
 
 def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:

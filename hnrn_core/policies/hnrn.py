@@ -14,7 +14,7 @@ import numpy as np
 
 from hnrn_core.errors import UserError
 from hnrn_core.policies.base import Observation
-from hnrn_core.policies.hazard import HazardFilter, HazardModel, hazard_features
+from hnrn_core.policies.hazard import HazardFilter, HazardModel
 from hnrn_core.policies.numpy_actor import NumpyActor, actor_input
 from hnrn_core.policies.target import target_velocity
 
@@ -73,7 +73,7 @@ class HNRNPolicy:
             return np.full(obs.n_robots, self.fixed_lambda)
         if self._filter is None or self._filter.n_robots != obs.n_robots:
             self._filter = HazardFilter(self.hazard_model, obs.n_robots, mode=self.lambda_mode)
-        feats = hazard_features(obs.scan, obs.range_max_m, self.hazard_model.beams)
+        feats = self.hazard_model.features(obs.scan, obs.range_max_m)
         return self._filter.update(feats, obs.active)
 
     def actor_features(self, obs: Observation, v_target: np.ndarray) -> np.ndarray:

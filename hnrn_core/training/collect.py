@@ -36,12 +36,14 @@ class NoisyTargetPolicy:
 class ScanSequences:
     features: np.ndarray  # (T, F) stacked sequences, hmmlearn layout
     lengths: np.ndarray  # (S,) rows per sequence
-    coverage: np.ndarray  # (T,) eq 5 of the full scan of each row
+    coverage: np.ndarray  # (T,) eq 5 of each row's scan, as the HMM sees it (clipped at range_m)
 
 
 def collect_sequences(scenarios: list[str], episodes: int, seed: int, policy=None, max_steps: int = 300,
-                      progress=None) -> ScanSequences:
-    """`episodes` per scenario; one sequence per robot per episode, its scans while active."""
+                      progress=None, range_m: float | None = None) -> ScanSequences:
+    """`episodes` per scenario; one sequence per robot per episode, its scans while active.
+    `range_m` clips the scans as the HMM will see them (features and eq-5 coverage alike: eq 5's
+    L_max is then the clipped range)."""
     policy = policy or NoisyTargetPolicy()
     feats, lengths, cover = [], [], []
     k = 0
@@ -53,8 +55,9 @@ def collect_sequences(scenarios: list[str], episodes: int, seed: int, policy=Non
             rcov: list[list] = [[] for _ in range(world.n_robots)]
 
             def on_step(w, obs, cmd, rows=rows, rcov=rcov):
-                f = hazard_features(obs.scan, obs.range_max_m)
-                c = coverage_reward(obs.scan, obs.range_max_m)
+                f = hazard_features(obs.scan, obs.range_max_m, range_m=range_m)
+                r = obs.range_max_m if range_m is None else min(range_m, obs.range_max_m)
+                c = coverage_reward(np.minimum(obs.scan, r), r)
                 for i in np.flatnonzero(obs.active):
                     rows[i].append(f[i])
                     rcov[i].append(c[i])

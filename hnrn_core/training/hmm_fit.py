@@ -46,10 +46,11 @@ def rank_states(model: GaussianHMM, features: np.ndarray, lengths: np.ndarray, c
     return rank, reward
 
 
-def to_hazard_model(model: GaussianHMM, rank: np.ndarray, state_reward: np.ndarray, beams: int, version: str) -> HazardModel:
+def to_hazard_model(model: GaussianHMM, rank: np.ndarray, state_reward: np.ndarray, beams: int, version: str,
+                    range_m: float | None = None) -> HazardModel:
     covars = np.array([np.diag(c) for c in model.covars_])  # covars_ is (K, F, F) for diag models
     return HazardModel(startprob=model.startprob_, transmat=model.transmat_, means=model.means_, covars=covars,
-                       rank=rank, state_reward=state_reward, beams=beams, version=version)
+                       rank=rank, state_reward=state_reward, beams=beams, version=version, range_m=range_m)
 
 
 def to_gaussian_hmm(hm: HazardModel) -> GaussianHMM:
