@@ -83,7 +83,10 @@ def fig4(logs: dict[str, str], out, x: str = "update", window: int = 5, tol: flo
         top.plot(xs[ok], loss, color=color, label=name)
         ev = np.isfinite(d["eval_success_rate"])
         succ = d["eval_success_rate"][ev]
-        bottom.plot(xs[ev], succ, color=color, marker="o", ms=3, label=name)
+        bottom.plot(xs[ev], succ, color=color, marker="o", ms=3, label=f"{name}: episodes (all 20 arrive)")
+        robots = d.get("eval_robot_success_rate")
+        if robots is not None and np.isfinite(robots[ev]).any():
+            bottom.plot(xs[ev], robots[ev], color=color, ls=":", marker=".", ms=3, label=f"{name}: robots arrived")
         switch = stage_switch(path)
         if switch is not None and x == "update":
             for ax in (top, bottom):
@@ -96,13 +99,15 @@ def fig4(logs: dict[str, str], out, x: str = "update", window: int = 5, tol: flo
             "success_plateau_" + x: float(xs[ev][si]) if si >= 0 else None,
             "success_final": float(np.mean(succ[-max(1, int(math.ceil(0.2 * succ.size))):])) if succ.size else None,
             "success_max": float(succ.max()) if succ.size else None,
+            "robot_success_final": (float(np.nanmean(robots[ev][-max(1, int(math.ceil(0.2 * succ.size))):]))
+                                    if robots is not None and succ.size and np.isfinite(robots[ev]).any() else None),
             "stage_switch_update": switch,
         }
     top.set_ylabel("actor loss (-Q), smoothed")
     top.set_title(title or "Actor loss and success rate with 20 robots (random-20)", fontsize=10)
     top.legend(fontsize=8)
     top.grid(alpha=0.3)
-    bottom.set_ylabel("success rate, 20 robots")
+    bottom.set_ylabel("success rate, 20 robots\n(solid: episodes, dotted: robots)")
     bottom.set_xlabel({"update": "DDPG updates", "wall_s": "wall time (s)"}.get(x, x))
     bottom.set_ylim(-0.05, 1.05)
     bottom.legend(fontsize=8)

@@ -30,6 +30,8 @@ def add_arguments(p) -> None:
     p.add_argument("--variant", choices=["hnrn", "plus"], default=d.variant,
                    help="hnrn: the paper's scan-only actor (collision-only reward; exports actor.npz, ddpg.pt); "
                         "plus: the hnrn-plus residual actor (exports actor_plus.npz, ddpg_plus.pt)")
+    p.add_argument("--movers", type=float, default=d.movers,
+                   help="fraction of training robots driven by the target controller alone, never yielding (default: %(default)s)")
     p.add_argument("--noise", type=float, default=d.noise, help="initial exploration noise std (default: %(default)s)")
     p.add_argument("--noise-final", type=float, default=d.noise_final, help="final exploration noise std (default: %(default)s)")
     p.add_argument("--learning-starts", type=int, default=d.learning_starts, help="transitions before updating")
@@ -83,6 +85,7 @@ def run(args) -> int:
     hidden = tuple(int(h) for h in args.hidden.split(","))
     cfg = TrainConfig(seed=args.seed, updates=args.updates, max_wall_s=args.max_wall_s, worlds=args.worlds,
                       episode_steps=args.episode_steps, world_steps=args.world_steps, scenario_mix=mix, behaviour=args.behaviour, variant=args.variant, noise=args.noise,
+                      movers=args.movers,
                       noise_final=args.noise_final, learning_starts=args.learning_starts,
                       updates_per_step=args.updates_per_step, eval_every=args.eval_every,
                       eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,

@@ -67,6 +67,13 @@ class TrainConfig:
     """'hnrn': the paper's scan-only actor, collision-only reward. 'plus': the hnrn-plus actor
     (scan + target command in, hybrid reward: progress, arrival and collision)."""
     lambda_mode: str = "rank"
+    movers: float = 0.0
+    """Fraction of each training world's robots driven by the target controller alone ("movers":
+    they drive straight at their targets and never yield; their rows are not learned from).
+    Design choice (ours): among robots that all share the avoidance actor, backing off in front of
+    an obstacle never gets punished, so the fused policy learns to brake where the target pulls and
+    robots stall face to face. A mover keeps coming, so the actor only avoids it by getting out
+    of its way: turning and driving on, which is what lets the fused robots pass each other."""
     noise: float = 0.3
     """Std of the Gaussian exploration noise on the collision action."""
     noise_final: float = 0.1
@@ -141,6 +148,7 @@ class Trainer:
         self.episodes = 0
         self.wall_offset = 0.0
         self.best = (-1.0, -1)
+        self.best_key = (-1.0, -1.0)
         self.history: list[dict] = []
         self._slots = [self._new_slot(k) for k in range(cfg.worlds)]
 
@@ -159,7 +167,8 @@ class Trainer:
         policy = self._policy(seed)
         policy.reset(world.n_robots, seed)
         self.episodes += 1
-        return {"world": world, "policy": policy, "t": 0, "obs": observe(world)}
+        movers = self.rng.random(world.n_robots) < self.cfg.movers
+        return {"world": world, "policy": policy, "t": 0, "obs": observe(world), "movers": movers}
 
     def _noise(self) -> float:
         frac = min(1.0, self.agent.updates / max(1, self.cfg.updates))
@@ -176,6 +185,9 @@ class Trainer:
                 policy.set_actor_params(params, self.agent.updates)
             policy.exploration_noise = self._noise()
             action = policy.act(obs)
+            movers = slot["movers"]
+            if movers.any():
+                action[movers] = target_velocity(obs.pose[movers], obs.goal[movers])
             x = policy.last_actor_input
             a_col = policy.last_collision_action
             cmd = to_cmd_vel(action, world.config)
@@ -202,7 +214,7 @@ class Trainer:
                 terminated = hit
                 nx = actor_input(scans, nobs.range_max_m)
             truncated = (arrived | cap) & ~terminated
-            a = active
+            a = active & ~movers
             self.agent.add(x[a], a_col[a], r[a], nx[a], terminated[a], truncated[a])
             rewards.append(r[a])
             if slot["t"] >= max(self.cfg.world_steps, self.cfg.episode_steps) or world.all_done:
@@ -218,8 +230,14 @@ class Trainer:
             return float("nan")
         return float(self.eval_fn(NumpyActor.from_params(self.agent.actor_params())))
 
+    def _eval_key(self, success: float) -> tuple[float, float]:
+        """Best-actor order: episode success first, then the fraction of robots that arrived (while
+        no episode brings every robot home, the success rate alone cannot tell actors apart)."""
+        last = getattr(self.eval_fn, "last", None) or {}
+        return (success, float(last.get("robot_success_rate", 0.0)))
+
     def checkpoint(self, wall_s: float) -> None:
-        extra = {"steps": self.steps, "episodes": self.episodes, "wall_s": wall_s, "best": list(self.best),
+        extra = {"steps": self.steps, "episodes": self.episodes, "wall_s": wall_s, "best": list(self.best), "best_key": list(self.best_key),
                  "rng": self.rng.bit_generator.state, "train_config": asdict(self.cfg)}
         self.agent.save(self.run_dir / "checkpoint.pt", extra)
 
@@ -232,6 +250,7 @@ class Trainer:
         self.episodes = int(extra.get("episodes", 0))
         self.wall_offset = float(extra.get("wall_s", 0.0))
         self.best = tuple(extra.get("best", (-1.0, -1)))
+        self.best_key = tuple(extra.get("best_key", (self.best[0], -1.0)))
         if "rng" in extra:
             self.rng.bit_generator.state = extra["rng"]
         self._slots = [self._new_slot(k) for k in range(self.cfg.worlds)]
@@ -256,15 +275,19 @@ class Trainer:
             ev = float("nan")
             if cfg.eval_every and (u // cfg.eval_every) > (before // cfg.eval_every):
                 ev = self.evaluate()
-                if ev >= self.best[0]:
-                    self.best = (ev, u)
+                key = self._eval_key(ev)
+                if key >= tuple(self.best_key):
+                    self.best, self.best_key = (ev, u), key
                     NumpyActor.from_params(self.agent.actor_params()).save_npz(self.run_dir / "actor_best.npz")
             if u - last_log >= cfg.log_every or np.isfinite(ev):
                 row = {"update": u, "wall_s": wall,
                        "actor_loss": float(np.mean([l["actor_loss"] for l in losses])) if losses else float("nan"),
                        "critic_loss": float(np.mean([l["critic_loss"] for l in losses])) if losses else float("nan"),
                        "reward": float(np.nanmean(rewards)) if rewards else float("nan"),
-                       "eval_success_rate": ev}
+                       "eval_success_rate": ev,
+                       # Fraction of the evaluation's robots that arrived: it moves long before a
+                       # whole episode of 20 robots succeeds.
+                       "eval_robot_success_rate": self._eval_key(ev)[1] if np.isfinite(ev) else float("nan")}
                 self.history.append(row)
                 if self.log is not None:
                     self.log.write(**row)
@@ -288,6 +311,8 @@ def make_eval_fn(hazard: HazardModel | None, scenario: str, episodes: int, seed:
     def fn(actor: NumpyActor) -> float:
         pol = (HNRNPlusPolicy if variant == "plus" else HNRNPolicy)(actor, hazard, lambda_mode=lambda_mode)
         eps = [run_episode(World(make_scenario(scenario, seed + e)), pol, seed=seed + e).metrics for e in range(episodes)]
-        return aggregate(eps)["success_rate"]
+        summary = aggregate(eps)
+        fn.last = summary
+        return summary["success_rate"]
 
     return fn

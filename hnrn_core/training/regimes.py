@@ -141,7 +141,9 @@ def make_actor_eval_fn(scenario: str, episodes: int, seed: int = 10_000):
     def fn(actor: NumpyActor) -> float:
         pol = TargetAwarePolicy(actor)
         eps = [run_episode(World(make_scenario(scenario, seed + e)), pol, seed=seed + e).metrics for e in range(episodes)]
-        return aggregate(eps)["success_rate"]
+        summary = aggregate(eps)
+        fn.last = summary  # the trainer logs its robot_success_rate too
+        return summary["success_rate"]
 
     return fn
 
