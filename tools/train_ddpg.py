@@ -32,6 +32,10 @@ def add_arguments(p) -> None:
                         "plus: the hnrn-plus residual actor (exports actor_plus.npz, ddpg_plus.pt)")
     p.add_argument("--movers", type=float, default=d.movers,
                    help="fraction of training robots driven by the target controller alone, never yielding (default: %(default)s)")
+    p.add_argument("--reward-range-m", type=float, default=d.reward_range_m,
+                   help="eq-5 coverage of the reward on the scan clipped at this range, m (default: %(default)s; 0 = the full range)")
+    p.add_argument("--scan-only-critic", action="store_true",
+                   help="variant hnrn: the critic sees the scan only, like the actor (default: it also sees the target command and velocity)")
     p.add_argument("--noise", type=float, default=d.noise, help="initial exploration noise std (default: %(default)s)")
     p.add_argument("--noise-final", type=float, default=d.noise_final, help="final exploration noise std (default: %(default)s)")
     p.add_argument("--learning-starts", type=int, default=d.learning_starts, help="transitions before updating")
@@ -85,7 +89,8 @@ def run(args) -> int:
     hidden = tuple(int(h) for h in args.hidden.split(","))
     cfg = TrainConfig(seed=args.seed, updates=args.updates, max_wall_s=args.max_wall_s, worlds=args.worlds,
                       episode_steps=args.episode_steps, world_steps=args.world_steps, scenario_mix=mix, behaviour=args.behaviour, variant=args.variant, noise=args.noise,
-                      movers=args.movers,
+                      movers=args.movers, critic_sees_target=not args.scan_only_critic,
+                      reward_range_m=None if not args.reward_range_m else float(args.reward_range_m),
                       noise_final=args.noise_final, learning_starts=args.learning_starts,
                       updates_per_step=args.updates_per_step, eval_every=args.eval_every,
                       eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,

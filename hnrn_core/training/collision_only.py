@@ -29,7 +29,7 @@ from hnrn_core.errors import UserError
 
 from hnrn_core.metrics import aggregate
 from hnrn_core.policies.base import to_cmd_vel
-from hnrn_core.policies.hazard import HazardModel
+from hnrn_core.policies.hazard import HAZARD_RANGE_M, HazardModel
 from hnrn_core.policies.hnrn import PLUS_EXTRA, ActorOnlyPolicy, HNRNPlusPolicy, HNRNPolicy, residual_input
 from hnrn_core.policies.target import target_velocity
 from hnrn_core.training.hybrid_reward import HybridReward
@@ -67,6 +67,20 @@ class TrainConfig:
     """'hnrn': the paper's scan-only actor, collision-only reward. 'plus': the hnrn-plus actor
     (scan + target command in, hybrid reward: progress, arrival and collision)."""
     lambda_mode: str = "rank"
+    reward_range_m: float | None = HAZARD_RANGE_M
+    """Eq-5 coverage of the reward on the scan clipped at this range (None = the full 3.5 m).
+    Design choice (ours): the same near-field view as the hazard evaluator. On the full range the
+    arena walls, in view almost everywhere, make most of the coverage and change with every move,
+    so the reward barely tells a robot stuck 0.6 m in front of a neighbour (about -0.04 per step
+    of a typical -0.2 +- 0.1) from one that got past it; clipped at 1.5 m that robot costs -0.09 per
+    step and open space 0."""
+    critic_sees_target: bool = True
+    """Asymmetric actor-critic (variant hnrn): the critic also sees the target controller's command
+    and the robot's own velocity; the actor still sees the scan only (SPEC 2.2). Design choice
+    (ours): the fused command is v_target + lambda2 lambda_s a, so what an avoidance action leads to
+    depends on where the target pulls, which a scan-only critic cannot see: to it turning aside
+    and braking look alike, and braking is the safe bet. Knowing the pull, it can tell that
+    turning lets the target carry the robot past. Only training uses it; deployment is unchanged."""
     movers: float = 0.0
     """Fraction of each training world's robots driven by the target controller alone ("movers":
     they drive straight at their targets and never yield; their rows are not learned from).
@@ -129,6 +143,18 @@ def training_scenario(name: str, seed: int) -> Scenario:
     return make_scenario(name, seed)
 
 
+CRITIC_EXTRA = 4
+V_MAX_MPS, W_MAX_RPS = 1.0, 1.0  # SPEC 2.5 defaults, as hnrn-plus scales them
+"""Critic-only inputs of the asymmetric variant: target command (2) and own velocity / limits (2)."""
+
+
+def critic_features(obs) -> np.ndarray:
+    """(N, 4): the target controller's command and the robot's velocity over its limits (SPEC 2.5:
+    1 m/s, 1 rad/s), the same columns as hnrn-plus' residual input adds to the scan."""
+    vel = np.asarray(obs.velocity, float) / np.array([V_MAX_MPS, W_MAX_RPS])
+    return np.concatenate([target_velocity(obs.pose, obs.goal), vel], axis=1).astype(np.float32)
+
+
 class Trainer:
     """Holds the DDPG agent, the worlds and their policies; `run()` trains, resumable."""
 
@@ -139,7 +165,9 @@ class Trainer:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         if cfg.variant not in ("hnrn", "plus"):
             raise ValueError(f"unknown variant {cfg.variant!r}")
-        self.agent = DDPG(ACTOR_BEAMS + (PLUS_EXTRA if cfg.variant == "plus" else 0), 2, cfg.ddpg, cfg.seed)
+        self.critic_extra = CRITIC_EXTRA if (cfg.variant == "hnrn" and cfg.critic_sees_target) else 0
+        self.agent = DDPG(ACTOR_BEAMS + (PLUS_EXTRA if cfg.variant == "plus" else 0), 2, cfg.ddpg, cfg.seed,
+                          critic_extra=self.critic_extra)
         self.hybrid = HybridReward()
         self.rng = np.random.default_rng(cfg.seed + 7)
         self.log = log
@@ -210,9 +238,12 @@ class Trainer:
                 terminated = hit | arrived
                 nx = residual_input(nobs, target_velocity(nobs.pose, nobs.goal))
             else:
-                r = collision_reward(scans, hit, nobs.range_max_m)
+                r = collision_reward(scans, hit, nobs.range_max_m, self.cfg.reward_range_m)
                 terminated = hit
                 nx = actor_input(scans, nobs.range_max_m)
+                if self.critic_extra:
+                    x = np.concatenate([x, critic_features(obs)], axis=1)
+                    nx = np.concatenate([nx, critic_features(nobs)], axis=1)
             truncated = (arrived | cap) & ~terminated
             a = active & ~movers
             self.agent.add(x[a], a_col[a], r[a], nx[a], terminated[a], truncated[a])

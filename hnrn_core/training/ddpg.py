@@ -86,21 +86,28 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
 class DDPG:
     """Networks, optimizers and the replay buffer; `add` rows, `update(n)` gradient steps."""
 
-    def __init__(self, obs_dim: int, action_dim: int = 2, config: DDPGConfig | None = None, seed: int = 0):
+    def __init__(self, obs_dim: int, action_dim: int = 2, config: DDPGConfig | None = None, seed: int = 0,
+                 critic_extra: int = 0):
+        """`critic_extra` > 0: an asymmetric actor-critic. Rows then hold obs_dim + critic_extra
+        columns; the actor sees the first obs_dim (what a deployed robot has), the critic all of
+        them (training-time knowledge such as the target command, which helps it judge what an
+        action leads to but is never needed to act)."""
         self.config = config or DDPGConfig()
         self.obs_dim, self.action_dim = int(obs_dim), int(action_dim)
+        self.critic_extra = int(critic_extra)
+        critic_dim = self.obs_dim + self.critic_extra
         torch.manual_seed(seed)
         self.rng = np.random.default_rng(seed)
         c = self.config
         self.actor = Actor(obs_dim, action_dim, tuple(c.hidden))
-        self.critic = Critic(obs_dim, action_dim, tuple(c.hidden))
+        self.critic = Critic(critic_dim, action_dim, tuple(c.hidden))
         self.actor_target = Actor(obs_dim, action_dim, tuple(c.hidden))
-        self.critic_target = Critic(obs_dim, action_dim, tuple(c.hidden))
+        self.critic_target = Critic(critic_dim, action_dim, tuple(c.hidden))
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr)
-        self.buffer = ReplayBuffer(obs_dim, action_dim, c.buffer_size)
+        self.buffer = ReplayBuffer(critic_dim, action_dim, c.buffer_size)
         self.updates = 0
 
     @property
@@ -124,15 +131,16 @@ class DDPG:
         for _ in range(int(n)):
             b = self.buffer.sample(c.batch_size, self.rng)
             obs, act, rew, nxt, term = (torch.as_tensor(x) for x in (b.obs, b.action, b.reward, b.next_obs, b.terminated))
+            d = self.obs_dim  # the actor's columns come first
             with torch.no_grad():
-                target = td_target(rew, term, self.critic_target(nxt, self.actor_target(nxt)), c.gamma)
+                target = td_target(rew, term, self.critic_target(nxt, self.actor_target(nxt[:, :d])), c.gamma)
             q = self.critic(obs, act)
             critic_loss = F.mse_loss(q, target)
             self.critic_opt.zero_grad()
             critic_loss.backward()
             nn.utils.clip_grad_norm_(self.critic.parameters(), c.grad_clip)
             self.critic_opt.step()
-            a_pi = self.actor(obs)
+            a_pi = self.actor(obs[:, :d])
             actor_loss = -self.critic(obs, a_pi).mean()
             if c.action_l2 > 0:
                 actor_loss = actor_loss + c.action_l2 * (a_pi ** 2).sum(dim=1).mean()
@@ -161,6 +169,7 @@ class DDPG:
             "config": asdict(self.config),
             "obs_dim": self.obs_dim,
             "action_dim": self.action_dim,
+            "critic_extra": self.critic_extra,
             "actor": self.actor.state_dict(),
             "critic": self.critic.state_dict(),
             "actor_target": self.actor_target.state_dict(),
@@ -189,15 +198,16 @@ class DDPG:
         sd = _read(path)
         cfg = dict(sd["config"])
         cfg["hidden"] = tuple(cfg["hidden"])
-        agent = cls(sd["obs_dim"], sd["action_dim"], DDPGConfig(**cfg))
+        agent = cls(sd["obs_dim"], sd["action_dim"], DDPGConfig(**cfg), critic_extra=int(sd.get("critic_extra", 0)))
         agent._restore(sd)
         return agent
 
     def load(self, path) -> dict:
         """Restore a checkpoint into this agent; returns its `extra` dict (trainer state)."""
         sd = _read(path)
-        if sd["obs_dim"] != self.obs_dim or sd["action_dim"] != self.action_dim:
-            raise UserError(f"checkpoint {path} is for obs_dim {sd['obs_dim']}, this agent has {self.obs_dim}")
+        if (sd["obs_dim"], sd["action_dim"], int(sd.get("critic_extra", 0))) != (self.obs_dim, self.action_dim, self.critic_extra):
+            raise UserError(f"checkpoint {path} is for obs_dim {sd['obs_dim']} + critic_extra {sd.get('critic_extra', 0)}, "
+                            f"this agent has {self.obs_dim} + {self.critic_extra}: resume with the same settings")
         self._restore(sd)
         return sd.get("extra", {})
 

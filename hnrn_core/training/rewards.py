@@ -15,13 +15,15 @@ actor would learn to crash. -100 = -1 / (1 - gamma) is below the value of living
 (coverage >= -1), so crashing never pays."""
 
 
-def coverage_reward(scan_m: np.ndarray, range_max_m: float) -> np.ndarray:
-    """Eq 5, R = sum_n [l(n) - L_max], normalized by N * L_max: in [-1, 0], 0 = nothing in sight."""
-    scan = np.asarray(scan_m, dtype=np.float64)
-    scan = np.clip(scan, 0.0, range_max_m)
-    return (scan - range_max_m).sum(axis=1) / (scan.shape[1] * range_max_m)
+def coverage_reward(scan_m: np.ndarray, range_max_m: float, range_m: float | None = None) -> np.ndarray:
+    """Eq 5, R = sum_n [l(n) - L_max], normalized by N * L_max: in [-1, 0], 0 = nothing in sight.
+    `range_m` clips the scan first (L_max = that range): the near-field view the hazard evaluator
+    uses (`hazard.HAZARD_RANGE_M`); None = the laser's full range."""
+    r = float(range_max_m if range_m is None else min(range_m, range_max_m))
+    scan = np.clip(np.asarray(scan_m, dtype=np.float64), 0.0, r)
+    return (scan - r).sum(axis=1) / (scan.shape[1] * r)
 
 
-def collision_reward(scan_m: np.ndarray, collided: np.ndarray, range_max_m: float) -> np.ndarray:
+def collision_reward(scan_m: np.ndarray, collided: np.ndarray, range_max_m: float, range_m: float | None = None) -> np.ndarray:
     """Coverage plus COLLISION_PENALTY where `collided`."""
-    return coverage_reward(scan_m, range_max_m) + np.where(np.asarray(collided, bool), COLLISION_PENALTY, 0.0)
+    return coverage_reward(scan_m, range_max_m, range_m) + np.where(np.asarray(collided, bool), COLLISION_PENALTY, 0.0)

@@ -106,3 +106,33 @@ def test_trainer_runs_and_resumes(tmp_path):
     log = read_csv(tmp_path / "train.csv")
     assert log["update"] == [10.0, 20.0, 30.0]
     assert set(log) >= {"update", "wall_s", "actor_loss", "critic_loss", "reward", "eval_success_rate"}
+
+
+def test_near_field_coverage_clips_at_the_range():
+    scan = np.full((1, 4), 3.5)
+    scan[0, 0] = 0.75
+    scan[0, 1] = 2.0  # beyond 1.5 m: open for the near-field view
+    np.testing.assert_allclose(coverage_reward(scan, 3.5, 1.5), [(0.75 - 1.5) / (4 * 1.5)])
+    np.testing.assert_allclose(coverage_reward(scan, 3.5), [((0.75 - 3.5) + (2.0 - 3.5)) / (4 * 3.5)])
+    assert collision_reward(scan, np.array([True]), 3.5, 1.5)[0] == pytest.approx(-0.125 + COLLISION_PENALTY)
+
+
+def test_asymmetric_critic_sees_extra_columns_the_actor_never_does(tmp_path):
+    cfg = DDPGConfig(critic_lr=3e-3, actor_lr=1e-3, batch_size=32, hidden=(16, 16), buffer_size=1000)
+    agent = DDPG(6, 2, cfg, seed=0, critic_extra=3)
+    rng = np.random.default_rng(1)
+    rows = rng.random((256, 9)).astype(np.float32)
+    agent.add(rows, rng.uniform(-1, 1, (256, 2)), rng.random(256), rows, np.zeros(256), np.zeros(256))
+    agent.update(5)
+    assert agent.actor.net[0].in_features == 6 and agent.critic.net[0].in_features == 9 + 2
+    a = torch.zeros(4, 2)
+    x = torch.as_tensor(rows[:4])
+    y = x.clone()
+    y[:, 6:] += 1.0  # only the critic-only columns differ
+    assert not torch.allclose(agent.critic(x, a), agent.critic(y, a))
+    agent.save(tmp_path / "ck.pt")
+    back = DDPG.from_checkpoint(tmp_path / "ck.pt")
+    assert back.critic_extra == 3
+    torch.testing.assert_close(back.critic(x, a), agent.critic(x, a))
+    with pytest.raises(UserError, match="critic_extra"):
+        DDPG(6, 2, cfg).load(tmp_path / "ck.pt")
