@@ -1,12 +1,11 @@
 """Policy benchmarks printing JSON: the hazard filter's one-step update against hmmlearn
 re-decoding a 30-step window (SPEC 2.3 / issue 3), and the agent's per-step HNRN inference.
 
-Run: `python -m tools.bench_policy [--json]` (or through `hnrn bench` if it lists this module).
+Run: `hnrn bench policy [--json]` (or `python -m tools.bench_policy [--json]`).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
@@ -94,11 +93,7 @@ def run(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.bench_policy", description=__doc__)
-    add_arguments(p)
-    return run(p.parse_args(argv))
+if __name__ == "__main__":  # `python -m tools.bench_policy` is the same as `hnrn bench policy ...`
+    from tools.cli import main
 
-
-if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["bench", "policy", *sys.argv[1:]]))

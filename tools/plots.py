@@ -156,17 +156,7 @@ def run(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    from hnrn_core.errors import UserError
+if __name__ == "__main__":  # `python -m tools.plots` is the same as `hnrn plots ...`
+    from tools.cli import main
 
-    p = argparse.ArgumentParser(prog="python -m tools.plots", description="figures from training logs")
-    add_arguments(p)
-    try:
-        return run(p.parse_args(argv))
-    except UserError as exc:
-        print(f"hnrn: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(['plots', *sys.argv[1:]]))

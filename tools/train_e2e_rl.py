@@ -54,15 +54,7 @@ def run(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="hnrn train e2e-rl", description=__doc__)
-    add_arguments(p)
-    try:
-        return run(p.parse_args(argv))
-    except UserError as exc:
-        print(f"hnrn: error: {exc}", file=sys.stderr)
-        return 2
+if __name__ == "__main__":  # `python -m tools.train_e2e_rl` is the same as `hnrn train e2e-rl ...`
+    from tools.cli import main
 
-
-if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(['train', 'e2e-rl', *sys.argv[1:]]))

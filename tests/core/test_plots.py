@@ -4,7 +4,8 @@ import json
 
 import numpy as np
 
-from tools.plots import fig4, main, plateau_index
+from tools.cli import main
+from tools.plots import fig4, plateau_index
 
 
 def _write(path, updates, loss, success):
@@ -41,5 +42,5 @@ def test_fig4_png_and_summary(tmp_path):
 
 
 def test_cli_rejects_missing_log(tmp_path, capsys):
-    assert main(["fig4", "--logs", f"hybrid={tmp_path / 'nope.csv'}", "--out", str(tmp_path / "x.png")]) == 2
+    assert main(["plots", "fig4", "--logs", f"hybrid={tmp_path / 'nope.csv'}", "--out", str(tmp_path / "x.png")]) == 2
     assert "not found" in capsys.readouterr().err
