@@ -85,6 +85,8 @@ def fig4(logs: dict[str, str], out, x: str = "update", window: int = 5, tol: flo
         succ = d["eval_success_rate"][ev]
         bottom.plot(xs[ev], succ, color=color, marker="o", ms=3, label=f"{name}: episodes (all 20 arrive)")
         robots = d.get("eval_robot_success_rate")
+        if robots is None or not np.isfinite(robots).any():
+            robots = d.get("eval_robot_success")  # the e2e-rl (PPO) log's name for it
         if robots is not None and np.isfinite(robots[ev]).any():
             bottom.plot(xs[ev], robots[ev], color=color, ls=":", marker=".", ms=3, label=f"{name}: robots arrived")
         switch = stage_switch(path)

@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-LOG_COLUMNS = ["update", "wall_s", "actor_loss", "critic_loss", "reward", "eval_success_rate"]
+LOG_COLUMNS = ["update", "wall_s", "actor_loss", "critic_loss", "reward", "eval_success_rate", "eval_robot_success_rate"]
 
 
 class CsvLog:
