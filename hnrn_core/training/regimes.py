@@ -67,6 +67,7 @@ class RegimeTrainer(Trainer):
         super().__init__(cfg, None, run_dir, log, eval_fn)
         # The parent built a scan-only agent and slots for it: rebuild both for the 65-D actor.
         self.agent = DDPG(INPUT_DIM, 2, cfg.ddpg, cfg.seed)
+        self.critic_extra = 0  # the target-aware actor already sees what the critic would add
         self.rng = np.random.default_rng(cfg.seed + 7)
         self.episodes = 0
         self._slots = [self._new_slot(k) for k in range(cfg.worlds)]
