@@ -29,7 +29,7 @@ from hnrn_core.errors import UserError
 
 from hnrn_core.metrics import aggregate
 from hnrn_core.policies.base import to_cmd_vel
-from hnrn_core.policies.hazard import HAZARD_RANGE_M, HazardModel
+from hnrn_core.policies.hazard import HazardModel
 from hnrn_core.policies.hnrn import PLUS_EXTRA, ActorOnlyPolicy, HNRNPlusPolicy, HNRNPolicy, residual_input
 from hnrn_core.policies.target import target_velocity
 from hnrn_core.training.hybrid_reward import HybridReward
@@ -39,7 +39,7 @@ from hnrn_core.scenarios import make_scenario
 from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Obstacles, Scenario
 from hnrn_core.scenarios.sampling import sample_points
 from hnrn_core.training.ddpg import DDPG, DDPGConfig
-from hnrn_core.training.rewards import collision_reward
+from hnrn_core.training.rewards import REWARD_RANGE_M, collision_reward
 from hnrn_core.world import World
 
 
@@ -67,7 +67,7 @@ class TrainConfig:
     """'hnrn': the paper's scan-only actor, collision-only reward. 'plus': the hnrn-plus actor
     (scan + target command in, hybrid reward: progress, arrival and collision)."""
     lambda_mode: str = "rank"
-    reward_range_m: float | None = HAZARD_RANGE_M
+    reward_range_m: float | None = REWARD_RANGE_M
     """Eq-5 coverage of the reward on the scan clipped at this range (None = the full 3.5 m).
     Design choice (ours): the same near-field view as the hazard evaluator. On the full range the
     arena walls, in view almost everywhere, make most of the coverage and change with every move,

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hnrn_core.policies.hazard import HAZARD_RANGE_M
+
 COLLISION_PENALTY = -100.0
 """Reward of the step on which a robot touches anything; the robot's episode ends there.
 
@@ -13,6 +15,12 @@ gamma = 0.99 living on is worth about coverage / (1 - gamma), e.g. -0.2 / 0.01 =
 scan and -40 in clutter: a -10 crash that ends the episode would be the *better* return and the
 actor would learn to crash. -100 = -1 / (1 - gamma) is below the value of living on in any scan
 (coverage >= -1), so crashing never pays."""
+
+
+REWARD_RANGE_M = HAZARD_RANGE_M
+"""The HNRN reward's eq-5 coverage looks at the scan clipped here (the hazard evaluator's
+near-field view; why: `collision_only.TrainConfig.reward_range_m`). Agents computing the reward of
+their own experience use it too, so in-process and distributed training learn the same thing."""
 
 
 def coverage_reward(scan_m: np.ndarray, range_max_m: float, range_m: float | None = None) -> np.ndarray:
