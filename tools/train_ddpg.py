@@ -77,7 +77,7 @@ def run(args) -> int:
     from hnrn_core.policies.numpy_actor import NumpyActor
     from hnrn_core.training.collision_only import Trainer, TrainConfig, make_eval_fn, parse_scenario_mix
     from hnrn_core.training.ddpg import DDPGConfig
-    from hnrn_core.training.logs import CsvLog, plot_curves, record_manifest
+    from hnrn_core.training.logs import CsvLog, command_line, plot_curves, record_manifest
 
     torch.set_num_threads(args.threads)
     # numpy's BLAS spinning on 2 threads next to torch on a shared 2-core machine is 20x slower.
@@ -100,6 +100,7 @@ def run(args) -> int:
     eval_fn = make_eval_fn(hazard, cfg.eval_scenario, cfg.eval_episodes, variant=cfg.variant) if args.eval_every else None
     log = CsvLog(run_dir / "train.csv", resume=args.resume)
     trainer = Trainer(cfg, hazard, run_dir, log, eval_fn)
+    trainer.command = command_line()
     if args.resume:
         if not trainer.resume():
             raise UserError(f"--resume: no checkpoint in {run_dir}: start without --resume")
@@ -116,8 +117,9 @@ def run(args) -> int:
         actor_name, ckpt_name = f"actor{suffix}.npz", f"ddpg{suffix}.pt"
         NumpyActor.from_npz(src).save_npz(out / actor_name)
         trainer.agent.save(out / ckpt_name, {"note": f"final DDPG state (float16); {actor_name} is {src.name}"}, half=True)
+        resumed_by = {} if trainer.command == command_line() else {"resumed_by": command_line()}
         record_manifest(out, [actor_name, ckpt_name], cfg.seed, result["wall_s"],
                         {"updates": result["updates"], "transitions": result["transitions"], "selected": src.name,
-                         "best_eval": list(result["best"])})
+                         "best_eval": list(result["best"]), **resumed_by}, command=trainer.command)
         print(f"wrote {out / actor_name} (from {src.name}) and {out / ckpt_name}")
     return 0

@@ -178,6 +178,8 @@ class Trainer:
         self.best = (-1.0, -1)
         self.best_key = (-1.0, -1.0)
         self.history: list[dict] = []
+        self.command: str | None = None
+        """The command line that started this run (kept through resumes, for the MANIFEST)."""
         self._slots = [self._new_slot(k) for k in range(cfg.worlds)]
 
     # --- worlds -----------------------------------------------------------------------------
@@ -268,7 +270,7 @@ class Trainer:
         return (success, float(last.get("robot_success_rate", 0.0)))
 
     def checkpoint(self, wall_s: float) -> None:
-        extra = {"steps": self.steps, "episodes": self.episodes, "wall_s": wall_s, "best": list(self.best), "best_key": list(self.best_key),
+        extra = {"steps": self.steps, "episodes": self.episodes, "wall_s": wall_s, "best": list(self.best), "best_key": list(self.best_key), "command": self.command,
                  "rng": self.rng.bit_generator.state, "train_config": asdict(self.cfg)}
         self.agent.save(self.run_dir / "checkpoint.pt", extra)
 
@@ -282,6 +284,7 @@ class Trainer:
         self.wall_offset = float(extra.get("wall_s", 0.0))
         self.best = tuple(extra.get("best", (-1.0, -1)))
         self.best_key = tuple(extra.get("best_key", (self.best[0], -1.0)))
+        self.command = extra.get("command") or self.command
         if "rng" in extra:
             self.rng.bit_generator.state = extra["rng"]
         self._slots = [self._new_slot(k) for k in range(self.cfg.worlds)]
