@@ -6,7 +6,8 @@ step k (nothing for the episode's final observation). With `learn`, it turns con
 (actor input, the DDPG action actually used, collision reward, next input, terminated vs
 truncated) and publishes them in batches on `experience`. Actor weights from the learner are
 checked (version, layout, sha256) and swapped in between steps; every command reports the
-version it was computed with.
+version it was computed with. Every payload it refuses is counted per kind (`InputGuard`) and
+reported on `hnrn/<world>/<robot>/diagnostics` when the counts change (at most once a second).
 
 No torch, no numba: this process imports numpy, zenoh, protobuf and the numpy policy only.
 """
@@ -28,7 +29,8 @@ from hnrn_core.policies.base import Observation, to_cmd_vel
 from hnrn_core.policies.registry import make_policy
 from services import messages as msg
 from services.input_guard import InputGuard
-from services.transport import ZenohConfig, declare_recorded_publisher, open_session, stop_on_signals
+from services.transport import (ZenohConfig, check_zenoh_config, declare_recorded_publisher, open_session,
+                                stop_on_signals)
 from services.weights_verify import WeightsGate
 
 
@@ -44,6 +46,8 @@ class AgentConfig:
     experience_batch: int = 10
     """Transitions per experience message (and always at an episode's end)."""
     n_beams: int = 360
+    diagnostics_every_s: float = 1.0
+    """At most one diagnostics report per this long (only when the rejected counts changed)."""
     inline: bool = True
     """Act in the Zenoh callback (saves a thread hand-off per step); False hands each
     observation to the main thread instead."""
@@ -55,8 +59,25 @@ def robot_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
 
 
+def check_config(config: AgentConfig):
+    """Everything that can be wrong with an agent's config, before any session is opened;
+    returns the policy (its weights loaded and checked)."""
+    check_zenoh_config(config.zenoh)
+    try:
+        msg.robot_index(config.robot)
+    except msg.DecodeError:
+        raise UserError(f"--robot {config.robot!r} is not a robot id: use robot0, robot1, ...") from None
+    if config.experience_batch < 1:
+        raise UserError(f"--experience-batch must be >= 1, got {config.experience_batch}")
+    if config.n_beams < 1 or not config.diagnostics_every_s > 0:
+        raise UserError("n_beams must be >= 1 and diagnostics_every_s positive")
+    if not isinstance(config.policy_options, dict):
+        raise UserError(f"--policy-options must be a JSON object, got {config.policy_options!r}")
+    return make_policy(config.policy, **config.policy_options)
+
+
 class Agent:
-    def __init__(self, config: AgentConfig, session, stop):
+    def __init__(self, config: AgentConfig, session, stop, policy=None):
         self.cfg = config
         self.session = session
         self.stop = stop
@@ -65,7 +86,7 @@ class Agent:
         except msg.DecodeError:
             raise UserError(f"--robot {config.robot!r} is not a robot id: use robot0, robot1, ...") from None
         self.world_config = WorldConfig()
-        self.policy = make_policy(config.policy, **config.policy_options)
+        self.policy = policy if policy is not None else make_policy(config.policy, **config.policy_options)
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._lock = threading.Lock()
         self.guard = InputGuard(f"agent {config.robot}")
@@ -79,6 +100,8 @@ class Agent:
         self._last_step = -1
         self._prev = None  # (actor input, action, active) of the last step, for experience
         self._rows: list[tuple] = []
+        self._reported_total, self._reported_at = 0, -float("inf")
+        self._last_stamp = (0, 0, 0)  # (stamp_ns, step, episode) of the last observation
         self._declare()
 
     def _declare(self) -> None:
@@ -95,6 +118,10 @@ class Agent:
         self.exp_pub = declare_recorded_publisher(
             self.session, msg.robot_key(w, r, "experience"),
             zenoh.Encoding(msg.MESSAGE_TYPES["experience"].zenoh_encoding), block, cache_samples=4)
+        # Rejected input, counted per kind, reported where a monitor (and the recording) sees it.
+        self.diag_pub = declare_recorded_publisher(
+            self.session, msg.robot_key(w, r, "diagnostics"),
+            zenoh.Encoding(msg.MESSAGE_TYPES["diagnostics"].zenoh_encoding), block, cache_samples=1)
         self.subs = [
             self.session.declare_subscriber(msg.robot_key(w, r, "state"), self._on_state),
             self.session.declare_subscriber(msg.actor_key(w), self._on_actor),
@@ -110,6 +137,7 @@ class Agent:
         except msg.DecodeError as exc:
             self.guard.reject(exc.reason, key, exc.detail)
             return
+        self.guard.ok()
         if self.cfg.inline:
             with self._lock:  # held for one policy step (~0.1 ms), never waiting on anything else
                 self._step(s)
@@ -151,6 +179,7 @@ class Agent:
         self._act(state)
 
     def _act(self, state: msg.RobotState) -> None:
+        self._last_stamp = (state.stamp_ns, state.step, state.episode)
         if state.episode == self.episode and state.step < self._last_step:
             # The step went back within an episode: a restarted world. Start over as for a new
             # episode (filters reset, no transition across the two worlds).
@@ -227,8 +256,25 @@ class Agent:
             terminated=np.array([r[4] for r in rows]), truncated=np.array([r[5] for r in rows]))
         self.exp_pub.put(msg.encode_experience(e), attachment=msg.encode_attachment(state.stamp_ns, state.step, state.episode))
 
+    # -- diagnostics ---------------------------------------------------------------------
+    def report(self, force: bool = False) -> bool:
+        """Publish the rejected-input counts on `diagnostics` when they changed (and at most once
+        per `diagnostics_every_s`), or now with `force`; True when a report went out."""
+        snap = self.guard.snapshot()
+        now = time.monotonic()
+        total = snap["rejected_total"]
+        if not force and (total == self._reported_total or now - self._reported_at < self.cfg.diagnostics_every_s):
+            return False
+        self._reported_total, self._reported_at = total, now
+        stamp, step, episode = self._last_stamp
+        self.diag_pub.put(msg.encode_diagnostics(msg.Diagnostics(
+            stamp, self.cfg.robot, snap["service"], snap["accepted"], snap["rejected"], self.weight_version,
+            self.steps_answered, time.time_ns())), attachment=msg.encode_attachment(stamp, step, episode))
+        return True
+
     def run(self) -> None:
         while not self.stop.is_set():
+            self.report()
             if self.cfg.inline:
                 self.stop.wait(0.2)
                 continue
@@ -240,9 +286,10 @@ class Agent:
 
 
 def main(config: AgentConfig) -> int:
+    policy = check_config(config)
     stop = stop_on_signals()
     with open_session(config.zenoh) as session:
-        agent = Agent(config, session, stop)
+        agent = Agent(config, session, stop, policy)
         agent.run()
         # No step may publish on a closing session ("callback error: session closed" at exit):
         # stop the callbacks, then let one still acting finish (it holds the lock).
@@ -250,6 +297,8 @@ def main(config: AgentConfig) -> int:
             sub.undeclare()
         with agent._lock:
             pass
+        if agent.guard.snapshot()["rejected_total"]:
+            agent.report(force=True)  # the final counts, as the log line below says them
     rejected = agent.guard.snapshot()["rejected"]
     if rejected:
         print(f"agent {config.robot}: rejected input {rejected}", file=sys.stderr)

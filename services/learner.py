@@ -22,9 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hnrn_core.errors import UserError
 from services import messages as msg
 from services.input_guard import InputGuard
-from services.transport import ZenohConfig, declare_recorded_publisher, open_session, stop_on_signals
+from services.transport import (ZenohConfig, check_zenoh_config, declare_recorded_publisher, open_session,
+                                stop_on_signals)
 
 
 @dataclass
@@ -259,7 +261,33 @@ class Learner:
                 log_file.close()
 
 
+def check_config(config: LearnerConfig) -> None:
+    """Everything that can be wrong with a learner's config, before any session is opened."""
+    from hnrn_core.errors import MissingWeights
+
+    check_zenoh_config(config.zenoh)
+    if not config.worlds or any(not w.strip() or any(c in w for c in "/$?#") for w in config.worlds.split(",")):
+        raise UserError(f"--worlds {config.worlds!r}: pass * or comma-separated world names (w0,w1)")
+    for name in ("publish_every_s", "checkpoint_every_s"):
+        if not getattr(config, name) > 0:
+            raise UserError(f"{name} must be positive, got {getattr(config, name)}")
+    for name in ("updates_per_transition", "learning_starts", "max_updates", "seed"):
+        if getattr(config, name) < 0:
+            raise UserError(f"{name} must be >= 0, got {getattr(config, name)}")
+    if config.max_updates_per_round < 1:
+        raise UserError(f"max_updates_per_round must be >= 1, got {config.max_updates_per_round}")
+    if config.init_actor and not os.path.isfile(config.init_actor):
+        raise MissingWeights(f"--init-actor {config.init_actor} not found: pass an actor .npz (`hnrn train ddpg` writes one)")
+    for what, path in (("--checkpoint-dir", config.checkpoint_dir),):
+        if path and os.path.exists(path) and not os.path.isdir(path):
+            raise UserError(f"{what} {path} is a file: pass a directory")
+    for what, path in (("--log", config.log_csv), ("--result", config.result_file)):
+        if path and not os.path.isdir(os.path.dirname(os.path.abspath(path))):
+            raise UserError(f"{what} {path}: its directory does not exist")
+
+
 def main(config: LearnerConfig) -> int:
+    check_config(config)
     stop = stop_on_signals()
     with open_session(config.zenoh) as session:
         learner = Learner(config, session, stop)

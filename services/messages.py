@@ -54,10 +54,10 @@ class DecodeError(ValueError):
 
 
 # --------------------------------------------------------------------------------------------
-# Keys (SPEC 8): hnrn/<world>/<robot>/{scan,pose,goal,state,cmd_vel,experience,alive},
+# Keys (SPEC 8): hnrn/<world>/<robot>/{scan,pose,goal,state,cmd_vel,experience,diagnostics,alive},
 # hnrn/<world>/{clock,events,scene}, hnrn/<world>/learner/actor.
 
-ROBOT_TOPICS = ("scan", "pose", "goal", "state", "cmd_vel", "experience")
+ROBOT_TOPICS = ("scan", "pose", "goal", "state", "cmd_vel", "experience", "diagnostics")
 WORLD_TOPICS = ("clock", "events", "scene")
 
 
@@ -146,6 +146,12 @@ _OWN = {
         ("next_obs", _D.TYPE_BYTES), ("terminated", _D.TYPE_BYTES), ("truncated", _D.TYPE_BYTES),
         ("schema_version", _D.TYPE_UINT32),
     ],
+    "Diagnostics": [
+        ("stamp_ns", _D.TYPE_UINT64), ("wall_ns", _D.TYPE_UINT64), ("robot", _D.TYPE_STRING),
+        ("service", _D.TYPE_STRING), ("accepted", _D.TYPE_UINT64), ("rejected_total", _D.TYPE_UINT64),
+        ("rejected_json", _D.TYPE_STRING), ("weight_version", _D.TYPE_UINT64), ("steps_answered", _D.TYPE_UINT64),
+        ("schema_version", _D.TYPE_UINT32),
+    ],
     "Tensor": [
         ("name", _D.TYPE_STRING), ("shape", _D.TYPE_UINT32, "repeated"), ("dtype", _D.TYPE_STRING),
         ("data", _D.TYPE_BYTES),
@@ -188,6 +194,7 @@ ClockPb = _CLASSES["Clock"]
 EventPb = _CLASSES["Event"]
 ExperiencePb = _CLASSES["Experience"]
 ActorWeightsPb = _CLASSES["ActorWeights"]
+DiagnosticsPb = _CLASSES["Diagnostics"]
 
 
 def file_descriptor_set(message_class) -> bytes:
@@ -225,7 +232,7 @@ MESSAGE_TYPES: dict[str, MessageType] = {
     t: MessageType(t, cls, f"application/protobuf;{cls.DESCRIPTOR.full_name}")
     for t, cls in (("scan", LaserScan), ("pose", PoseInFrame), ("goal", PoseInFrame), ("state", RobotStatePb),
                    ("cmd_vel", CmdVelPb), ("experience", ExperiencePb), ("clock", ClockPb), ("events", EventPb),
-                   ("scene", SceneUpdate), ("actor", ActorWeightsPb))
+                   ("scene", SceneUpdate), ("actor", ActorWeightsPb), ("diagnostics", DiagnosticsPb))
 }
 
 
@@ -538,6 +545,50 @@ def decode_event(payload, key: str = "") -> Event:
 
 
 # --------------------------------------------------------------------------------------------
+# diagnostics: an agent's report of the input it rejected, counted per kind (the kinds of
+# `services.input_guard`), published when the counts change (at most once a second).
+
+@dataclass(frozen=True)
+class Diagnostics:
+    stamp_ns: int
+    """Simulation time of the last observation the agent saw (0 before the first)."""
+    robot: str
+    service: str
+    accepted: int
+    rejected: dict
+    """kind -> count since the agent started."""
+    weight_version: int = 0
+    steps_answered: int = 0
+    wall_ns: int = 0
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
+
+
+def encode_diagnostics(d: Diagnostics) -> bytes:
+    return DiagnosticsPb(stamp_ns=d.stamp_ns, wall_ns=d.wall_ns, robot=d.robot, service=d.service, accepted=d.accepted,
+                         rejected_total=d.rejected_total, rejected_json=json.dumps(d.rejected, sort_keys=True),
+                         weight_version=d.weight_version, steps_answered=d.steps_answered,
+                         schema_version=SCHEMA_VERSION).SerializeToString()
+
+
+def decode_diagnostics(payload, key: str = "") -> Diagnostics:
+    m = _parse(DiagnosticsPb, payload, key)
+    _check_robot(m.robot, parse_key(key)[1] if key else None, key)
+    try:
+        rejected = json.loads(m.rejected_json) if m.rejected_json else {}
+    except json.JSONDecodeError as exc:
+        raise DecodeError("truncated", f"diagnostics counts are not JSON: {exc}", key) from None
+    if not isinstance(rejected, dict) or not all(isinstance(k, str) and isinstance(v, int) and v >= 0
+                                                 for k, v in rejected.items()):
+        raise DecodeError("schema", "diagnostics counts must map kinds to non-negative integers", key)
+    if sum(rejected.values()) != m.rejected_total:
+        raise DecodeError("range", f"diagnostics total {m.rejected_total} != sum of counts {sum(rejected.values())}", key)
+    return Diagnostics(m.stamp_ns, m.robot, m.service, m.accepted, rejected, m.weight_version, m.steps_answered, m.wall_ns)
+
+
+# --------------------------------------------------------------------------------------------
 # experience: a batch of transitions (CONTRACT: actor_input obs, action, reward, next obs,
 # terminated, truncated), float32 rows.
 
@@ -716,7 +767,7 @@ def decode_scene(payload, key: str = "") -> SceneUpdate:
 DECODERS = {
     "scan": decode_scan, "pose": decode_pose, "goal": decode_pose, "state": decode_state, "cmd_vel": decode_cmd_vel,
     "experience": decode_experience, "clock": decode_clock, "events": decode_event, "scene": decode_scene,
-    "actor": decode_actor,
+    "actor": decode_actor, "diagnostics": decode_diagnostics,
 }
 
 

@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass, field
 
 from services import messages as msg
-from services.transport import ZenohConfig, open_session, stop_on_signals
+from services.transport import ZenohConfig, check_zenoh_config, open_session, stop_on_signals
 
 
 @dataclass
@@ -31,8 +31,9 @@ class RecorderConfig:
     flush_every_s: float = 0.5
     """Half the 1 s budget: a SIGKILL then loses at most ~0.6 s (the loop wakes every 0.1 s)."""
     chunk_size: int = 512 * 1024
-    history_s: float = 5.0
-    """On start, fetch what the recorded streams' caches hold from this far back."""
+    history_s: float = 2.0
+    """On start, fetch what the recorded streams' caches hold from this far back: a restarted
+    recorder gets what was published while it started (and part of what its predecessor lost)."""
     queue_capacity: int = 1 << 16
     """Samples the receive FIFO holds while we write (a few seconds of a 32-robot run)."""
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
@@ -87,9 +88,29 @@ class McapSink:
         self.file.close()
 
 
+def check_config(config: RecorderConfig) -> None:
+    """Everything that can be wrong with a recorder's config, before any session is opened."""
+    from hnrn_core.errors import UserError
+
+    check_zenoh_config(config.zenoh)
+    if not config.output:
+        raise UserError("--output is empty: pass FILE.mcap")
+    if os.path.isdir(config.output):
+        raise UserError(f"--output {config.output} is a directory: pass FILE.mcap")
+    for name in ("flush_every_s", "history_s"):
+        if not getattr(config, name) > 0:
+            raise UserError(f"--{name[:-2].replace('_', '-')} must be positive, got {getattr(config, name)}")
+    if config.chunk_size < 1024 or config.queue_capacity < 1:
+        raise UserError("chunk_size must be >= 1024 bytes and queue_capacity >= 1")
+    if not config.world or any(not w.strip() or any(c in w for c in "/*$?#") for w in config.world.split(",")):
+        raise UserError(f"--world {config.world!r}: pass comma-separated world names (w0,w1)")
+
+
 def main(config: RecorderConfig) -> int:
     import zenoh
     import zenoh.ext as zx
+
+    check_config(config)
 
     stop = stop_on_signals()
     missed = [0]
@@ -108,7 +129,11 @@ def main(config: RecorderConfig) -> int:
             # DROP stream lost on its way (gaps in the sequence numbers, or after a heartbeat).
             sub = zx.declare_advanced_subscriber(
                 session, config.key, zenoh.handlers.FifoChannel(config.queue_capacity),
-                history=zx.HistoryConfig(detect_late_publishers=True, max_age=config.history_s),
+                # Not detect_late_publishers: measured with 96 cached streams, its per-publisher
+                # queries lost a third of the history; the one query at start delivered all of it.
+                # Publishers that appear later (a world starting after us, a restarted agent)
+                # have published nothing we could have missed.
+                history=zx.HistoryConfig(detect_late_publishers=False, max_age=config.history_s),
                 recovery=zx.RecoveryConfig(periodic_queries=None, heartbeat=True))
             miss_listener = sub.sample_miss_listener(on_miss)
             tokens = [session.liveliness().declare_token(msg.alive_key(w.strip(), "recorder"))

@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass, field
 
-from services.transport import ZenohConfig, open_session, stop_on_signals
+from services.transport import ZenohConfig, check_zenoh_config, open_session, stop_on_signals
 
 
 @dataclass
@@ -19,6 +19,7 @@ class RouterConfig:
 
 
 def main(config: RouterConfig) -> int:
+    check_zenoh_config(config.zenoh)
     stop = stop_on_signals()
     with open_session(config.zenoh):
         print(f"router: listening on {', '.join(config.zenoh.listen)}", file=sys.stderr, flush=True)

@@ -66,6 +66,10 @@ def zenoh_config(cfg: ZenohConfig):
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
     conf.insert_json5("transport/shared_memory/enabled", "true" if cfg.shared_memory else "false")
+    # Every sample carries its publisher's timestamp: a recorder's history query asks for the last
+    # few seconds (`_time=[now(-Ns)..]`), which only timestamped cache entries can answer (without
+    # them a cache returns all it holds: 20 MB at once from a 32-robot world).
+    conf.insert_json5("timestamping/enabled", "true")
     if not cfg.config_file:
         # Realtime sensor streams are DROP: with zenoh's default 2-batch queue, a recorder that a
         # loaded host schedules late loses scans and states (seen at load 13 on 2 cores); 16
@@ -80,6 +84,30 @@ def zenoh_config(cfg: ZenohConfig):
     if cfg.listen:
         conf.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
     return conf
+
+
+ENDPOINT_PROTOCOLS = ("tcp", "tls", "udp", "quic", "ws", "unixsock-stream", "unixpipe", "vsock", "serial")
+
+
+def check_zenoh_config(cfg: ZenohConfig) -> None:
+    """The Zenoh settings, checked before any session is opened (a bad endpoint would otherwise
+    only show after the connect timeout): mode, config file, `proto/host:port` endpoints."""
+    if cfg.mode not in ("client", "peer", "router"):
+        raise UserError(f"zenoh mode {cfg.mode!r}: use client, peer or router")
+    if cfg.config_file and not os.path.isfile(cfg.config_file):
+        raise UserError(f"zenoh config {cfg.config_file} not found: pass an existing json5 file")
+    for what, endpoints in (("--connect", cfg.connect), ("--listen", cfg.listen)):
+        for ep in endpoints:
+            proto, sep, rest = str(ep).partition("/")
+            address = rest.split("#", 1)[0]
+            if not sep or proto not in ENDPOINT_PROTOCOLS or not address:
+                raise UserError(f"{what} {ep!r} is not a zenoh endpoint: use e.g. tcp/127.0.0.1:7447")
+            if proto in ("tcp", "tls", "udp", "quic", "ws"):
+                host, colon, port = address.rpartition(":")
+                if not colon or not host or not port.isdigit() or not 0 < int(port) < 65536:
+                    raise UserError(f"{what} {ep!r} needs host:port with a port in 1-65535: e.g. {proto}/127.0.0.1:7447")
+    if cfg.connect_timeout_s <= 0:
+        raise UserError(f"zenoh connect timeout must be positive, got {cfg.connect_timeout_s}")
 
 
 def open_session(cfg: ZenohConfig):
@@ -110,8 +138,11 @@ def declare_recorded_publisher(session, key: str, encoding, congestion_control, 
     its samples as from any publisher; the recorder's AdvancedSubscriber uses the extras to fetch
     what it missed from the cache, from the publisher's own process (Rust side, no GIL).
     Its key expressions live under `<key>/@adv/**` (see `deploy/security/acl.py`)."""
+    import zenoh
     import zenoh.ext as zx
 
+    # Replies keep zenoh's default QoS (measured: making them BLOCK at a low priority delivered
+    # less of a late recorder's history, not more).
     return zx.declare_advanced_publisher(
         session, key, encoding=encoding, congestion_control=congestion_control, express=express,
         cache=zx.CacheConfig(max_samples=cache_samples),

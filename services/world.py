@@ -19,6 +19,7 @@ episode, and lets it drive again when a restarted agent rejoins.
 from __future__ import annotations
 
 import json
+import os
 import queue
 import sys
 import time
@@ -33,8 +34,8 @@ from hnrn_core.rollout import EVAL_CAP_S
 from hnrn_core.scenarios import make_scenario
 from services import messages as msg
 from services.input_guard import InputGuard
-from services.transport import (HEARTBEAT_S, RECORDED_CACHE_SAMPLES, ZenohConfig, declare_recorded_publisher, now_ns,
-                                open_session, stop_on_signals)
+from services.transport import (HEARTBEAT_S, RECORDED_CACHE_SAMPLES, ZenohConfig, check_zenoh_config,
+                                declare_recorded_publisher, now_ns, open_session, stop_on_signals)
 
 BACKENDS = ("fast", "pybullet")
 WARMUP_STEPS = 10
@@ -445,7 +446,34 @@ class WorldService:
         }
 
 
+def check_config(config: WorldServiceConfig) -> None:
+    """Everything that can be wrong with a world's config, before any session is opened."""
+    check_zenoh_config(config.zenoh)
+    if config.mode not in ("lockstep", "realtime"):
+        raise UserError(f"unknown mode {config.mode!r}: use lockstep or realtime")
+    if config.backend not in BACKENDS:
+        raise UserError(f"unknown backend {config.backend!r}: use one of {', '.join(BACKENDS)}")
+    for name in ("seed", "episodes"):
+        if getattr(config, name) < 0:
+            raise UserError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(config, name)}")
+    if config.max_steps is not None and config.max_steps < 1:
+        raise UserError(f"--max-steps must be >= 1, got {config.max_steps}")
+    for name in ("period_s", "stale_s", "lockstep_timeout_s", "startup_timeout_s"):
+        if not getattr(config, name) > 0:
+            raise UserError(f"{name} must be positive, got {getattr(config, name)}")
+    for name in ("scene_every", "goal_every", "cache_samples"):
+        if getattr(config, name) < 1:
+            raise UserError(f"{name} must be >= 1, got {getattr(config, name)}")
+    if make_scenario(config.scenario, config.seed).n_robots < 1:
+        raise UserError(f"scenario {config.scenario} has no robots: pass e.g. circle-4")
+    if config.result_file:
+        parent = os.path.dirname(os.path.abspath(config.result_file))
+        if not os.path.isdir(parent):
+            raise UserError(f"--result {config.result_file}: directory {parent} does not exist")
+
+
 def main(config: WorldServiceConfig) -> int:
+    check_config(config)
     stop = stop_on_signals()
     # Commands arrive on Zenoh's threads while the main thread encodes: let them have the GIL
     # within 1 ms (default 5 ms), so a command's receipt is not held back by our own publishing.

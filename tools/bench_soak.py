@@ -253,6 +253,7 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
          policy: str = "hnrn", seed: int = 0, rss_every_s: float = 5.0, out_dir: str | None = None,
          progress: bool = True) -> dict:
     from deploy.launch import resolve_scenario
+    from services import world as _world  # noqa: F401  imported now: the ledger needs it at the end
     from tools.faults import Cluster
 
     if agents < 1:

@@ -140,6 +140,7 @@ class Seen:
     cmds: dict = field(default_factory=dict)  # robot -> list of (wall_s, CmdVel)
     clock: list = field(default_factory=list)  # (wall_s, Clock)
     actors: list = field(default_factory=list)  # (wall_s, version)
+    diagnostics: dict = field(default_factory=dict)  # robot -> list of (wall_s, Diagnostics)
     experience_msgs: int = 0
 
 
@@ -157,7 +158,7 @@ class Observer:
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self.session = open_session(ZenohConfig(mode="client", connect=[endpoint]))
         keys = [msg.world_key(world, "events"), msg.world_key(world, "clock"), msg.actor_key(world),
-                f"hnrn/{world}/*/experience"]
+                f"hnrn/{world}/*/experience", f"hnrn/{world}/*/diagnostics"]
         if states:
             keys.append(f"hnrn/{world}/*/state")
         if cmds:
@@ -192,6 +193,9 @@ class Observer:
                         self.seen.cmds.setdefault(c.robot, []).append((t, c))
                     elif topic == "actor":
                         self.seen.actors.append((t, msg.decode_actor(data, key).version))
+                    elif topic == "diagnostics":
+                        d = msg.decode_diagnostics(data, key)
+                        self.seen.diagnostics.setdefault(d.robot, []).append((t, d))
                     elif topic == "experience":
                         self.seen.experience_msgs += 1
             except msg.DecodeError:

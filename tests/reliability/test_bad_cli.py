@@ -56,3 +56,33 @@ def test_bad_service_configs_against_a_live_router(tmp_path):
         ]
         for argv, needle in cases:
             _check(argv, needle)
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["serve", "world", "--scenario", "nosuch-4"], "unknown scenario"),
+    (["serve", "world", "--scenario", "circle-0"], "unknown scenario"),
+    (["serve", "world", "--max-steps", "0"], "--max-steps"),
+    (["serve", "world", "--connect", "tcp/127.0.0.1:notaport"], "port"),
+    (["serve", "agent", "--robot", "robot0", "--policy", "nosuch"], "unknown method"),
+    (["serve", "agent", "--robot", "robot0", "--policy", "hnrn", "--policy-options", '{"weights_dir": "/nonexistent"}'],
+     "not found"),
+    (["serve", "agent", "--robot", "bob"], "bob"),
+    (["serve", "agent", "--robot", "robot0", "--experience-batch", "0"], "--experience-batch"),
+    (["serve", "agent", "--robot", "robot0", "--connect", "carrier-pigeon"], "not a zenoh endpoint"),
+    (["serve", "learner", "--init-actor", "/nonexistent/actor.npz"], "not found"),
+    (["serve", "recorder", "--output", "/tmp", "--flush-every", "1"], "is a directory"),
+    (["serve", "recorder", "--output", "x.mcap", "--flush-every", "0"], "--flush-every"),
+    (["serve", "router", "--listen", "tcp/127.0.0.1:99999"], "port"),
+])
+def test_service_config_is_checked_before_any_zenoh_session(argv, needle):
+    """Nothing listens on the endpoint: a service that connected first would wait out the connect
+    timeout and then blame the router; it must name its own config problem at once."""
+    from services.transport import free_port
+
+    dead = ["--connect", f"tcp/127.0.0.1:{free_port()}"] if "--connect" not in argv and argv[1] != "router" else []
+    p = subprocess.run([*HNRN, *argv, *dead], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2, (argv, p.returncode, p.stderr[-1000:])
+    errors = [line for line in p.stderr.splitlines() if "error:" in line]
+    assert len(errors) == 1 and needle in errors[0], (argv, p.stderr[-2000:])
+    assert "Traceback" not in p.stderr, p.stderr[-2000:]
+    assert "cannot open a zenoh" not in p.stderr, errors[0]  # checked before connecting, not after

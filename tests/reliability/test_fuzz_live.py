@@ -195,6 +195,8 @@ def test_fuzzing_a_live_lockstep_run_changes_no_motion(tmp_path):
             assert cluster.stop(r) == 0, cluster.log(r)
         logs = {name: cluster.log(name, 400) for name in ["world", *ROBOTS]}
         reports = [e.detail for _, e in obs.events("rejected")]
+        with obs.lock:
+            diagnostics = {r: [d for _, d in obs.seen.diagnostics.get(r, [])] for r in ROBOTS}
     result = json.loads((tmp_path / "world.json").read_text())
     complete = [e for e in result["episodes"][:episodes_done]]
     assert len(complete) >= 1
@@ -206,6 +208,16 @@ def test_fuzzing_a_live_lockstep_run_changes_no_motion(tmp_path):
     assert sum(result["rejected"].values()) == sent_world, (result["rejected"], sent_world)
     agent_counts = [_agent_rejections(logs[r]) for r in ROBOTS]
     assert sum(sum(c.values()) for c in agent_counts) == sent_agents, (agent_counts, sent_agents)
+    # each agent reported its counts per kind on its diagnostics key as they came, ending with
+    # exactly what it logged at exit, never decreasing on the way
+    for r, counts in zip(ROBOTS, agent_counts):
+        if not counts:
+            continue
+        seen = diagnostics[r]
+        assert seen, f"{r} rejected {counts} but published no diagnostics"
+        assert seen[-1].rejected == counts, (r, seen[-1].rejected, counts)
+        assert all(a.rejected_total <= b.rejected_total for a, b in zip(seen, seen[1:])), r
+        assert len(seen) >= 2  # not only the final report: one while the fuzz went on
     # reported as it happened on the diagnostics channel (`rejected` events), never more than counted
     assert reports and 0 < reports[-1]["rejected_total"] <= sent_world
     assert all(a["rejected_total"] <= b["rejected_total"] for a, b in zip(reports, reports[1:]))

@@ -147,7 +147,7 @@ def test_a_late_recorder_gets_the_worlds_history_through_the_acl_and_nothing_fro
                 rogue.put(f"rogue{k}".encode())
             time.sleep(0.3)
             sub = zx.declare_advanced_subscriber(rec, "hnrn/**", zenoh.handlers.FifoChannel(1000),
-                                                 history=zx.HistoryConfig(detect_late_publishers=True, max_age=10.0),
+                                                 history=zx.HistoryConfig(detect_late_publishers=False, max_age=10.0),
                                                  recovery=zx.RecoveryConfig(periodic_queries=None, heartbeat=True))
             got = []
             deadline = time.monotonic() + 5.0
