@@ -37,6 +37,8 @@ def add_arguments(p) -> None:
     p.add_argument("--scan-only-critic", action="store_true",
                    help="variant hnrn: the critic sees the scan only, like the actor (default: it also sees the target command and velocity)")
     p.add_argument("--noise", type=float, default=d.noise, help="initial exploration noise std (default: %(default)s)")
+    p.add_argument("--noise-correlation", type=float, default=d.noise_correlation,
+                   help="AR(1) step-to-step correlation of the exploration noise, 0 = white (default: %(default)s)")
     p.add_argument("--noise-final", type=float, default=d.noise_final, help="final exploration noise std (default: %(default)s)")
     p.add_argument("--learning-starts", type=int, default=d.learning_starts, help="transitions before updating")
     p.add_argument("--updates-per-step", type=int, default=d.updates_per_step, help="gradient steps per world step")
@@ -89,7 +91,7 @@ def run(args) -> int:
     hidden = tuple(int(h) for h in args.hidden.split(","))
     cfg = TrainConfig(seed=args.seed, updates=args.updates, max_wall_s=args.max_wall_s, worlds=args.worlds,
                       episode_steps=args.episode_steps, world_steps=args.world_steps, scenario_mix=mix, behaviour=args.behaviour, variant=args.variant, noise=args.noise,
-                      movers=args.movers, critic_sees_target=not args.scan_only_critic,
+                      movers=args.movers, noise_correlation=args.noise_correlation, critic_sees_target=not args.scan_only_critic,
                       reward_range_m=None if not args.reward_range_m else float(args.reward_range_m),
                       noise_final=args.noise_final, learning_starts=args.learning_starts,
                       updates_per_step=args.updates_per_step, eval_every=args.eval_every,

@@ -38,7 +38,8 @@ class HNRNPolicy:
 
     def __init__(self, actor: NumpyActor, hazard_model: HazardModel | None, lambda_mode: str = "rank",
                  fixed_lambda: float | None = None, exploration_noise: float = 0.0, seed: int = 0,
-                 lambda1: float = LAMBDA1, lambda2: float = LAMBDA2, actor_version: int = 0):
+                 lambda1: float = LAMBDA1, lambda2: float = LAMBDA2, actor_version: int = 0,
+                 noise_correlation: float = 0.0):
         if lambda_mode not in LAMBDA_MODES:
             raise UserError(f"unknown lambda mode {lambda_mode!r}: use one of {', '.join(LAMBDA_MODES)}")
         if lambda_mode == "fixed" and fixed_lambda is None:
@@ -50,6 +51,9 @@ class HNRNPolicy:
         self.lambda_mode = lambda_mode
         self.fixed_lambda = None if fixed_lambda is None else float(fixed_lambda)
         self.exploration_noise = float(exploration_noise)
+        if not 0.0 <= noise_correlation < 1.0:
+            raise UserError(f"noise correlation must be in [0, 1), got {noise_correlation}")
+        self.noise_correlation = float(noise_correlation)
         self.lambda1, self.lambda2 = float(lambda1), float(lambda2)
         self.actor_version = actor_version
         self._seed = seed
@@ -62,6 +66,7 @@ class HNRNPolicy:
         self.last_collision_action = np.zeros((n_robots, 2))
         self.last_hazard = np.ones(n_robots)
         self.last_actor_input = None
+        self._noise = None
 
     def set_actor_params(self, params: dict[str, np.ndarray], version: int) -> None:
         """Swap the actor between steps (the learner publishes new versions); filters are kept."""
@@ -88,8 +93,23 @@ class HNRNPolicy:
         self.last_actor_input = x
         a = self.actor(x)
         if self.exploration_noise > 0:
-            a = np.clip(a + self.rng.normal(0.0, self.exploration_noise, a.shape), -1.0, 1.0)
+            a = np.clip(a + self._exploration(a.shape), -1.0, 1.0)
         return a
+
+    def _exploration(self, shape) -> np.ndarray:
+        """Gaussian noise of std `exploration_noise`; with `noise_correlation` rho > 0 an AR(1)
+        process n_t = rho n_(t-1) + sqrt(1 - rho^2) e_t of the same std (the temporally correlated
+        exploration of the DDPG paper's Ornstein-Uhlenbeck noise). Why: passing a robot takes a
+        turn held for a second or more; white noise at 10 Hz averages out within a few steps."""
+        e = self.rng.normal(0.0, self.exploration_noise, shape)
+        rho = self.noise_correlation
+        if rho == 0.0:
+            return e
+        if self._noise is None or self._noise.shape != shape:
+            self._noise = e
+        else:
+            self._noise = rho * self._noise + np.sqrt(1.0 - rho * rho) * e
+        return self._noise
 
     def act(self, obs: Observation) -> np.ndarray:
         v_target = target_velocity(obs.pose, obs.goal)

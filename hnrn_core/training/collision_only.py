@@ -92,6 +92,9 @@ class TrainConfig:
     """Std of the Gaussian exploration noise on the collision action."""
     noise_final: float = 0.1
     """Noise decays linearly to this over the run."""
+    noise_correlation: float = 0.0
+    """AR(1) correlation of the exploration noise from one 0.1 s step to the next (0 = white
+    noise; 0.9 = about a second, like the DDPG paper's Ornstein-Uhlenbeck noise)."""
     learning_starts: int = 5_000
     """Transitions gathered before the first update."""
     updates_per_step: int = 1
@@ -188,7 +191,8 @@ class Trainer:
         if self.cfg.behaviour == "actor":
             return ActorOnlyPolicy(actor, self.cfg.noise, seed)
         cls = HNRNPlusPolicy if self.cfg.variant == "plus" else HNRNPolicy
-        return cls(actor, self.hazard, lambda_mode=self.cfg.lambda_mode, exploration_noise=self.cfg.noise, seed=seed)
+        return cls(actor, self.hazard, lambda_mode=self.cfg.lambda_mode, exploration_noise=self.cfg.noise, seed=seed,
+                   noise_correlation=self.cfg.noise_correlation)
 
     def _new_slot(self, k: int) -> dict:
         seed = int(self.rng.integers(0, 2**31))

@@ -66,6 +66,21 @@ def test_exploration_noise_is_seeded_and_stored():
     assert np.abs(a1).max() > 0
 
 
+def test_correlated_exploration_noise_is_ar1_with_the_same_std():
+    p = HNRNPolicy(linear_actor([0.0, 0.0]), None, lambda_mode="fixed", fixed_lambda=1.0, exploration_noise=0.1,
+                   noise_correlation=0.9)
+    p.reset(2, 3)
+    n = np.array([p._exploration((2, 2)) for _ in range(20000)])  # (T, robots, 2)
+    x = n[:, 0, 0]
+    assert np.std(x) == pytest.approx(0.1, rel=0.1)
+    assert np.corrcoef(x[:-1], x[1:])[0, 1] == pytest.approx(0.9, abs=0.03)
+    white = HNRNPolicy(linear_actor([0.0, 0.0]), None, lambda_mode="fixed", fixed_lambda=1.0, exploration_noise=0.1)
+    w = np.array([white._exploration((1, 2)) for _ in range(5000)])[:, 0, 0]
+    assert abs(np.corrcoef(w[:-1], w[1:])[0, 1]) < 0.05
+    with pytest.raises(UserError, match="noise correlation"):
+        HNRNPolicy(linear_actor([0.0, 0.0]), None, lambda_mode="fixed", fixed_lambda=1.0, noise_correlation=1.0)
+
+
 def test_hmm_lambda_is_a_rank():
     k, f = 10, 36
     rng = np.random.default_rng(0)
