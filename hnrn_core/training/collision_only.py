@@ -39,7 +39,7 @@ from hnrn_core.scenarios import make_scenario
 from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Obstacles, Scenario
 from hnrn_core.scenarios.sampling import sample_points
 from hnrn_core.training.ddpg import DDPG, DDPGConfig
-from hnrn_core.training.rewards import REWARD_RANGE_M, collision_reward
+from hnrn_core.training.rewards import COLLISION_PENALTY, REWARD_RANGE_M, collision_reward
 from hnrn_core.world import World
 
 
@@ -74,6 +74,8 @@ class TrainConfig:
     so the reward barely tells a robot stuck 0.6 m in front of a neighbour (about -0.04 per step
     of a typical -0.2 +- 0.1) from one that got past it; clipped at 1.5 m that robot costs -0.09 per
     step and open space 0."""
+    collision_penalty: float = COLLISION_PENALTY
+    """Reward of the step on which a robot touches anything (its episode ends there)."""
     critic_sees_target: bool = True
     """Asymmetric actor-critic (variant hnrn): the critic also sees the target controller's command
     and the robot's own velocity; the actor still sees the scan only (SPEC 2.2). Design choice
@@ -244,7 +246,7 @@ class Trainer:
                 terminated = hit | arrived
                 nx = residual_input(nobs, target_velocity(nobs.pose, nobs.goal))
             else:
-                r = collision_reward(scans, hit, nobs.range_max_m, self.cfg.reward_range_m)
+                r = collision_reward(scans, hit, nobs.range_max_m, self.cfg.reward_range_m, self.cfg.collision_penalty)
                 terminated = hit
                 nx = actor_input(scans, nobs.range_max_m)
                 if self.critic_extra:

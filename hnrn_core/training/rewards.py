@@ -32,6 +32,7 @@ def coverage_reward(scan_m: np.ndarray, range_max_m: float, range_m: float | Non
     return (scan - r).sum(axis=1) / (scan.shape[1] * r)
 
 
-def collision_reward(scan_m: np.ndarray, collided: np.ndarray, range_max_m: float, range_m: float | None = None) -> np.ndarray:
-    """Coverage plus COLLISION_PENALTY where `collided`."""
-    return coverage_reward(scan_m, range_max_m, range_m) + np.where(np.asarray(collided, bool), COLLISION_PENALTY, 0.0)
+def collision_reward(scan_m: np.ndarray, collided: np.ndarray, range_max_m: float, range_m: float | None = None,
+                     penalty: float = COLLISION_PENALTY) -> np.ndarray:
+    """Coverage plus `penalty` where `collided`."""
+    return coverage_reward(scan_m, range_max_m, range_m) + np.where(np.asarray(collided, bool), penalty, 0.0)
