@@ -18,7 +18,7 @@ def add_arguments(p) -> None:
     p.add_argument("--n-iter", type=int, default=50, help="Baum-Welch iterations (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of roll-outs and HMM init (default: %(default)s)")
     p.add_argument("--range-m", type=float, default=None,
-                   help="clip the scans the HMM sees at this range, in m (default: 1.5, see hazard.HAZARD_RANGE_M); "
+                   help="clip the scans the HMM sees at this range, in m (default: 1.0, see hazard.HAZARD_RANGE_M); "
                         "0 = the laser's full range")
     p.add_argument("--out", default=None, help="weights directory (default: the package's hnrn_core/weights)")
 

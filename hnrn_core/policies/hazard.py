@@ -24,15 +24,17 @@ diagonal Gaussian per state fits reliably from a few minutes of roll-outs."""
 FORMAT_VERSION = 2
 """2: adds `range_m`; version 1 files (without it) still load, with the laser's full range."""
 
-HAZARD_RANGE_M = 1.5
-"""Design choice (ours): the HMM observes the scan clipped at 1.5 m (its L_max in eq 5 is then
-1.5 m). With the full 3.5 m the arena walls, in view from most of the arena, dominate every
+HAZARD_RANGE_M = 1.0
+"""Design choice (ours): the HMM observes the scan clipped at 1.0 m (its L_max in eq 5 is then
+1.0 m). With the full 3.5 m the arena walls, in view from most of the arena, dominate every
 scan's coverage, and the eq-5 ranking tracked walls more than neighbours: lambda_s averaged 5.7
-with a robot within 0.5 m and 4.5 with nothing within 1.5 m (correlation with the nearest
-return -0.17). Clipped at 1.5 m, open space is one state of rank 1 (lambda_s = 1 whenever nothing
-is within 1.5 m) and lambda_s rises with proximity (correlation -0.57), which is what eq 9 means:
-open space drives to the target, clutter drives avoidance (measured on random-20/32 and circle-16
-roll-outs of the noisy target controller)."""
+with a robot within 0.5 m and 4.5 with nothing within 1.5 m (correlation with the nearest return
+-0.17). Clipped at 1.0 m, open space is one state of rank 1 (lambda_s = 1 whenever nothing is
+within 1 m) and lambda_s rises with proximity (correlation -0.72, roll-outs of the noisy target
+controller on random-20/32 and circle-16): open space drives to the target, clutter drives
+avoidance, as eq 9 means. Not more than 1.0 m: the circle-N targets lie 1.0 m from a wall, and at
+1.5 m the wall beside the target kept lambda_s at 2-6 there, so the avoidance term held robots
+0.4 m short of their targets for the rest of the episode."""
 
 
 def hazard_features(scan_m: np.ndarray, range_max_m: float, beams: int = HAZARD_BEAMS,

@@ -70,10 +70,10 @@ class TrainConfig:
     reward_range_m: float | None = REWARD_RANGE_M
     """Eq-5 coverage of the reward on the scan clipped at this range (None = the full 3.5 m).
     Design choice (ours): the same near-field view as the hazard evaluator. On the full range the
-    arena walls, in view almost everywhere, make most of the coverage and change with every move,
-    so the reward barely tells a robot stuck 0.6 m in front of a neighbour (about -0.04 per step
-    of a typical -0.2 +- 0.1) from one that got past it; clipped at 1.5 m that robot costs -0.09 per
-    step and open space 0."""
+    arena walls, in view almost everywhere, make much of the coverage: a robot alone 2 m from a
+    wall scores -0.10 per step, a robot 0.6 m in front of a neighbour in mid-arena -0.11, so
+    the reward hardly tells a robot stuck in front of a neighbour from one driving past a wall.
+    Clipped at 1.0 m the first costs 0 and the second -0.07 per step."""
     collision_penalty: float = COLLISION_PENALTY
     """Reward of the step on which a robot touches anything (its episode ends there)."""
     critic_sees_target: bool = True
