@@ -14,6 +14,7 @@ No torch, no numba: this process imports numpy, zenoh, protobuf and the numpy po
 
 from __future__ import annotations
 
+import gc
 import os
 import queue
 import sys
@@ -101,6 +102,7 @@ class Agent:
         self._prev = None  # (actor input, action, active) of the last step, for experience
         self._rows: list[tuple] = []
         self._reported_total, self._reported_at = 0, -float("inf")
+        self._cpu_at_first: float | None = None  # process CPU time at the first observation
         self._last_stamp = (0, 0, 0)  # (stamp_ns, step, episode) of the last observation
         self._declare()
 
@@ -180,6 +182,8 @@ class Agent:
 
     def _act(self, state: msg.RobotState) -> None:
         self._last_stamp = (state.stamp_ns, state.step, state.episode)
+        if self._cpu_at_first is None:
+            self._cpu_at_first = time.process_time()
         if state.episode == self.episode and state.step < self._last_step:
             # The step went back within an episode: a restarted world. Start over as for a new
             # episode (filters reset, no transition across the two worlds).
@@ -290,6 +294,10 @@ def main(config: AgentConfig) -> int:
     stop = stop_on_signals()
     with open_session(config.zenoh) as session:
         agent = Agent(config, session, stop, policy)
+        # Everything loaded so far (numpy, protobuf, zenoh, the policy) lives to the end: move it
+        # out of the collector's sight, so a step's garbage never triggers a full scan of it.
+        gc.collect()
+        gc.freeze()
         agent.run()
         # No step may publish on a closing session ("callback error: session closed" at exit):
         # stop the callbacks, then let one still acting finish (it holds the lock).
@@ -299,6 +307,11 @@ def main(config: AgentConfig) -> int:
             pass
         if agent.guard.snapshot()["rejected_total"]:
             agent.report(force=True)  # the final counts, as the log line below says them
+    if agent._cpu_at_first is not None and agent.steps_answered > 1:
+        # what one step costs this process in all (Zenoh's threads included): 32 agents on 2
+        # cores wait for each other's share of it
+        per_step = (time.process_time() - agent._cpu_at_first) / agent.steps_answered
+        print(f"agent {config.robot}: {agent.steps_answered} steps, {per_step * 1e6:.0f} us CPU per step", file=sys.stderr)
     rejected = agent.guard.snapshot()["rejected"]
     if rejected:
         print(f"agent {config.robot}: rejected input {rejected}", file=sys.stderr)

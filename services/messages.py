@@ -413,16 +413,54 @@ class RobotState:
         return self.status == STATUS_ACTIVE
 
 
+_RANGES_FIELD = RobotStatePb.DESCRIPTOR.fields_by_name["ranges"].number
+_RANGES_TAG = bytes([(_RANGES_FIELD << 3 | 2) & 0x7F | 0x80, (_RANGES_FIELD << 3 | 2) >> 7])
+"""`ranges` is the last field (20) of RobotState, packed: tag, byte length, little-endian doubles.
+The scan goes on and off the wire as those raw bytes (numpy, no 360 Python floats each way):
+the payload is byte for byte what protobuf writes (a test checks it), and the fast decode below
+falls back to the plain parse for anything else."""
+assert _RANGES_FIELD < 32 and _RANGES_FIELD == max(f.number for f in RobotStatePb.DESCRIPTOR.fields)
+
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b, n = n & 0x7F, n >> 7
+        out.append(b | 0x80 if n else b)
+        if not n:
+            return bytes(out)
+
+
 def encode_state(s: RobotState) -> bytes:
-    m = RobotStatePb(
+    head = RobotStatePb(
         stamp_ns=s.stamp_ns, step=s.step, episode=s.episode, robot=s.robot, x=s.x, y=s.y, yaw=s.yaw,
         v_mps=s.v_mps, w_rps=s.w_rps, goal_x=s.goal_x, goal_y=s.goal_y, radius_m=s.radius_m,
         status=s.status, range_max_m=s.range_max_m, final=s.final, seed=s.seed, schema_version=SCHEMA_VERSION,
         applied_v_mps=s.applied_v_mps, applied_w_rps=s.applied_w_rps,
-    )
-    if s.ranges is not None:
-        m.ranges.extend(np.asarray(s.ranges, dtype=np.float64).tolist())
-    return m.SerializeToString()
+    ).SerializeToString()
+    if s.ranges is None:
+        return head
+    raw = np.ascontiguousarray(s.ranges, dtype="<f8").tobytes()
+    return head + _RANGES_TAG + _varint(len(raw)) + raw if raw else head
+
+
+def _parse_state(data: bytes, key: str, n_beams: int | None):
+    """(message, ranges or None): with `n_beams` known and the payload ending in exactly that
+    many packed ranges, the head alone goes through protobuf and the ranges are a numpy view;
+    anything else (another layout, ranges in the head too) takes the plain parse."""
+    if n_beams is not None and n_beams > 0 and len(data) <= MAX_PAYLOAD_BYTES:
+        size = 8 * n_beams
+        tail = _RANGES_TAG + _varint(size)
+        start = len(data) - size - len(tail)
+        if start >= 0 and data[start:start + len(tail)] == tail:
+            try:
+                m = _parse(RobotStatePb, data[:start], key)
+            except DecodeError:
+                m = None
+            if m is not None and not len(m.ranges):
+                return m, np.frombuffer(data, dtype="<f8", count=n_beams, offset=start + len(tail)).astype(np.float64)
+    m = _parse(RobotStatePb, data, key)
+    return m, None
 
 
 def _check_ranges(ranges: np.ndarray, key: str, n_beams: int | None, range_max_m: float | None) -> None:
@@ -440,7 +478,7 @@ def _check_ranges(ranges: np.ndarray, key: str, n_beams: int | None, range_max_m
 
 def decode_state(payload, key: str = "", robot: str | None = None, n_beams: int | None = None) -> RobotState:
     """`n_beams` given: the state must carry a scan of that many beams (what an agent needs)."""
-    m = _parse(RobotStatePb, payload, key)
+    m, ranges = _parse_state(bytes(payload), key, n_beams)
     _check_robot(m.robot, robot, key)
     _finite_scalars("state", (m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x, m.goal_y, m.radius_m, m.range_max_m,
                               m.applied_v_mps, m.applied_w_rps), key)
@@ -448,9 +486,9 @@ def decode_state(payload, key: str = "", robot: str | None = None, n_beams: int 
         raise DecodeError("range", f"status {m.status}", key)
     if not (m.radius_m > 0 and m.range_max_m > 0):
         raise DecodeError("range", "radius and range_max must be positive", key)
-    ranges = None
-    if len(m.ranges) or n_beams is not None:
+    if ranges is None and (len(m.ranges) or n_beams is not None):
         ranges = np.array(m.ranges, dtype=np.float64)
+    if ranges is not None:
         _check_ranges(ranges, key, n_beams, m.range_max_m)
     return RobotState(m.stamp_ns, m.step, m.episode, m.robot, m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x,
                       m.goal_y, m.radius_m, m.status, m.range_max_m, m.final, m.seed, m.applied_v_mps, m.applied_w_rps,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -131,3 +132,53 @@ def test_scene_draws_every_robot_target_and_obstacle():
     assert len(ents["robots"].cylinders) == 2 and len(ents["targets"].spheres) == 2
     assert len(ents["obstacles"].cylinders) == 1 and len(ents["obstacles"].cubes) == 1
     assert ents["robots"].cylinders[1].size.x == pytest.approx(0.6)
+
+
+def _plain_state_bytes(s) -> bytes:
+    m = msg.RobotStatePb(stamp_ns=s.stamp_ns, step=s.step, episode=s.episode, robot=s.robot, x=s.x, y=s.y, yaw=s.yaw,
+                         v_mps=s.v_mps, w_rps=s.w_rps, goal_x=s.goal_x, goal_y=s.goal_y, radius_m=s.radius_m,
+                         status=s.status, range_max_m=s.range_max_m, final=s.final, seed=s.seed,
+                         schema_version=msg.SCHEMA_VERSION, applied_v_mps=s.applied_v_mps, applied_w_rps=s.applied_w_rps)
+    m.ranges.extend(s.ranges.tolist())
+    return m.SerializeToString()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 800), st.integers(0, 2**40), st.floats(-10, 10), st.integers(0, 2**31))
+def test_state_with_raw_ranges_is_byte_for_byte_protobufs_and_decodes_back(n, stamp, x, seed):
+    """The scan goes on the wire as raw packed doubles: exactly what protobuf itself writes, and
+    the fast decode gives exactly what the plain parse gives."""
+    ranges = np.random.default_rng(seed).uniform(0.0, 3.5, n)
+    s = msg.RobotState(stamp, 3, 1, "robot2", x, 0.5, 0.25, 0.1, -0.2, 1.0, 2.0, 0.2, 0, 3.5, False, seed, 0.3, 0.0, ranges)
+    data = msg.encode_state(s)
+    assert data == _plain_state_bytes(s)
+    if n:
+        fast = msg.decode_state(data, "hnrn/w0/robot2/state", robot="robot2", n_beams=n)
+        plain = msg.decode_state(data, "hnrn/w0/robot2/state", robot="robot2")
+        assert fast == dataclasses.replace(plain, ranges=fast.ranges)
+        assert np.array_equal(fast.ranges, ranges) and np.array_equal(plain.ranges, ranges)
+
+
+def test_state_with_ranges_split_over_two_chunks_decodes_as_protobuf_does():
+    """Protobuf concatenates repeated chunks: a payload with ranges in its head and a full-size
+    tail is not the fast layout, and must be read (and rejected for its size) like protobuf reads it."""
+    head = msg.RobotStatePb(robot="robot1", radius_m=0.2, range_max_m=3.5, schema_version=msg.SCHEMA_VERSION, ranges=[1.0] * 4)
+    tail = msg.RobotStatePb(ranges=[2.0] * 360)
+    data = head.SerializeToString() + tail.SerializeToString()
+    with pytest.raises(msg.DecodeError) as e:
+        msg.decode_state(data, "hnrn/w0/robot1/state", robot="robot1", n_beams=360)
+    assert e.value.reason == "size"
+    assert msg.decode_state(data, "hnrn/w0/robot1/state", robot="robot1", n_beams=364).ranges.tolist() == [1.0] * 4 + [2.0] * 360
+
+
+def test_diagnostics_round_trip_and_rejects_bad_counts():
+    d = msg.Diagnostics(5, "robot3", "agent robot3", 10, {"truncated": 2, "nonfinite": 1}, 4, 9, 77)
+    back = msg.decode_diagnostics(msg.encode_diagnostics(d), "hnrn/w0/robot3/diagnostics")
+    assert back == d and back.rejected_total == 3
+    assert msg.message_type_for_key("hnrn/w0/robot3/diagnostics").topic == "diagnostics"
+    bad = msg.DiagnosticsPb(robot="robot3", rejected_json='{"truncated": -1}', rejected_total=-1 & (2**64 - 1),
+                            schema_version=msg.SCHEMA_VERSION).SerializeToString()
+    with pytest.raises(msg.DecodeError):
+        msg.decode_diagnostics(bad, "hnrn/w0/robot3/diagnostics")
+    with pytest.raises(msg.DecodeError):  # robot3's report on robot4's key
+        msg.decode_diagnostics(msg.encode_diagnostics(d), "hnrn/w0/robot4/diagnostics")
