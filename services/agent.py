@@ -236,13 +236,13 @@ class Agent:
         if self._prev is None:
             return
         from hnrn_core.policies.numpy_actor import actor_input
-        from hnrn_core.training.rewards import collision_reward
+        from hnrn_core.training.rewards import REWARD_RANGE_M, collision_reward
 
         x0, a0, _ = self._prev
         self._prev = None
         x1 = actor_input(obs.scan, obs.range_max_m).reshape(-1)
         collided = state.status == msg.STATUS_COLLIDED
-        reward = float(collision_reward(obs.scan, np.array([collided]), obs.range_max_m)[0])
+        reward = float(collision_reward(obs.scan, np.array([collided]), obs.range_max_m, REWARD_RANGE_M)[0])
         terminated = collided
         truncated = not terminated and (state.status != msg.STATUS_ACTIVE or state.final)
         self._rows.append((x0, a0, reward, x1, terminated, truncated))
