@@ -36,6 +36,10 @@ def add_arguments(p) -> None:
                    help="eq-5 coverage of the reward on the scan clipped at this range, m (default: %(default)s; 0 = the full range)")
     p.add_argument("--collision-penalty", type=float, default=d.collision_penalty,
                    help="reward of a collision step, < 0 (default: %(default)s)")
+    p.add_argument("--collision-bootstrap", action="store_true",
+                   help="a collision ends the robot's episode but is not terminal for the value (see TrainConfig.collision_terminal)")
+    p.add_argument("--eval-scenarios", default=d.eval_scenario,
+                   help="periodic evaluation (and best-actor choice): comma-separated scenarios, --eval-episodes of each (default: %(default)s)")
     p.add_argument("--scan-only-critic", action="store_true",
                    help="variant hnrn: the critic sees the scan only, like the actor (default: it also sees the target command and velocity)")
     p.add_argument("--noise", type=float, default=d.noise, help="initial exploration noise std (default: %(default)s)")
@@ -79,6 +83,7 @@ def run(args) -> int:
     from hnrn_core.policies.hazard import HazardModel
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
     from hnrn_core.policies.numpy_actor import NumpyActor
+    from hnrn_core.scenarios import make_scenario
     from hnrn_core.training.collision_only import Trainer, TrainConfig, make_eval_fn, parse_scenario_mix
     from hnrn_core.training.ddpg import DDPGConfig
     from hnrn_core.training.logs import CsvLog, command_line, plot_curves, record_manifest
@@ -90,6 +95,9 @@ def run(args) -> int:
     hmm_path = Path(args.hmm) if args.hmm else ((out / "hmm.npz") if out is not None and (out / "hmm.npz").exists() else WEIGHTS_DIR / "hmm.npz")
     hazard = HazardModel.load(hmm_path) if args.behaviour == "hnrn" or args.eval_every else None
     mix = parse_scenario_mix(args.scenarios)
+    for name in args.eval_scenarios.split(","):
+        if name.strip():
+            make_scenario(name.strip(), 0)  # a bad name fails now, not at the first evaluation
     if not args.collision_penalty < 0:
         raise UserError(f"--collision-penalty must be negative, got {args.collision_penalty}")
     if not 0.0 <= args.movers <= 1.0 or not 0.0 <= args.noise_correlation < 1.0:
@@ -97,7 +105,8 @@ def run(args) -> int:
     hidden = tuple(int(h) for h in args.hidden.split(","))
     cfg = TrainConfig(seed=args.seed, updates=args.updates, max_wall_s=args.max_wall_s, worlds=args.worlds,
                       episode_steps=args.episode_steps, world_steps=args.world_steps, scenario_mix=mix, behaviour=args.behaviour, variant=args.variant, noise=args.noise,
-                      movers=args.movers, collision_penalty=args.collision_penalty, noise_correlation=args.noise_correlation, critic_sees_target=not args.scan_only_critic,
+                      movers=args.movers, collision_penalty=args.collision_penalty, collision_terminal=not args.collision_bootstrap,
+                      eval_scenario=args.eval_scenarios, noise_correlation=args.noise_correlation, critic_sees_target=not args.scan_only_critic,
                       reward_range_m=None if not args.reward_range_m else float(args.reward_range_m),
                       noise_final=args.noise_final, learning_starts=args.learning_starts,
                       updates_per_step=args.updates_per_step, eval_every=args.eval_every,

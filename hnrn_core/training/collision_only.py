@@ -76,6 +76,13 @@ class TrainConfig:
     Clipped at 1.0 m the first costs 0 and the second -0.07 per step."""
     collision_penalty: float = COLLISION_PENALTY
     """Reward of the step on which a robot touches anything (its episode ends there)."""
+    collision_terminal: bool = True
+    """True: a collision is terminal (no bootstrap: nothing after it counts). False: it ends the
+    robot's episode but its value goes on (bootstrapped like the cap). Why the option: every
+    coverage reward is <= 0, so with a terminal collision a robot stuck in clutter can stop the
+    negative stream by crashing, which is why the penalty must be as large as -100; bootstrapped,
+    a crash never ends what the state it leaves (touching something) goes on costing, and a
+    milder penalty (e.g. SPEC 3's -10) can no longer teach crashing."""
     critic_sees_target: bool = True
     """Asymmetric actor-critic (variant hnrn): the critic also sees the target controller's command
     and the robot's own velocity; the actor still sees the scan only (SPEC 2.2). Design choice
@@ -247,7 +254,7 @@ class Trainer:
                 nx = residual_input(nobs, target_velocity(nobs.pose, nobs.goal))
             else:
                 r = collision_reward(scans, hit, nobs.range_max_m, self.cfg.reward_range_m, self.cfg.collision_penalty)
-                terminated = hit
+                terminated = hit if self.cfg.collision_terminal else np.zeros_like(hit)
                 nx = actor_input(scans, nobs.range_max_m)
                 if self.critic_extra:
                     x = np.concatenate([x, critic_features(obs)], axis=1)
@@ -346,11 +353,14 @@ class Trainer:
 
 def make_eval_fn(hazard: HazardModel | None, scenario: str, episodes: int, seed: int = 10_000,
                  lambda_mode: str = "rank", variant: str = "hnrn") -> Callable[[NumpyActor], float]:
-    """Success rate of the full HNRN policy with a given actor (seeds distinct from the final evaluation's)."""
+    """Success rate of the full HNRN policy with a given actor (seeds distinct from the final
+    evaluation's). `scenario` may be a comma-separated list: `episodes` of each, pooled."""
+    names = [s.strip() for s in scenario.split(",") if s.strip()]
 
     def fn(actor: NumpyActor) -> float:
         pol = (HNRNPlusPolicy if variant == "plus" else HNRNPolicy)(actor, hazard, lambda_mode=lambda_mode)
-        eps = [run_episode(World(make_scenario(scenario, seed + e)), pol, seed=seed + e).metrics for e in range(episodes)]
+        eps = [run_episode(World(make_scenario(name, seed + e)), pol, seed=seed + e).metrics
+               for name in names for e in range(episodes)]
         summary = aggregate(eps)
         fn.last = summary
         return summary["success_rate"]
