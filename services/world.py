@@ -38,9 +38,6 @@ from services.transport import (HEARTBEAT_S, RECORDED_CACHE_SAMPLES, ZenohConfig
                                 declare_recorded_publisher, now_ns, open_session, stop_on_signals)
 
 BACKENDS = ("fast", "pybullet")
-POLL_S = 0.0002
-"""How often the main thread looks for commands while some are due (a few hundred wake-ups per
-second of waiting: cheaper than a GIL hand-off per command)."""
 WARMUP_STEPS = 10
 """Latency and step-rate figures leave out each episode's first steps (first policy calls)."""
 
@@ -195,14 +192,10 @@ class WorldService:
         # whether anybody (Foxglove, an observer) listens to the visualisation streams.
         self.viz_probe = self.session.declare_publisher(msg.robot_key(w, self.names[0], "pose"))
         self.scene_probe = self.session.declare_publisher(msg.world_key(w, "scene"))
-        # Commands wait in a Rust-side FIFO that the main thread drains: Zenoh's receive thread
-        # never waits for our GIL, and no GIL hand-off between two of our threads per command
-        # (on 2 cores shared with 32 agents each hand-off can wait for a time slice).
-        self.cmd_sub = self.session.declare_subscriber(f"hnrn/{w}/*/cmd_vel", zenoh.handlers.FifoChannel(1 << 16))
+        self.cmd_sub = self.session.declare_subscriber(f"hnrn/{w}/*/cmd_vel", self._on_cmd)
         self.alive_sub = self.session.liveliness().declare_subscriber(f"hnrn/{w}/*/alive", self._on_alive, history=True)
 
-    def _cmd_item(self, sample):
-        """A received command as an inbox item, or None when rejected (counted)."""
+    def _on_cmd(self, sample) -> None:
         recv = now_ns()
         key = str(sample.key_expr)
         try:
@@ -217,9 +210,9 @@ class WorldService:
             # a sample does not say who sent it (keeping strangers off a key is the ACL's job).
             if self.guard.admit(key):
                 self.guard.reject(exc.reason, key, exc.detail)
-            return None
+            return
         self.guard.ok()
-        return ("cmd", index, cmd, recv)
+        self.inbox.put(("cmd", index, cmd, recv))
 
     def _on_alive(self, sample) -> None:
         import zenoh
@@ -269,37 +262,14 @@ class WorldService:
                     world.mark_lost(i)
                     self._event("lost", step, episode, who, {"reason": "liveliness token gone"})
 
-    def _drain(self, world, episode, step, pending, timeout: float | None, commands_due: bool = True) -> bool:
-        """Handle everything that came (commands, liveliness), waiting up to `timeout` for at
-        least one item; False when nothing came. While `commands_due`, the command FIFO is
-        polled every `POLL_S`; otherwise only liveliness can wake us (a blocking wait)."""
-        deadline = time.monotonic() + (timeout or 0.0)
-        while True:
-            got = False
-            while (sample := self.cmd_sub.try_recv()) is not None:
-                item = self._cmd_item(sample)
-                if item is not None:
-                    self._handle(item, world, episode, step, pending)
-                    got = True
-            while True:
-                try:
-                    item = self.inbox.get_nowait()
-                except queue.Empty:
-                    break
-                self._handle(item, world, episode, step, pending)
-                got = True
-            left = deadline - time.monotonic()
-            if got or left <= 0:
-                return got
-            if commands_due:
-                time.sleep(min(left, POLL_S))
-                continue
-            try:
-                item = self.inbox.get(timeout=left)
-            except queue.Empty:
-                return False
-            self._handle(item, world, episode, step, pending)
-            return True
+    def _drain(self, world, episode, step, pending, timeout: float | None) -> bool:
+        """Handle one inbox item (waiting up to `timeout`); False when nothing came."""
+        try:
+            item = self.inbox.get(timeout=timeout) if timeout else self.inbox.get_nowait()
+        except queue.Empty:
+            return False
+        self._handle(item, world, episode, step, pending)
+        return True
 
     def _wait_startup(self) -> None:
         wanted = set(self.names) | set(self.cfg.wait_for)
@@ -312,7 +282,7 @@ class WorldService:
                 raise UserError(f"world {self.cfg.world}: {len(missing)} participants not live after "
                                 f"{self.cfg.startup_timeout_s:g} s: {', '.join(missing[:8])}"
                                 f"{' ...' if len(missing) > 8 else ''} (start the agents / recorder)")
-            self._drain(None, -1, -1, {}, 0.05, commands_due=False)
+            self._drain(None, -1, -1, {}, 0.05)
 
     # -- one step's publications -------------------------------------------------------------
     def _publish(self, world, episode: int, step: int, seed: int, final: bool) -> np.ndarray:
@@ -376,10 +346,7 @@ class WorldService:
                 left = tick_deadline - time.monotonic()
                 if left <= 0:
                     break
-                # commands are due until every live, active robot has answered this step
-                due = any(nm in self.live and not world.state.done[i] and not (i in pending and pending[i][0].step == step)
-                          for i, nm in enumerate(self.names))
-                self._drain(world, episode, step, pending, min(left, 0.01) if not due else left, commands_due=due)
+                self._drain(world, episode, step, pending, left)
             self._last.update({i: v for i, v in pending.items()})
         cmd = np.zeros((self.n, 2))
         now = time.time_ns()
