@@ -101,3 +101,59 @@ def test_features_are_min_pooled_and_normalized():
     assert f.shape == (1, 36)
     assert f[0, 1] == pytest.approx(0.2)
     assert np.all(np.delete(f[0], 1) == 1.0)
+
+
+def test_near_field_features_clip_at_the_hazard_range():
+    scan = np.full((1, 360), 3.5)
+    scan[0, 7] = 0.75  # sector 1
+    scan[0, 95] = 2.5  # sector 9: beyond the 1.5 m hazard range, so it reads as open
+    f = hazard_features(scan, 3.5, range_m=1.5)
+    assert f[0, 1] == pytest.approx(0.5)
+    assert np.all(np.delete(f[0], 1) == 1.0)
+    # A range beyond the laser's is the laser's.
+    np.testing.assert_array_equal(hazard_features(scan, 3.5, range_m=9.0), hazard_features(scan, 3.5))
+
+
+def test_range_is_saved_and_a_version_1_file_reads_with_the_full_range(tmp_path):
+    from hnrn_core.errors import UserError
+
+    hm = random_model()
+    hm.range_m = 1.5
+    hm.save(tmp_path / "near.npz")
+    back = HazardModel.load(tmp_path / "near.npz")
+    assert back.range_m == 1.5
+    scan = np.full((2, 360), 1.0)
+    np.testing.assert_allclose(back.features(scan, 3.5), np.full((2, 36), 1.0 / 1.5), rtol=1e-6)
+    with np.load(tmp_path / "near.npz") as d:
+        old = {k: d[k] for k in d.files if k != "range_m"}
+    old["format_version"] = np.int64(1)
+    np.savez(tmp_path / "old.npz", **old)
+    assert HazardModel.load(tmp_path / "old.npz").range_m is None
+    old["format_version"] = np.int64(7)
+    np.savez(tmp_path / "future.npz", **old)
+    with pytest.raises(UserError, match="format version 7.*hnrn train hmm"):
+        HazardModel.load(tmp_path / "future.npz")
+
+
+def test_shipped_hazard_model_is_near_field_and_open_space_is_rank_one():
+    from hnrn_core.policies.hazard import HAZARD_RANGE_M
+    from hnrn_core.policies.hnrn import WEIGHTS_DIR
+
+    hm = HazardModel.load(WEIGHTS_DIR / "hmm.npz")
+    assert hm.range_m == HAZARD_RANGE_M
+    filt = HazardFilter(hm, 1)
+    open_scan = np.full((1, 360), 3.5)
+    for _ in range(5):
+        lam = filt.update(hm.features(open_scan, 3.5))
+    assert lam[0] == 1.0
+    # Two robots face to face at 0.6 m between centres, in the middle of the arena: real scans.
+    from hnrn_core.scenarios.base import Scenario
+    from hnrn_core.world import World
+
+    sc = Scenario(name="pair", seed=0, starts=np.array([[-0.3, 0.0], [0.3, 0.0]]), yaws=np.array([0.0, np.pi]),
+                  goals=np.array([[3.0, 0.0], [-3.0, 0.0]]), radii=np.full(2, 0.225))
+    scans = World(sc).scans()
+    filt = HazardFilter(hm, 2)
+    for _ in range(5):
+        lam = filt.update(hm.features(scans, 3.5))
+    assert np.all(lam >= 2.0), lam

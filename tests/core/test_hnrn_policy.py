@@ -109,14 +109,15 @@ def test_shipped_hnrn_is_collision_free_on_circle_4():
         assert m.collision_rate == 0.0, m
 
 
-@pytest.mark.xfail(strict=True, reason="known gap: the shipped paper-faithful HNRN stalls short of some targets "
-                   "(circle-4 success 0.80 over 100 episodes, seed 0 among the failures); see the issue 3 report")
-def test_shipped_hnrn_succeeds_on_circle_4():
+def test_shipped_hnrn_brings_every_robot_home_on_circle_4_and_8():
+    # The shipped actor + HMM on the evaluation's own scenarios (20/20 episodes of circle-4 and
+    # circle-8 succeed at seeds 0-19, see docs/results.md); two of each here, full 60 s cap.
     from hnrn_core.rollout import run_scenario
 
-    for seed in (0, 1):
-        m = run_scenario("circle-4", make_hnrn(), seed=seed, max_steps=300).metrics
-        assert m.success, m
+    for name in ("circle-4", "circle-8"):
+        for seed in (0, 1):
+            m = run_scenario(name, make_hnrn(), seed=seed).metrics
+            assert m.success and m.collision_rate == 0.0, (name, seed, m)
 
 
 def test_plus_actor_sees_scan_target_command_and_velocity():
