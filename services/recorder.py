@@ -123,10 +123,10 @@ def main(config: RecorderConfig) -> int:
     try:
         with open_session(config.zenoh) as session:
             # A Rust-side FIFO: Zenoh's receive thread never waits for our GIL (a Python callback
-            # did, and under CPU load the router then dropped realtime samples for us). History
-            # fetches what the recorded streams' caches hold from before we started (a restarted
-            # recorder loses nothing published in its start-up); recovery fetches any sample a
-            # DROP stream lost on its way (gaps in the sequence numbers, or after a heartbeat).
+            # must, and while it waits the router's queue towards us fills). History fetches what
+            # the recorded streams' caches hold from before we started (what was published while
+            # a restarted recorder came up); recovery fetches any sample a DROP stream lost on
+            # its way (a gap in the sequence numbers, or one a heartbeat reveals).
             sub = zx.declare_advanced_subscriber(
                 session, config.key, zenoh.handlers.FifoChannel(config.queue_capacity),
                 # Not detect_late_publishers: measured with 96 cached streams, its per-publisher

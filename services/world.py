@@ -23,6 +23,8 @@ import os
 import queue
 import sys
 import time
+from array import array
+from collections import deque
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -155,8 +157,8 @@ class WorldService:
         self.guard = InputGuard(f"world {config.world}", rate_hz=5000.0, burst=500)
         self.live: set[str] = set()
         self.tick = 0
-        self.latencies_ns: list[int] = []
-        self.latency_by_robot: list[list[int]] = [[] for _ in range(self.n)]
+        self.latencies_ns = array("q")  # 8 bytes a sample: a long run must not grow by Python ints
+        self.latency_by_robot = [deque(maxlen=1000) for _ in range(self.n)]
         self.deadline_misses = 0
         self.step_wall_s: list[float] = []
         self._recording = "recorder" in config.wait_for
@@ -436,12 +438,13 @@ class WorldService:
         return results
 
     def timing(self) -> dict:
-        lat = np.array(self.latencies_ns, float) / 1e6
+        lat = np.frombuffer(self.latencies_ns, dtype=np.int64).astype(float) / 1e6 if self.latencies_ns else np.zeros(0)
         steps = np.array(self.step_wall_s)
         return {
             "latency_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
             "latency_ms_p99": float(np.percentile(lat, 99)) if lat.size else None,
-            "latency_ms_p50_by_robot": [round(float(np.median(v)) / 1e6, 2) if v else None for v in self.latency_by_robot],
+            "latency_ms_p50_by_robot": [round(float(np.median(np.array(v))) / 1e6, 2) if v else None
+                                        for v in self.latency_by_robot],  # over each robot's last 1000 steps
             "deadline_misses": self.deadline_misses,
             "step_wall_ms_p50": float(np.median(steps) * 1e3) if steps.size else None,
             "rejected": self.guard.snapshot()["rejected"],

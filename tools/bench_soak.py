@@ -116,7 +116,7 @@ class _Published:
         self.counted: Counter = Counter()
         """(topic, stamp_ns) of every event and cmd_vel message received."""
         self.received_at: dict = {}
-        """(topic, stamp_ns) -> monotonic receipt time of the first such message."""
+        """(topic, stamp_ns) -> when the first such message was published (monotonic s)."""
         self.lock = threading.Lock()
         self.session = open_session(ZenohConfig(mode="client", connect=[endpoint]))
         self.subs = [self.session.declare_subscriber(k, zenoh.handlers.FifoChannel(1 << 16))
@@ -157,9 +157,14 @@ class _Published:
         except msg.DecodeError:
             return
         if att is not None:
+            # when it was published (the sender's own timestamp: every session stamps its
+            # samples), not when this busy process got round to it: a message is classed as
+            # graceful or fault-time by when it left
+            ts = sample.timestamp
+            sent = ts.get_time().timestamp() + self.wall_to_mono if ts is not None else t
             with self.lock:
                 self.counted[(key, att[0])] += 1
-                self.received_at.setdefault((key, att[0]), t)
+                self.received_at.setdefault((key, att[0]), sent)
 
     def recorder_live(self, world: str) -> bool:
         replies = self.session.liveliness().get(self.msg.alive_key(world, "recorder"), timeout=1.0)
