@@ -159,7 +159,7 @@ def train_regime(args) -> int:
 
     from hnrn_core.policies.two_stage import WEIGHTS_DIR
     from hnrn_core.training.ddpg import DDPGConfig
-    from hnrn_core.training.logs import CsvLog, plot_curves, record_manifest
+    from hnrn_core.training.logs import CsvLog, command_line, plot_curves, record_manifest
 
     regime = args.regime
     if regime not in REGIMES:
@@ -185,6 +185,7 @@ def train_regime(args) -> int:
     log = CsvLog(run_dir / "train.csv", resume=args.resume)
     trainer = RegimeTrainer(cfg, regime, run_dir, log, eval_fn, stage1_updates=stage1_updates,
                             stage1_worlds=int(getattr(args, "stage1_worlds", STAGE1_WORLDS)))
+    trainer.command = command_line()  # kept in checkpoints; a --resume restores the starting one
     (run_dir / "regime.json").write_text(json.dumps({"regime": regime, "stage1_updates": stage1_updates,
                                                      "updates": cfg.updates, "seed": cfg.seed}) + "\n")
     if args.resume:
@@ -202,9 +203,11 @@ def train_regime(args) -> int:
         src = run_dir / ("actor_best.npz" if args.select == "best" and (run_dir / "actor_best.npz").exists() else "actor_final.npz")
         name = WEIGHTS_FILES[regime]
         NumpyActor.from_npz(src).save_npz(out / name)
+        resumed_by = {} if trainer.command == command_line() else {"resumed_by": command_line()}
         record_manifest(out, [name], cfg.seed, result["wall_s"],
                         {"method": "two-stage" if regime == "two-stage" else "ddpg-hybrid", "regime": regime,
                          "updates": result["updates"], "stage1_updates": stage1_updates,
-                         "transitions": result["transitions"], "selected": src.name, "best_eval": list(result["best"])})
+                         "transitions": result["transitions"], "selected": src.name, "best_eval": list(result["best"]),
+                         **resumed_by}, command=trainer.command)
         print(f"wrote {out / name} (from {src.name})")
     return 0
