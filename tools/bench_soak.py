@@ -317,6 +317,7 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
             time.sleep(0.05)
         return rec
 
+    world_exit = None
     with Cluster(out / "logs") as cluster:
         obs = _Published(cluster.endpoint, world)
         try:
@@ -382,7 +383,9 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
                     break
                 time.sleep(0.2)
             sample_rss(cluster, t0)
-            cluster.stop("world", timeout_s=30)
+            t_stop = time.monotonic()
+            world_exit = {"code": cluster.stop("world", timeout_s=30), "stop_s": round(time.monotonic() - t_stop, 1),
+                          "log_tail": cluster.log("world", 5)}
             world_stopped = time.monotonic()
             time.sleep(0.5)
             for r in robots:
@@ -445,6 +448,9 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
     return {
         "agents": n, "minutes": minutes, "mode": "realtime", "scenario": scenario, "policy": policy,
         "steps": sum(e.get("steps", 0) for e in episodes), "episodes": len(episodes),
+        # How the world ended (exit code, seconds its stop took, last log lines): a world that
+        # wrote no result file died or hung on the way out, and this says which.
+        "world_exit": world_exit, "world_result_written": bool(world_result),
         "deadline_misses": world_result.get("deadline_misses"),
         "deadline_miss_rate": (world_result["deadline_misses"] / max(1, n * sum(e.get("steps", 0) for e in episodes))
                                if "deadline_misses" in world_result else None),
