@@ -45,6 +45,24 @@ def netns_unavailable() -> str | None:
     return None
 
 
+def wait_for_log_text(path, proc: subprocess.Popen, text: str, timeout_s: float) -> None:
+    """Block until `text` appears in the log file `path` of `proc` (a service started in a
+    namespace says "ready" there); AssertionError with the log's tail if `proc` exits first or
+    `timeout_s` passes."""
+    from pathlib import Path
+
+    path = Path(path)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if path.exists() and text in path.read_text(errors="replace"):
+            return
+        if proc.poll() is not None:
+            tail = path.read_text(errors="replace")[-2000:] if path.exists() else ""
+            raise AssertionError(f"{path.name}: {proc.args} exited {proc.returncode}: {tail}")
+        time.sleep(0.05)
+    raise AssertionError(f"{text!r} never appeared in {path}")
+
+
 class NetnsLab:
     """Hosts as namespaces on one bridge; a context manager that cleans up after itself."""
 

@@ -16,7 +16,7 @@ import pytest
 
 from deploy.security.acl import Deployment
 from deploy.security.make_credentials import write_deployment
-from deploy.security.netns_harness import NetnsLab, netns_unavailable
+from deploy.security.netns_harness import NetnsLab, netns_unavailable, wait_for_log_text
 
 pytestmark = pytest.mark.slow
 NODE = [sys.executable, "-m", "deploy.security.node"]
@@ -25,17 +25,6 @@ REPO = Path(__file__).resolve().parents[2]
 
 def _lines(path: Path) -> list[dict]:
     return [json.loads(l) for l in path.read_text().splitlines()] if path.exists() else []
-
-
-def _wait_file_line(path: Path, proc, text: str, timeout: float = 15.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise AssertionError(f"{proc.args} exited with {proc.returncode}: {path.read_text() if path.exists() else ''}")
-        if path.exists() and text in path.read_text():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"{text!r} never appeared in {path}")
 
 
 def test_rogue_cannot_drive_or_publish_weights_across_namespaces(tmp_path):
@@ -47,13 +36,13 @@ def test_rogue_cannot_drive_or_publish_weights_across_namespaces(tmp_path):
         paths = write_deployment(tmp_path / "sec", dep, auth="usrpwd", router_hosts=[lab.addr("router")], router_port=7447)
         logs = {n: open(tmp_path / f"{n}.log", "w") for n in ("router", "world", "agent")}
         router = lab.popen("router", [*NODE, "router", str(paths["router"])], cwd=REPO, stdout=logs["router"], stderr=logs["router"])
-        _wait_file_line(tmp_path / "router.log", router, "router ready")
+        wait_for_log_text(tmp_path / "router.log", router, "router ready", 15.0)
         world = lab.popen("world", [*NODE, "sub", str(paths["world"]), "hnrn/w0/*/cmd_vel", "--out", str(tmp_path / "world.jsonl")],
                           cwd=REPO, stdout=logs["world"], stderr=logs["world"])
         agent = lab.popen("agents", [*NODE, "sub", str(paths["agent-robot0"]), "hnrn/w0/learner/actor", "hnrn/w0/robot0/scan",
                                      "--out", str(tmp_path / "agent.jsonl")], cwd=REPO, stdout=logs["agent"], stderr=logs["agent"])
-        _wait_file_line(tmp_path / "world.log", world, "sub ready")
-        _wait_file_line(tmp_path / "agent.log", agent, "sub ready")
+        wait_for_log_text(tmp_path / "world.log", world, "sub ready", 15.0)
+        wait_for_log_text(tmp_path / "agent.log", agent, "sub ready", 15.0)
 
         stranger = json.loads(paths["agent-robot0"].read_text())
         del stranger["transport"]["auth"]  # no credentials at all

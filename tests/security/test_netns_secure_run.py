@@ -19,24 +19,13 @@ import pytest
 
 from deploy.security.acl import Deployment
 from deploy.security.make_credentials import write_deployment
-from deploy.security.netns_harness import NetnsLab, netns_unavailable
+from deploy.security.netns_harness import NetnsLab, netns_unavailable, wait_for_log_text
 
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
 PORT = 7447
 STEPS = 80
-
-
-def _wait_text(path: Path, text: str, proc, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and text in path.read_text(errors="replace"):
-            return
-        if proc.poll() is not None:
-            raise AssertionError(f"{path.name}: exited {proc.returncode}: {path.read_text(errors='replace')[-2000:]}")
-        time.sleep(0.1)
-    raise AssertionError(f"{text!r} never appeared in {path}")
 
 
 def test_secured_run_across_namespaces_ignores_a_rogue_with_a_stolen_certificate(tmp_path):
@@ -62,14 +51,14 @@ def test_secured_run_across_namespaces_ignores_a_rogue_with_a_stolen_certificate
             return start(host, name, [PY, "-m", "services.main", role, "--zenoh-config", str(paths[identity]), *extra, *argv])
 
         serve("router", "router", "router", "router")
-        _wait_text(logs["router"], "listening", procs["router"])
+        wait_for_log_text(logs["router"], procs["router"], "listening", 60.0)
         mcap = tmp_path / "run.mcap"
         serve("router", "recorder", "recorder", "recorder", "--output", str(mcap))
         for r in dep.robots:
             serve("agents", r, "agent", dep.agent_user("w0", r), "--robot", r, "--policy", "target")
         rogue = start("rogue", "rogue", [PY, "-m", "deploy.security.node", "rogue", str(paths["agent-robot1"]),
                                          "--victim", "robot0", "--seconds", "120"])
-        _wait_text(logs["rogue"], "rogue ready", rogue)
+        wait_for_log_text(logs["rogue"], rogue, "rogue ready", 60.0)
         stranger = json.loads(paths["agent-robot0"].read_text())
         del stranger["transport"]["link"]["tls"]["connect_certificate"]
         del stranger["transport"]["link"]["tls"]["connect_private_key"]
