@@ -30,12 +30,17 @@ def _step(seen) -> int:
     return seen.clock[-1][1].step if seen.clock else -1
 
 
+def _realtime_world_at_step_15(cluster, obs, tmp_path, max_steps: int) -> None:
+    """The realtime random-4 world (seed 0) of the agent-fault tests, run to step 15."""
+    cluster.start("world", "world", ["--scenario", "random-4", "--seed", "0", "--mode", "realtime",
+                                     "--max-steps", str(max_steps), "--result", str(tmp_path / "world.json")])
+    obs.wait_for(lambda s: _step(s) >= 15, 60, "step 15")
+
+
 def test_killed_agent_is_stopped_marked_lost_and_rejoins(tmp_path):
     with Cluster(tmp_path) as cluster, Observer(cluster.endpoint) as obs:
         _agents(cluster, 4)
-        cluster.start("world", "world", ["--scenario", "random-4", "--seed", "0", "--mode", "realtime",
-                                         "--max-steps", "90", "--result", str(tmp_path / "world.json")])
-        obs.wait_for(lambda s: _step(s) >= 15, 60, "step 15")
+        _realtime_world_at_step_15(cluster, obs, tmp_path, 90)
         t_kill = time.monotonic()
         cluster.kill("robot1")
         obs.wait_for(lambda s: any(e.kind == "lost" and e.robot == "robot1" for _, e in s.events), 10, "robot1 lost")
@@ -230,9 +235,7 @@ def test_frozen_agent_is_stopped_by_the_watchdog_and_drives_again_when_thawed(tm
     """SIGSTOP keeps the TCP link and the liveliness token: only the 0.3 s watchdog protects."""
     with Cluster(tmp_path) as cluster, Observer(cluster.endpoint) as obs:
         _agents(cluster, 4)
-        cluster.start("world", "world", ["--scenario", "random-4", "--seed", "0", "--mode", "realtime",
-                                         "--max-steps", "70", "--result", str(tmp_path / "world.json")])
-        obs.wait_for(lambda s: _step(s) >= 15, 60, "step 15")
+        _realtime_world_at_step_15(cluster, obs, tmp_path, 70)
         t_freeze = time.monotonic()
         cluster.kill("robot1", signal.SIGSTOP)
         obs.wait_for(lambda s: _step(s) >= 15 + 20, 30, "twenty frozen steps")
