@@ -124,12 +124,19 @@ PLUS_EXTRA = 4
 """hnrn-plus actor inputs beyond the scan: target command (2) and own velocity (2)."""
 
 
+def command_and_velocity(obs: Observation, v_target: np.ndarray, v_max_mps: float = 1.0,
+                         w_max_rps: float = 1.0) -> np.ndarray:
+    """(N, PLUS_EXTRA) float32: the target controller's command and the robot's own velocity over
+    its limits (SPEC 2.5 defaults 1 m/s, 1 rad/s)."""
+    vel = np.asarray(obs.velocity, float) / np.array([v_max_mps, w_max_rps])
+    return np.concatenate([np.asarray(v_target, np.float32), vel.astype(np.float32)], axis=1)
+
+
 def residual_input(obs: Observation, v_target: np.ndarray, v_max_mps: float = 1.0, w_max_rps: float = 1.0) -> np.ndarray:
     """hnrn-plus actor input (N, 60 + 4): scan features, the target controller's command, and the
     robot's own velocity / limits (without it a scan cannot tell approaching from backing off)."""
-    vel = np.asarray(obs.velocity, float) / np.array([v_max_mps, w_max_rps])
-    return np.concatenate([actor_input(obs.scan, obs.range_max_m), np.asarray(v_target, np.float32),
-                           vel.astype(np.float32)], axis=1)
+    return np.concatenate([actor_input(obs.scan, obs.range_max_m),
+                           command_and_velocity(obs, v_target, v_max_mps, w_max_rps)], axis=1)
 
 
 class HNRNPlusPolicy(HNRNPolicy):

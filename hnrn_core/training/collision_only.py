@@ -30,7 +30,8 @@ from hnrn_core.errors import UserError
 from hnrn_core.metrics import aggregate
 from hnrn_core.policies.base import to_cmd_vel
 from hnrn_core.policies.hazard import HazardModel
-from hnrn_core.policies.hnrn import PLUS_EXTRA, ActorOnlyPolicy, HNRNPlusPolicy, HNRNPolicy, residual_input
+from hnrn_core.policies.hnrn import (PLUS_EXTRA, ActorOnlyPolicy, HNRNPlusPolicy, HNRNPolicy, command_and_velocity,
+                                    residual_input)
 from hnrn_core.policies.target import target_velocity
 from hnrn_core.training.hybrid_reward import HybridReward
 from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, NumpyActor, actor_input
@@ -155,16 +156,13 @@ def training_scenario(name: str, seed: int) -> Scenario:
     return make_scenario(name, seed)
 
 
-CRITIC_EXTRA = 4
-V_MAX_MPS, W_MAX_RPS = 1.0, 1.0  # SPEC 2.5 defaults, as hnrn-plus scales them
-"""Critic-only inputs of the asymmetric variant: target command (2) and own velocity / limits (2)."""
+CRITIC_EXTRA = PLUS_EXTRA
+"""Critic-only inputs of the asymmetric variant: the columns hnrn-plus' actor adds to the scan."""
 
 
 def critic_features(obs) -> np.ndarray:
-    """(N, 4): the target controller's command and the robot's velocity over its limits (SPEC 2.5:
-    1 m/s, 1 rad/s), the same columns as hnrn-plus' residual input adds to the scan."""
-    vel = np.asarray(obs.velocity, float) / np.array([V_MAX_MPS, W_MAX_RPS])
-    return np.concatenate([target_velocity(obs.pose, obs.goal), vel], axis=1).astype(np.float32)
+    """(N, CRITIC_EXTRA): the target controller's command and the robot's velocity over its limits."""
+    return command_and_velocity(obs, target_velocity(obs.pose, obs.goal))
 
 
 class Trainer:
@@ -271,16 +269,11 @@ class Trainer:
         return float(np.concatenate(rewards).mean()) if rewards else float("nan")
 
     # --- loop -------------------------------------------------------------------------------
-    def evaluate(self) -> float:
+    def evaluate(self) -> dict | None:
+        """The periodic evaluation's metrics (`aggregate` of its episodes), None without eval_fn."""
         if self.eval_fn is None:
-            return float("nan")
-        return float(self.eval_fn(NumpyActor.from_params(self.agent.actor_params())))
-
-    def _eval_key(self, success: float) -> tuple[float, float]:
-        """Best-actor order: episode success first, then the fraction of robots that arrived (while
-        no episode brings every robot home, the success rate alone cannot tell actors apart)."""
-        last = getattr(self.eval_fn, "last", None) or {}
-        return (success, float(last.get("robot_success_rate", 0.0)))
+            return None
+        return self.eval_fn(NumpyActor.from_params(self.agent.actor_params()))
 
     def checkpoint(self, wall_s: float) -> None:
         extra = {"steps": self.steps, "episodes": self.episodes, "wall_s": wall_s, "best": list(self.best), "best_key": list(self.best_key), "command": self.command,
@@ -319,10 +312,13 @@ class Trainer:
             if progress is not None:
                 progress.update(u - before)
             wall = time.time() - t0
-            ev = float("nan")
-            if cfg.eval_every and (u // cfg.eval_every) > (before // cfg.eval_every):
-                ev = self.evaluate()
-                key = self._eval_key(ev)
+            ev, ev_robots = float("nan"), float("nan")
+            summary = self.evaluate() if cfg.eval_every and (u // cfg.eval_every) > (before // cfg.eval_every) else None
+            if summary is not None:
+                ev, ev_robots = float(summary["success_rate"]), float(summary["robot_success_rate"])
+                # Best-actor order: episode success first, then the fraction of robots that arrived
+                # (while no episode brings every robot home, success alone cannot tell actors apart).
+                key = (ev, ev_robots)
                 if key >= tuple(self.best_key):
                     self.best, self.best_key = (ev, u), key
                     NumpyActor.from_params(self.agent.actor_params()).save_npz(self.run_dir / "actor_best.npz")
@@ -334,7 +330,7 @@ class Trainer:
                        "eval_success_rate": ev,
                        # Fraction of the evaluation's robots that arrived: it moves long before a
                        # whole episode of 20 robots succeeds.
-                       "eval_robot_success_rate": self._eval_key(ev)[1] if np.isfinite(ev) else float("nan")}
+                       "eval_robot_success_rate": ev_robots}
                 self.history.append(row)
                 if self.log is not None:
                     self.log.write(**row)
@@ -351,18 +347,20 @@ class Trainer:
                 "transitions": self.agent.buffer.added}
 
 
-def make_eval_fn(hazard: HazardModel | None, scenario: str, episodes: int, seed: int = 10_000,
-                 lambda_mode: str = "rank", variant: str = "hnrn") -> Callable[[NumpyActor], float]:
-    """Success rate of the full HNRN policy with a given actor (seeds distinct from the final
-    evaluation's). `scenario` may be a comma-separated list: `episodes` of each, pooled."""
+def evaluation_summary(policy, scenario: str, episodes: int, seed: int = 10_000) -> dict:
+    """`aggregate` metrics of `episodes` of each scenario of the comma-separated `scenario`, pooled,
+    seeds seed, seed+1, ... (the periodic evaluation: distinct from the final evaluation's 0-99)."""
     names = [s.strip() for s in scenario.split(",") if s.strip()]
+    return aggregate([run_episode(World(make_scenario(name, seed + e)), policy, seed=seed + e).metrics
+                      for name in names for e in range(episodes)])
 
-    def fn(actor: NumpyActor) -> float:
+
+def make_eval_fn(hazard: HazardModel | None, scenario: str, episodes: int, seed: int = 10_000,
+                 lambda_mode: str = "rank", variant: str = "hnrn") -> Callable[[NumpyActor], dict]:
+    """The full HNRN policy with a given actor, through `evaluation_summary`."""
+
+    def fn(actor: NumpyActor) -> dict:
         pol = (HNRNPlusPolicy if variant == "plus" else HNRNPolicy)(actor, hazard, lambda_mode=lambda_mode)
-        eps = [run_episode(World(make_scenario(name, seed + e)), pol, seed=seed + e).metrics
-               for name in names for e in range(episodes)]
-        summary = aggregate(eps)
-        fn.last = summary
-        return summary["success_rate"]
+        return evaluation_summary(pol, scenario, episodes, seed)
 
     return fn

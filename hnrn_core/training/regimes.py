@@ -22,14 +22,12 @@ from pathlib import Path
 import numpy as np
 
 from hnrn_core.errors import UserError
-from hnrn_core.metrics import aggregate
 from hnrn_core.policies.base import to_cmd_vel
 from hnrn_core.policies.numpy_actor import NumpyActor
 from hnrn_core.policies.two_stage import INPUT_DIM, TargetAwarePolicy, target_aware_input
-from hnrn_core.rollout import observe, run_episode
-from hnrn_core.scenarios import make_scenario
+from hnrn_core.rollout import observe
 from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Scenario
-from hnrn_core.training.collision_only import Trainer, TrainConfig, training_scenario, parse_scenario_mix
+from hnrn_core.training.collision_only import Trainer, TrainConfig, evaluation_summary, training_scenario, parse_scenario_mix
 from hnrn_core.training.ddpg import DDPG
 from hnrn_core.training.hybrid_reward import HybridReward, goal_distance
 from hnrn_core.world import World
@@ -137,14 +135,10 @@ class RegimeTrainer(Trainer):
 
 
 def make_actor_eval_fn(scenario: str, episodes: int, seed: int = 10_000):
-    """Success rate of the target-aware actor alone (same seeds as the collision-only trainer's HNRN eval)."""
+    """The target-aware actor alone, on the same seeds as the collision-only trainer's HNRN eval."""
 
-    def fn(actor: NumpyActor) -> float:
-        pol = TargetAwarePolicy(actor)
-        eps = [run_episode(World(make_scenario(scenario, seed + e)), pol, seed=seed + e).metrics for e in range(episodes)]
-        summary = aggregate(eps)
-        fn.last = summary  # the trainer logs its robot_success_rate too
-        return summary["success_rate"]
+    def fn(actor: NumpyActor) -> dict:
+        return evaluation_summary(TargetAwarePolicy(actor), scenario, episodes, seed)
 
     return fn
 
