@@ -42,7 +42,7 @@ def hazard_features(scan_m: np.ndarray, range_max_m: float, beams: int = HAZARD_
     """(N, beams) float64 features of the HMM: min-pooled scan clipped at `range_m` (default the
     laser's max range), divided by that range -> [0, 1]."""
     r = float(range_max_m if range_m is None else min(range_m, range_max_m))
-    return actor_input(np.minimum(np.asarray(scan_m, dtype=np.float64), r), r, beams).astype(np.float64)
+    return actor_input(scan_m, r, beams).astype(np.float64)  # actor_input clips at r after pooling
 
 
 @dataclass

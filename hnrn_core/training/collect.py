@@ -56,8 +56,7 @@ def collect_sequences(scenarios: list[str], episodes: int, seed: int, policy=Non
 
             def on_step(w, obs, cmd, rows=rows, rcov=rcov):
                 f = hazard_features(obs.scan, obs.range_max_m, range_m=range_m)
-                r = obs.range_max_m if range_m is None else min(range_m, obs.range_max_m)
-                c = coverage_reward(np.minimum(obs.scan, r), r)
+                c = coverage_reward(obs.scan, obs.range_max_m, range_m)
                 for i in np.flatnonzero(obs.active):
                     rows[i].append(f[i])
                     rcov[i].append(c[i])
