@@ -83,10 +83,9 @@ def run(args) -> int:
     from hnrn_core.policies.hazard import HazardModel
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
     from hnrn_core.policies.numpy_actor import NumpyActor
-    from hnrn_core.scenarios import make_scenario
-    from hnrn_core.training.collision_only import Trainer, TrainConfig, make_eval_fn, parse_scenario_mix
+    from hnrn_core.training.collision_only import Trainer, TrainConfig, make_eval_fn, parse_eval_scenarios, parse_scenario_mix
     from hnrn_core.training.ddpg import DDPGConfig
-    from hnrn_core.training.logs import CsvLog, command_line, plot_curves, record_manifest
+    from hnrn_core.training.logs import CsvLog, plot_curves, record_manifest
 
     torch.set_num_threads(args.threads)
     # numpy's BLAS spinning on 2 threads next to torch on a shared 2-core machine is 20x slower.
@@ -95,9 +94,6 @@ def run(args) -> int:
     hmm_path = Path(args.hmm) if args.hmm else ((out / "hmm.npz") if out is not None and (out / "hmm.npz").exists() else WEIGHTS_DIR / "hmm.npz")
     hazard = HazardModel.load(hmm_path) if args.behaviour == "hnrn" or args.eval_every else None
     mix = parse_scenario_mix(args.scenarios)
-    for name in args.eval_scenarios.split(","):
-        if name.strip():
-            make_scenario(name.strip(), 0)  # a bad name fails now, not at the first evaluation
     if not args.collision_penalty < 0:
         raise UserError(f"--collision-penalty must be negative, got {args.collision_penalty}")
     if not 0.0 <= args.movers <= 1.0 or not 0.0 <= args.noise_correlation < 1.0:
@@ -106,7 +102,7 @@ def run(args) -> int:
     cfg = TrainConfig(seed=args.seed, updates=args.updates, max_wall_s=args.max_wall_s, worlds=args.worlds,
                       episode_steps=args.episode_steps, world_steps=args.world_steps, scenario_mix=mix, behaviour=args.behaviour, variant=args.variant, noise=args.noise,
                       movers=args.movers, collision_penalty=args.collision_penalty, collision_terminal=not args.collision_bootstrap,
-                      eval_scenario=args.eval_scenarios, noise_correlation=args.noise_correlation, critic_sees_target=not args.scan_only_critic,
+                      eval_scenario=parse_eval_scenarios(args.eval_scenarios), noise_correlation=args.noise_correlation, critic_sees_target=not args.scan_only_critic,
                       reward_range_m=None if not args.reward_range_m else float(args.reward_range_m),
                       noise_final=args.noise_final, learning_starts=args.learning_starts,
                       updates_per_step=args.updates_per_step, eval_every=args.eval_every,
@@ -117,7 +113,6 @@ def run(args) -> int:
     eval_fn = make_eval_fn(hazard, cfg.eval_scenario, cfg.eval_episodes, variant=cfg.variant) if args.eval_every else None
     log = CsvLog(run_dir / "train.csv", resume=args.resume)
     trainer = Trainer(cfg, hazard, run_dir, log, eval_fn)
-    trainer.command = command_line()
     if args.resume:
         if not trainer.resume():
             raise UserError(f"--resume: no checkpoint in {run_dir}: start without --resume")
@@ -134,9 +129,9 @@ def run(args) -> int:
         actor_name, ckpt_name = f"actor{suffix}.npz", f"ddpg{suffix}.pt"
         NumpyActor.from_npz(src).save_npz(out / actor_name)
         trainer.agent.save(out / ckpt_name, {"note": f"final DDPG state (float16); {actor_name} is {src.name}"}, half=True)
-        resumed_by = {} if trainer.command == command_line() else {"resumed_by": command_line()}
+        command, resumed_by = trainer.provenance()
         record_manifest(out, [actor_name, ckpt_name], cfg.seed, result["wall_s"],
                         {"updates": result["updates"], "transitions": result["transitions"], "selected": src.name,
-                         "best_eval": list(result["best"]), **resumed_by}, command=trainer.command)
+                         "best_eval": list(result["best"]), **resumed_by}, command=command)
         print(f"wrote {out / actor_name} (from {src.name}) and {out / ckpt_name}")
     return 0

@@ -40,6 +40,7 @@ from hnrn_core.scenarios import make_scenario
 from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Obstacles, Scenario
 from hnrn_core.scenarios.sampling import sample_points
 from hnrn_core.training.ddpg import DDPG, DDPGConfig
+from hnrn_core.training.logs import command_line
 from hnrn_core.training.rewards import COLLISION_PENALTY, REWARD_RANGE_M, collision_reward
 from hnrn_core.world import World
 
@@ -135,6 +136,17 @@ def parse_scenario_mix(text: str) -> tuple[str, ...]:
     return mix
 
 
+def parse_eval_scenarios(text: str) -> str:
+    """The periodic evaluation's comma-separated scenarios, each checked now (not at the first
+    evaluation, minutes into a run)."""
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names:
+        raise UserError("--eval-scenarios is empty: name at least one scenario, e.g. random-20")
+    for name in names:
+        make_scenario(name, 0)
+    return ",".join(names)
+
+
 def training_scenario(name: str, seed: int) -> Scenario:
     """A registry scenario, or one of the dense training layouts `ring-N` / `dense-N`."""
     family, _, count = name.rpartition("-")
@@ -188,8 +200,8 @@ class Trainer:
         self.best = (-1.0, -1)
         self.best_key = (-1.0, -1.0)
         self.history: list[dict] = []
-        self.command: str | None = None
-        """The command line that started this run (kept through resumes, for the MANIFEST)."""
+        self.command: str = command_line()
+        """The command line that started this run (a resume restores it from the checkpoint)."""
         self._slots = [self._new_slot(k) for k in range(cfg.worlds)]
 
     # --- worlds -----------------------------------------------------------------------------
@@ -274,6 +286,12 @@ class Trainer:
         if self.eval_fn is None:
             return None
         return self.eval_fn(NumpyActor.from_params(self.agent.actor_params()))
+
+    def provenance(self) -> tuple[str, dict]:
+        """(command, extra) for the MANIFEST: the command line that started the run and, when this
+        process resumed it, its own command as `resumed_by`."""
+        now = command_line()
+        return self.command, ({} if self.command == now else {"resumed_by": now})
 
     def checkpoint(self, wall_s: float) -> None:
         extra = {"steps": self.steps, "episodes": self.episodes, "wall_s": wall_s, "best": list(self.best), "best_key": list(self.best_key), "command": self.command,

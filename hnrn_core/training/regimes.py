@@ -27,7 +27,8 @@ from hnrn_core.policies.numpy_actor import NumpyActor
 from hnrn_core.policies.two_stage import INPUT_DIM, TargetAwarePolicy, target_aware_input
 from hnrn_core.rollout import observe
 from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Scenario
-from hnrn_core.training.collision_only import Trainer, TrainConfig, evaluation_summary, training_scenario, parse_scenario_mix
+from hnrn_core.training.collision_only import (Trainer, TrainConfig, evaluation_summary, parse_eval_scenarios,
+                                               parse_scenario_mix, training_scenario)
 from hnrn_core.training.ddpg import DDPG
 from hnrn_core.training.hybrid_reward import HybridReward, goal_distance
 from hnrn_core.world import World
@@ -153,7 +154,7 @@ def train_regime(args) -> int:
 
     from hnrn_core.policies.two_stage import WEIGHTS_DIR
     from hnrn_core.training.ddpg import DDPGConfig
-    from hnrn_core.training.logs import CsvLog, command_line, plot_curves, record_manifest
+    from hnrn_core.training.logs import CsvLog, plot_curves, record_manifest
 
     regime = args.regime
     if regime not in REGIMES:
@@ -166,6 +167,7 @@ def train_regime(args) -> int:
                       noise_final=args.noise_final, learning_starts=args.learning_starts,
                       updates_per_step=args.updates_per_step, eval_every=args.eval_every,
                       eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,
+                      eval_scenario=parse_eval_scenarios(getattr(args, "eval_scenarios", TrainConfig.eval_scenario)),
                       ddpg=DDPGConfig(actor_lr=args.actor_lr, critic_lr=args.critic_lr, tau=args.tau, gamma=args.gamma,
                                       hidden=hidden))
     fraction = float(getattr(args, "stage1_fraction", STAGE1_FRACTION)) if regime == "two-stage" else 0.0
@@ -179,7 +181,6 @@ def train_regime(args) -> int:
     log = CsvLog(run_dir / "train.csv", resume=args.resume)
     trainer = RegimeTrainer(cfg, regime, run_dir, log, eval_fn, stage1_updates=stage1_updates,
                             stage1_worlds=int(getattr(args, "stage1_worlds", STAGE1_WORLDS)))
-    trainer.command = command_line()  # kept in checkpoints; a --resume restores the starting one
     (run_dir / "regime.json").write_text(json.dumps({"regime": regime, "stage1_updates": stage1_updates,
                                                      "updates": cfg.updates, "seed": cfg.seed}) + "\n")
     if args.resume:
@@ -197,11 +198,11 @@ def train_regime(args) -> int:
         src = run_dir / ("actor_best.npz" if args.select == "best" and (run_dir / "actor_best.npz").exists() else "actor_final.npz")
         name = WEIGHTS_FILES[regime]
         NumpyActor.from_npz(src).save_npz(out / name)
-        resumed_by = {} if trainer.command == command_line() else {"resumed_by": command_line()}
+        command, resumed_by = trainer.provenance()
         record_manifest(out, [name], cfg.seed, result["wall_s"],
                         {"method": "two-stage" if regime == "two-stage" else "ddpg-hybrid", "regime": regime,
                          "updates": result["updates"], "stage1_updates": stage1_updates,
                          "transitions": result["transitions"], "selected": src.name, "best_eval": list(result["best"]),
-                         **resumed_by}, command=trainer.command)
+                         **resumed_by}, command=command)
         print(f"wrote {out / name} (from {src.name})")
     return 0

@@ -136,3 +136,13 @@ def test_asymmetric_critic_sees_extra_columns_the_actor_never_does(tmp_path):
     torch.testing.assert_close(back.critic(x, a), agent.critic(x, a))
     with pytest.raises(UserError, match="critic_extra"):
         DDPG(6, 2, cfg).load(tmp_path / "ck.pt")
+
+
+def test_eval_scenarios_are_checked_up_front():
+    from hnrn_core.training.collision_only import parse_eval_scenarios
+
+    assert parse_eval_scenarios(" circle-8, random-20 ") == "circle-8,random-20"
+    with pytest.raises(UserError, match="bogus-3"):
+        parse_eval_scenarios("circle-8,bogus-3")
+    with pytest.raises(UserError, match="empty"):
+        parse_eval_scenarios(" , ")
