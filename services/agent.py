@@ -78,16 +78,14 @@ def check_config(config: AgentConfig):
 
 
 class Agent:
-    def __init__(self, config: AgentConfig, session, stop, policy=None):
+    def __init__(self, config: AgentConfig, session, stop, policy):
+        """`config` as `check_config` passed it, `policy` the one it loaded."""
         self.cfg = config
         self.session = session
         self.stop = stop
-        try:
-            self.index = msg.robot_index(config.robot)
-        except msg.DecodeError:
-            raise UserError(f"--robot {config.robot!r} is not a robot id: use robot0, robot1, ...") from None
+        self.index = msg.robot_index(config.robot)
         self.world_config = WorldConfig()
-        self.policy = policy if policy is not None else make_policy(config.policy, **config.policy_options)
+        self.policy = policy
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._lock = threading.Lock()
         self.guard = InputGuard(f"agent {config.robot}")
