@@ -42,6 +42,12 @@ def add_arguments(p) -> None:
                    help="periodic evaluation (and best-actor choice): comma-separated scenarios, --eval-episodes of each (default: %(default)s)")
     p.add_argument("--scan-only-critic", action="store_true",
                    help="variant hnrn: the critic sees the scan only, like the actor (default: it also sees the target command and velocity)")
+    p.add_argument("--prior", choices=["", "turn-and-drive"], default=d.prior,
+                   help="start the actor by imitating a scripted avoidance before DDPG (default: none, a random actor)")
+    p.add_argument("--prior-episodes", type=int, default=d.prior_episodes, help="roll-outs the imitation learns from (default: %(default)s)")
+    p.add_argument("--prior-updates", type=int, default=d.prior_updates, help="regression steps of the imitation (default: %(default)s)")
+    p.add_argument("--critic-warmup", type=int, default=d.critic_warmup,
+                   help="the first N DDPG updates train the critic only (default: %(default)s)")
     p.add_argument("--noise", type=float, default=d.noise, help="initial exploration noise std (default: %(default)s)")
     p.add_argument("--noise-correlation", type=float, default=d.noise_correlation,
                    help="AR(1) step-to-step correlation of the exploration noise, 0 = white (default: %(default)s)")
@@ -104,7 +110,8 @@ def run(args) -> int:
                       movers=args.movers, collision_penalty=args.collision_penalty, collision_terminal=not args.collision_bootstrap,
                       eval_scenario=parse_eval_scenarios(args.eval_scenarios), noise_correlation=args.noise_correlation, critic_sees_target=not args.scan_only_critic,
                       reward_range_m=None if not args.reward_range_m else float(args.reward_range_m),
-                      noise_final=args.noise_final, learning_starts=args.learning_starts,
+                      noise_final=args.noise_final, prior=args.prior, prior_episodes=args.prior_episodes,
+                      prior_updates=args.prior_updates, critic_warmup=args.critic_warmup, learning_starts=args.learning_starts,
                       updates_per_step=args.updates_per_step, eval_every=args.eval_every,
                       eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,
                       ddpg=DDPGConfig(actor_lr=args.actor_lr, critic_lr=args.critic_lr, tau=args.tau, gamma=args.gamma, hidden=hidden,

@@ -17,6 +17,7 @@ METHODS: dict[str, str] = {
     "hnrn": "hnrn_core.policies.hnrn:make_hnrn",
     "ddpg": "hnrn_core.policies.hnrn:make_ddpg_only",
     "hnrn-plus": "hnrn_core.policies.hnrn:make_hnrn_plus",
+    "hnrn-scripted": "hnrn_core.policies.scripted:make_hnrn_scripted",
     "orca-paper": "hnrn_core.policies.orca:make_orca_paper",
     "orca-tuned": "hnrn_core.policies.orca:make_orca_tuned",
     "supervised": "hnrn_core.policies.supervised:make_supervised",

@@ -99,6 +99,16 @@ class TrainConfig:
     an obstacle never gets punished, so the fused policy learns to brake where the target pulls and
     robots stall face to face. A mover keeps coming, so the actor only avoids it by getting out
     of its way: turning and driving on, which is what lets the fused robots pass each other."""
+    prior: str = ""
+    """'' = a random initial actor (plain DDPG); 'turn-and-drive' = the actor first imitates the
+    scripted avoidance of hnrn_core.policies.scripted (hnrn_core.training.prior says why)."""
+    prior_episodes: int = 90
+    """Roll-outs of the scripted HNRN policy whose states the imitation learns from."""
+    prior_updates: int = 8_000
+    """Regression steps of the imitation (batch 512)."""
+    critic_warmup: int = 0
+    """The first this many DDPG updates train the critic only. Why: a fresh critic's gradient is
+    noise, and following it would erase an imitated actor before the critic knows what it does."""
     noise: float = 0.3
     """Std of the Gaussian exploration noise on the collision action."""
     noise_final: float = 0.1
@@ -199,6 +209,8 @@ class Trainer:
         self.wall_offset = 0.0
         self.best = (-1.0, -1)
         self.best_key = (-1.0, -1.0)
+        self.prior_fit: dict | None = None
+        """What the imitation of cfg.prior gave (rows, episodes, mse), once it ran."""
         self.history: list[dict] = []
         self.command: str = command_line()
         """The command line that started this run (a resume restores it from the checkpoint)."""
@@ -295,6 +307,7 @@ class Trainer:
 
     def checkpoint(self, wall_s: float) -> None:
         extra = {"steps": self.steps, "episodes": self.episodes, "wall_s": wall_s, "best": list(self.best), "best_key": list(self.best_key), "command": self.command,
+                 "prior_fit": self.prior_fit,
                  "rng": self.rng.bit_generator.state, "train_config": asdict(self.cfg)}
         self.agent.save(self.run_dir / "checkpoint.pt", extra)
 
@@ -309,14 +322,46 @@ class Trainer:
         self.best = tuple(extra.get("best", (-1.0, -1)))
         self.best_key = tuple(extra.get("best_key", (self.best[0], -1.0)))
         self.command = extra.get("command") or self.command
+        self.prior_fit = extra.get("prior_fit")
         if "rng" in extra:
             self.rng.bit_generator.state = extra["rng"]
         self._slots = [self._new_slot(k) for k in range(self.cfg.worlds)]
         return True
 
+    def apply_prior(self) -> None:
+        """Imitate cfg.prior once, before the first update, and evaluate the imitated actor (the
+        update-0 row of the curve, a candidate for the best actor like any later one)."""
+        if not self.cfg.prior or self.prior_fit is not None or self.agent.updates:
+            return
+        from hnrn_core.training.prior import start_from_prior
+
+        fit = start_from_prior(self.agent, self.cfg.prior, self.hazard, self.cfg.scenario_mix,
+                               self.cfg.prior_episodes, self.cfg.prior_updates, self.cfg.seed + 11)
+        self.prior_fit = {"prior": self.cfg.prior, "rows": fit.rows, "episodes": fit.episodes, "mse": fit.mse}
+        for slot in self._slots:
+            slot["policy"].set_actor_params(self.agent.actor_params(), 0)
+        summary = self.evaluate()
+        if summary is not None:
+            self._consider_best(summary, 0)
+            row = {"update": 0, "wall_s": time.time() - self._t0, "actor_loss": float("nan"), "critic_loss": float("nan"),
+                   "reward": float("nan"), "eval_success_rate": float(summary["success_rate"]),
+                   "eval_robot_success_rate": float(summary["robot_success_rate"])}
+            self.history.append(row)
+            if self.log is not None:
+                self.log.write(**row)
+
+    def _consider_best(self, summary: dict, u: int) -> None:
+        # Best-actor order: episode success first, then the fraction of robots that arrived
+        # (while no episode brings every robot home, success alone cannot tell actors apart).
+        key = (float(summary["success_rate"]), float(summary["robot_success_rate"]))
+        if key >= tuple(self.best_key):
+            self.best, self.best_key = (key[0], u), key
+            NumpyActor.from_params(self.agent.actor_params()).save_npz(self.run_dir / "actor_best.npz")
+
     def run(self, progress=None) -> dict:
         cfg = self.cfg
-        t0 = time.time() - self.wall_offset
+        t0 = self._t0 = time.time() - self.wall_offset
+        self.apply_prior()
         losses: list[dict] = []
         rewards: list[float] = []
         last_log = self.agent.updates
@@ -325,7 +370,7 @@ class Trainer:
             if len(self.agent.buffer) < max(cfg.learning_starts, cfg.ddpg.batch_size):
                 continue
             before = self.agent.updates
-            losses.append(self.agent.update(cfg.updates_per_step))
+            losses.append(self.agent.update(cfg.updates_per_step, train_actor=self.agent.updates >= cfg.critic_warmup))
             u = self.agent.updates
             if progress is not None:
                 progress.update(u - before)
@@ -334,12 +379,7 @@ class Trainer:
             summary = self.evaluate() if cfg.eval_every and (u // cfg.eval_every) > (before // cfg.eval_every) else None
             if summary is not None:
                 ev, ev_robots = float(summary["success_rate"]), float(summary["robot_success_rate"])
-                # Best-actor order: episode success first, then the fraction of robots that arrived
-                # (while no episode brings every robot home, success alone cannot tell actors apart).
-                key = (ev, ev_robots)
-                if key >= tuple(self.best_key):
-                    self.best, self.best_key = (ev, u), key
-                    NumpyActor.from_params(self.agent.actor_params()).save_npz(self.run_dir / "actor_best.npz")
+                self._consider_best(summary, u)
             if u - last_log >= cfg.log_every or np.isfinite(ev):
                 row = {"update": u, "wall_s": wall,
                        "actor_loss": float(np.mean([l["actor_loss"] for l in losses])) if losses else float("nan"),
@@ -362,7 +402,7 @@ class Trainer:
         self.checkpoint(wall)
         NumpyActor.from_params(self.agent.actor_params()).save_npz(self.run_dir / "actor_final.npz")
         return {"updates": self.agent.updates, "wall_s": wall, "steps": self.steps, "best": self.best,
-                "transitions": self.agent.buffer.added}
+                "transitions": self.agent.buffer.added, **({"prior_fit": self.prior_fit} if self.prior_fit else {})}
 
 
 def evaluation_summary(policy, scenario: str, episodes: int, seed: int = 10_000) -> dict:

@@ -121,9 +121,11 @@ class DDPG:
         with torch.no_grad():
             return self.actor(torch.as_tensor(np.asarray(obs, np.float32))).numpy()
 
-    def update(self, n: int = 1) -> dict:
+    def update(self, n: int = 1, train_actor: bool = True) -> dict:
         """n gradient steps; mean losses. Target: r + gamma * (1 - terminated) * Q'(s', mu'(s')):
-        a truncated row (cap, arrival) bootstraps, a terminated row (collision) does not."""
+        a truncated row (cap, arrival) bootstraps, a terminated row (collision) does not.
+        `train_actor=False` steps the critic only (the actor and its target stay as they are;
+        the actor loss is still reported)."""
         if not self.ready:
             raise UserError(f"DDPG buffer has {len(self.buffer)} rows, needs {self.config.batch_size} before updating")
         c = self.config
@@ -145,11 +147,13 @@ class DDPG:
             if c.action_l2 > 0:
                 actor_loss = actor_loss + c.action_l2 * (a_pi ** 2).sum(dim=1).mean()
             self.actor_opt.zero_grad()
-            actor_loss.backward()
-            nn.utils.clip_grad_norm_(self.actor.parameters(), c.grad_clip)
-            self.actor_opt.step()
+            if train_actor:
+                actor_loss.backward()
+                nn.utils.clip_grad_norm_(self.actor.parameters(), c.grad_clip)
+                self.actor_opt.step()
             soft_update(self.critic_target, self.critic, c.tau)
-            soft_update(self.actor_target, self.actor, c.tau)
+            if train_actor:
+                soft_update(self.actor_target, self.actor, c.tau)
             self.updates += 1
             a_losses.append(actor_loss.item())
             c_losses.append(critic_loss.item())

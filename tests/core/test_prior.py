@@ -1,0 +1,103 @@
+"""The scripted turn-and-drive avoidance, its imitation, and critic-only DDPG warm-up."""
+
+import numpy as np
+import pytest
+import torch
+
+from hnrn_core.policies.registry import make_policy
+from hnrn_core.policies.scripted import TurnAndDrive
+from hnrn_core.rollout import run_scenario
+from hnrn_core.training.ddpg import DDPG, DDPGConfig
+
+OPEN = 3.5
+
+
+def scan_with(beams: dict[int, float]) -> np.ndarray:
+    s = np.full((1, 360), OPEN)
+    for k, r in beams.items():
+        s[0, k] = r
+    return s
+
+
+def test_turn_and_drive_exact_values():
+    avoid = TurnAndDrive()
+    np.testing.assert_allclose(avoid(np.full((2, 360), 1.31)), 0.0)  # nothing within 1.3 m: no correction
+    # straight ahead at 0.4 m: full brake and full right turn
+    np.testing.assert_allclose(avoid(scan_with({0: 0.4})), [[-1.0, -1.0]])
+    # on the left at 1.0 m (90 degrees: beside, not front-left): drive on, no turn
+    np.testing.assert_allclose(avoid(scan_with({90: 1.0})), [[(1.3 - 1.0) / 0.7, 0.0]])
+    # ahead-left at 30 degrees, 1.0 m: turn right only
+    np.testing.assert_allclose(avoid(scan_with({30: 1.0})), [[0.0, -(1.3 - 1.0) / 0.7]])
+    # right side (front-right at -45 degrees) never turns: the right turn keeps it clear
+    np.testing.assert_allclose(avoid(scan_with({315: 0.9}))[0, 1], 0.0)
+    # close behind: forward
+    np.testing.assert_allclose(avoid(scan_with({180: 0.45})), [[1.0, 0.0]])
+
+
+def test_turn_and_drive_properties():
+    rng = np.random.default_rng(0)
+    scans = rng.uniform(0.12, OPEN, (400, 360))
+    a = TurnAndDrive()(scans)
+    assert a.shape == (400, 2) and np.all(np.isfinite(a))
+    assert np.all(a[:, 1] <= 0.0) and np.all(a[:, 1] >= -1.0)  # only ever turns right
+    # moving an obstacle nearer never lessens the turn
+    nearer = TurnAndDrive()(np.minimum(scans, scans * 0.8))
+    assert np.all(nearer[:, 1] <= a[:, 1] + 1e-12)
+
+
+def test_scripted_hierarchy_solves_a_head_on_circle():
+    m = run_scenario("circle-4", make_policy("hnrn-scripted"), seed=0).metrics
+    assert m.success and m.collision_rate == 0.0
+
+
+def test_critic_only_updates_leave_the_actor_alone():
+    cfg = DDPGConfig(critic_lr=1e-3, batch_size=32, hidden=(16,), buffer_size=1000)
+    agent = DDPG(6, 2, cfg, seed=0)
+    rng = np.random.default_rng(1)
+    rows = rng.random((128, 6)).astype(np.float32)
+    agent.add(rows, rng.uniform(-1, 1, (128, 2)), rng.random(128), rows, np.zeros(128), np.zeros(128))
+    actor = {k: v.clone() for k, v in agent.actor.state_dict().items()}
+    target = {k: v.clone() for k, v in agent.actor_target.state_dict().items()}
+    critic = {k: v.clone() for k, v in agent.critic.state_dict().items()}
+    agent.update(10, train_actor=False)
+    for k, v in agent.actor.state_dict().items():
+        torch.testing.assert_close(v, actor[k], rtol=0, atol=0)
+        torch.testing.assert_close(agent.actor_target.state_dict()[k], target[k], rtol=0, atol=0)
+    assert any(not torch.equal(v, critic[k]) for k, v in agent.critic.state_dict().items())
+    agent.update(10)
+    assert any(not torch.equal(v, actor[k]) for k, v in agent.actor.state_dict().items())
+
+
+def test_imitation_fits_the_prior_and_trainer_keeps_it_across_resume(tmp_path):
+    from hnrn_core.policies.hazard import HazardModel
+    from hnrn_core.policies.hnrn import WEIGHTS_DIR
+    from hnrn_core.policies.numpy_actor import NumpyActor
+    from hnrn_core.training.collision_only import TrainConfig, Trainer
+    from hnrn_core.training.logs import CsvLog, read_csv
+    from hnrn_core.training.prior import collect_prior_rows, fit_actor
+
+    hmm = HazardModel.load(WEIGHTS_DIR / "hmm.npz")
+    x, y = collect_prior_rows("turn-and-drive", hmm, ("ring-4",), episodes=2, seed=3, max_steps=60)
+    assert x.shape[1] == 60 and y.shape == (len(x), 2) and np.all(np.abs(y) <= 1.0)
+    agent = DDPG(60, 2, DDPGConfig(hidden=(32, 32)), seed=0)
+    with torch.no_grad():
+        before = float(((agent.actor(torch.as_tensor(x)) - torch.as_tensor(y)) ** 2).mean())
+    assert fit_actor(agent.actor, x, y, updates=300, seed=0) < 0.5 * before
+
+    calls = []
+    cfg = TrainConfig(seed=0, updates=12, worlds=1, scenario_mix=("ring-4",), learning_starts=64, eval_every=0,
+                      checkpoint_every=6, log_every=6, prior="turn-and-drive", prior_episodes=1, prior_updates=200,
+                      critic_warmup=6, ddpg=DDPGConfig(batch_size=32, hidden=(16,), buffer_size=2000))
+    trainer = Trainer(cfg, hmm, tmp_path, CsvLog(tmp_path / "train.csv"),
+                      eval_fn=lambda actor: calls.append(actor) or {"success_rate": 1.0, "robot_success_rate": 1.0})
+    res = trainer.run()
+    assert res["prior_fit"]["rows"] > 0 and res["prior_fit"]["prior"] == "turn-and-drive"
+    assert len(calls) == 1 and (tmp_path / "actor_best.npz").exists()  # the imitated actor, evaluated at update 0
+    assert read_csv(tmp_path / "train.csv")["update"][0] == 0.0
+    imitated = NumpyActor.from_npz(tmp_path / "actor_best.npz").params
+    again = Trainer(cfg, hmm, tmp_path, CsvLog(tmp_path / "train.csv", resume=True))
+    assert again.resume() and again.prior_fit == trainer.prior_fit
+    cfg.updates = 18
+    again.run()
+    assert len(calls) == 1  # no second imitation on resume
+    assert set(imitated) == set(again.agent.actor_params())
