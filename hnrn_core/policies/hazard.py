@@ -142,6 +142,7 @@ class HazardFilter:
         m, v = model.means, model.covars
         self._c = -0.5 * (model.n_features * np.log(2 * np.pi) + np.log(v).sum(1) + (m ** 2 / v).sum(1))
         self._w = np.ascontiguousarray(np.concatenate([(m / v).T, (-0.5 / v).T], axis=0))  # (2F, K)
+        self._rank = model.rank.astype(float)
         self.reset()
 
     def reset(self) -> None:
@@ -155,14 +156,21 @@ class HazardFilter:
         return self._post.copy()
 
     def update(self, obs_features: np.ndarray, active: np.ndarray | None = None) -> np.ndarray:
-        """One forward step for the active robots; returns hazard coefficients (N,) in [1, K]."""
+        """One forward step for the active robots; returns hazard coefficients (N,) in [1, K].
+
+        Every agent runs this each step for one robot, so the common cases skip work without
+        changing a value: all robots active (no masking), all or none started (no np.where:
+        the same rows are picked), the ranks as floats made once."""
         x = np.asarray(obs_features, float)
         if x.shape[0] != self.n_robots:
             raise ValueError(f"hazard filter has {self.n_robots} robots, got features for {x.shape[0]}")
-        act = np.ones(self.n_robots, bool) if active is None else np.asarray(active, bool)
-        if not act.any():
-            return self.hazard.copy()
-        all_active = bool(act.all())
+        if active is None:
+            all_active = True
+        else:
+            act = np.asarray(active, bool)
+            if not act.any():
+                return self.hazard.copy()
+            all_active = bool(act.all())
         xa = x if all_active else x[act]
         if xa.shape[1] != self.model.n_features:
             raise ValueError(f"hazard features must have {self.model.n_features} columns, got {xa.shape[1]}")
@@ -172,11 +180,16 @@ class HazardFilter:
         # alpha_t(j) = b_j(x_t) * sum_i alpha_{t-1}(i) a_ij, started with pi_j b_j(x_1), normalized
         # each step. Linear space with the emission shifted by its row maximum: the same posterior
         # as hmmlearn's log-space forward pass (to ~1e-15) at a fraction of the cost.
-        pred = np.where(started[:, None], prev @ self.model.transmat, self.model.startprob[None, :])
+        if started.all():
+            pred = prev @ self.model.transmat
+        elif started.any():
+            pred = np.where(started[:, None], prev @ self.model.transmat, self.model.startprob[None, :])
+        else:
+            pred = np.broadcast_to(self.model.startprob, le.shape)
         alpha = pred * np.exp(le - le.max(axis=1, keepdims=True))
         total = alpha.sum(axis=1, keepdims=True)
-        bad = ~(total[:, 0] > 0)
-        if bad.any():  # every state underflowed: redo those rows in log space
+        if not (total > 0).all():  # every state underflowed in some row: redo those rows in log space
+            bad = ~(total[:, 0] > 0)
             la = np.log(np.maximum(pred[bad], 1e-300)) + le[bad]
             la -= _logsumexp(la, axis=1)[:, None]
             alpha[bad] = np.exp(la)
@@ -188,7 +201,9 @@ class HazardFilter:
         else:
             self._post[act] = post
             self.started[act] = True
-        rank = self.model.rank.astype(float)
-        h = rank[np.argmax(post, axis=1)] if self.mode == "rank" else post @ rank
-        self.hazard[act] = h
+        h = self._rank[np.argmax(post, axis=1)] if self.mode == "rank" else post @ self._rank
+        if all_active:
+            self.hazard[:] = h
+        else:
+            self.hazard[act] = h
         return self.hazard.copy()

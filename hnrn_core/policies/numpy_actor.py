@@ -18,9 +18,30 @@ keeps the nearest return of each sector, so a thin obstacle is never averaged aw
 keep a robot at 3 m (0.45 m wide, ~8.6 degrees) visible in at least one sector."""
 
 
+def _sector_index(n_in: int, beams: int) -> np.ndarray:
+    """(beams, k) beam indices of each sector, sector 0 centred straight ahead: row j is what
+    `np.roll(scan, k // 2)` puts in columns [j k, (j + 1) k). Cached per layout: an agent pools
+    the same 360 beams every step, and the index replaces np.roll's copy and Python overhead."""
+    idx = _SECTOR_INDEX.get((n_in, beams))
+    if idx is None:
+        k = n_in // beams
+        idx = ((np.arange(n_in) - k // 2) % n_in).reshape(beams, k)
+        idx.setflags(write=False)
+        _SECTOR_INDEX[(n_in, beams)] = idx
+    return idx
+
+
+_SECTOR_INDEX: dict[tuple[int, int], np.ndarray] = {}
+
+
 def actor_input(scan_m: np.ndarray, range_max_m: float, beams: int = ACTOR_BEAMS) -> np.ndarray:
     """The ONE preprocessing of a laser scan for the actor: min-pool to `beams` sectors centred
-    on the beams' directions (sector 0 straight ahead), divide by the max range -> [0, 1] float32."""
+    on the beams' directions (sector 0 straight ahead), divide by the max range -> [0, 1] float32.
+
+    Speed (every agent runs this twice per step): a cached gather replaces np.roll, and the clip
+    and the division run in place on the pooled array. `np.minimum(r, np.maximum(0, x))` is
+    np.clip's own definition (signed zeros and NaN included), so the values are bit for bit
+    those of `np.clip(pooled, 0, r) / r` (tests/core/test_numpy_actor.py compares the two)."""
     scan = np.asarray(scan_m, dtype=np.float64)
     if scan.ndim == 1:
         scan = scan[None, :]
@@ -28,14 +49,15 @@ def actor_input(scan_m: np.ndarray, range_max_m: float, beams: int = ACTOR_BEAMS
         raise ValueError(f"scan must have shape (N, beams), got {scan.shape}")
     n_in = scan.shape[1]
     if n_in == beams:
-        pooled = scan
+        pooled = np.array(scan)  # a copy: the ufuncs below write in place
     elif n_in % beams == 0:
-        k = n_in // beams
-        # Roll so that sector 0 covers beams [-k/2, k/2): centred straight ahead.
-        pooled = np.roll(scan, k // 2, axis=1).reshape(scan.shape[0], beams, k).min(axis=2)
+        pooled = scan.take(_sector_index(n_in, beams), axis=1).min(axis=2)
     else:
         raise ValueError(f"scan has {n_in} beams, which is not a multiple of the actor's {beams} sectors")
-    return (np.clip(pooled, 0.0, range_max_m) / range_max_m).astype(np.float32)
+    np.maximum(0.0, pooled, out=pooled)
+    np.minimum(range_max_m, pooled, out=pooled)
+    np.divide(pooled, range_max_m, out=pooled)
+    return pooled.astype(np.float32)
 
 
 class NumpyActor:
@@ -52,6 +74,9 @@ class NumpyActor:
             if self._w[i].shape[1] != self._w[i - 1].shape[0]:
                 raise UserError(f"actor layer {i} expects {self._w[i].shape[1]} inputs, layer {i-1} gives {self._w[i-1].shape[0]}")
         self._raw = {k: np.asarray(v) for k, v in params.items()}
+        # The layers as __call__ walks them, transposes made once (the same views `w.T` gives,
+        # so the same BLAS call and bit for bit the same products).
+        self._layers = [(w.T, b) for w, b in zip(self._w, self._b)]
 
     @classmethod
     def from_params(cls, params: dict[str, np.ndarray]) -> "NumpyActor":
@@ -82,8 +107,13 @@ class NumpyActor:
             h = h[None, :]
         if h.shape[1] != self.input_dim:
             raise ValueError(f"actor input must have {self.input_dim} columns, got {h.shape[1]}")
-        last = len(self._w) - 1
-        for i, (w, b) in enumerate(zip(self._w, self._b)):
-            h = h @ w.T + b
-            h = np.tanh(h) if i == last else np.maximum(h, 0.0)
+        layers = self._layers
+        last = len(layers) - 1
+        for i, (wt, b) in enumerate(layers):
+            h = h @ wt  # a new array: bias and activation go in place
+            h += b
+            if i == last:
+                np.tanh(h, out=h)
+            else:
+                np.maximum(h, 0.0, out=h)
         return h
