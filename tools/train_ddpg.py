@@ -46,6 +46,8 @@ def add_arguments(p) -> None:
                    help="start the actor by imitating a scripted avoidance before DDPG (default: none, a random actor)")
     p.add_argument("--prior-episodes", type=int, default=d.prior_episodes, help="roll-outs the imitation learns from (default: %(default)s)")
     p.add_argument("--prior-updates", type=int, default=d.prior_updates, help="regression steps of the imitation (default: %(default)s)")
+    p.add_argument("--prior-weight", type=float, default=d.ddpg.anchor_weight,
+                   help="weight of the squared distance to the imitated prior actor in the actor loss (TD3+BC style; default: %(default)s)")
     p.add_argument("--critic-warmup", type=int, default=d.critic_warmup,
                    help="the first N DDPG updates train the critic only (default: %(default)s)")
     p.add_argument("--noise", type=float, default=d.noise, help="initial exploration noise std (default: %(default)s)")
@@ -102,6 +104,8 @@ def run(args) -> int:
     mix = parse_scenario_mix(args.scenarios)
     if not args.collision_penalty < 0:
         raise UserError(f"--collision-penalty must be negative, got {args.collision_penalty}")
+    if args.prior_weight and not args.prior:
+        raise UserError("--prior-weight needs --prior (the anchor is the imitated prior actor)")
     if not 0.0 <= args.movers <= 1.0 or not 0.0 <= args.noise_correlation < 1.0:
         raise UserError("--movers must be in [0, 1] and --noise-correlation in [0, 1)")
     hidden = tuple(int(h) for h in args.hidden.split(","))
@@ -115,7 +119,7 @@ def run(args) -> int:
                       updates_per_step=args.updates_per_step, eval_every=args.eval_every,
                       eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,
                       ddpg=DDPGConfig(actor_lr=args.actor_lr, critic_lr=args.critic_lr, tau=args.tau, gamma=args.gamma, hidden=hidden,
-                                      action_l2=args.action_l2))
+                                      action_l2=args.action_l2, anchor_weight=args.prior_weight))
     run_dir = Path(args.run_dir)
     eval_fn = make_eval_fn(hazard, cfg.eval_scenario, cfg.eval_episodes, variant=cfg.variant) if args.eval_every else None
     log = CsvLog(run_dir / "train.csv", resume=args.resume)

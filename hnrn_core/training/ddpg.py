@@ -38,6 +38,11 @@ class DDPGConfig:
     flat (open space: every action is as good) plain DDPG leaves the actor at an arbitrary, often
     saturated action, which eq 9 then adds to the target command; the penalty makes the actor
     answer 0 ('no correction') unless an action actually buys coverage or avoids a crash."""
+    anchor_weight: float = 0.0
+    """Weight of mean ||mu(s) - mu_anchor(s)||^2 in the actor loss, mu_anchor a frozen copy of the
+    actor taken by `set_anchor` (e.g. after imitating a prior): the behaviour-cloning term of
+    TD3+BC / DDPGfD. 0 = plain DDPG. Why: a critic that is still learning pulls the actor every
+    which way; the anchor keeps it near what is known to work unless Q clearly prefers otherwise."""
 
 
 def mlp(sizes: list[int], out_act: nn.Module | None) -> nn.Sequential:
@@ -109,6 +114,7 @@ class DDPG:
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr)
         self.buffer = ReplayBuffer(critic_dim, action_dim, c.buffer_size)
         self.updates = 0
+        self.anchor: Actor | None = None
 
     @property
     def ready(self) -> bool:
@@ -146,6 +152,10 @@ class DDPG:
             actor_loss = -self.critic(obs, a_pi).mean()
             if c.action_l2 > 0:
                 actor_loss = actor_loss + c.action_l2 * (a_pi ** 2).sum(dim=1).mean()
+            if self.anchor is not None and c.anchor_weight > 0:
+                with torch.no_grad():
+                    a_anchor = self.anchor(obs[:, :d])
+                actor_loss = actor_loss + c.anchor_weight * ((a_pi - a_anchor) ** 2).sum(dim=1).mean()
             self.actor_opt.zero_grad()
             if train_actor:
                 actor_loss.backward()
@@ -158,6 +168,12 @@ class DDPG:
             a_losses.append(actor_loss.item())
             c_losses.append(critic_loss.item())
         return {"actor_loss": float(np.mean(a_losses)), "critic_loss": float(np.mean(c_losses))}
+
+    def set_anchor(self) -> None:
+        """Freeze a copy of the current actor as the anchor of `anchor_weight`."""
+        self.anchor = Actor(self.obs_dim, self.action_dim, tuple(self.config.hidden))
+        self.anchor.load_state_dict(self.actor.state_dict())
+        self.anchor.requires_grad_(False)
 
     def actor_params(self) -> dict[str, np.ndarray]:
         """Linear layers as w0, b0, w1, b1, ... float32 (NumpyActor.from_params)."""
@@ -183,6 +199,7 @@ class DDPG:
             "updates": self.updates,
             "buffer_added": self.buffer.added,
             "rng": self.rng.bit_generator.state,
+            **({"anchor": self.anchor.state_dict()} if self.anchor is not None else {}),
         }
 
     def save(self, path, extra: dict | None = None, half: bool = False) -> None:
@@ -218,6 +235,9 @@ class DDPG:
     def _restore(self, sd: dict) -> None:
         for k in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
             getattr(self, k).load_state_dict(sd[k])
+        if "anchor" in sd:
+            self.set_anchor()
+            self.anchor.load_state_dict(sd["anchor"])
         self.updates = int(sd["updates"])
         self.buffer.added = int(sd.get("buffer_added", 0))
         if "rng" in sd:

@@ -79,8 +79,10 @@ def fit_actor(actor: torch.nn.Module, x: np.ndarray, y: np.ndarray, updates: int
 
 def start_from_prior(agent, prior: str, hazard: HazardModel, scenario_mix, episodes: int, updates: int,
                      seed: int) -> PriorFit:
-    """Fit the DDPG agent's actor to the prior and copy it into the target actor."""
+    """Fit the DDPG agent's actor to the prior, copy it into the target actor, and make it the
+    anchor of DDPGConfig.anchor_weight."""
     x, y = collect_prior_rows(prior, hazard, scenario_mix, episodes, seed)
     mse = fit_actor(agent.actor, x, y, updates, seed)
     agent.actor_target.load_state_dict(agent.actor.state_dict())
+    agent.set_anchor()
     return PriorFit(rows=len(x), episodes=episodes, mse=mse)

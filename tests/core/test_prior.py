@@ -101,3 +101,22 @@ def test_imitation_fits_the_prior_and_trainer_keeps_it_across_resume(tmp_path):
     again.run()
     assert len(calls) == 1  # no second imitation on resume
     assert set(imitated) == set(again.agent.actor_params())
+
+
+def test_anchor_holds_the_actor_near_the_prior_and_survives_a_checkpoint(tmp_path):
+    rng = np.random.default_rng(2)
+    rows = rng.random((256, 6)).astype(np.float32)
+    acts, rews = rng.uniform(-1, 1, (256, 2)), rng.random(256)
+    drift = {}
+    for w in (0.0, 50.0):
+        agent = DDPG(6, 2, DDPGConfig(critic_lr=1e-3, actor_lr=3e-3, batch_size=32, hidden=(16,), anchor_weight=w), seed=0)
+        agent.add(rows, acts, rews, rows, np.zeros(256), np.zeros(256))
+        start = agent.act(rows)
+        agent.set_anchor()
+        agent.update(300)
+        drift[w] = float(np.abs(agent.act(rows) - start).mean())
+    assert drift[50.0] < 0.25 * drift[0.0]
+    agent.save(tmp_path / "ck.pt")
+    back = DDPG.from_checkpoint(tmp_path / "ck.pt")
+    x = torch.as_tensor(rows[:8])
+    torch.testing.assert_close(back.anchor(x), agent.anchor(x))
