@@ -7,7 +7,8 @@ arrive with the collision-only DDPG actor trained from scratch). What lets eq 9 
 avoidance with a sense of rotation, like the right-hand traffic rule:
 - something ahead or ahead-left within `turn_range_m`: turn right (clockwise), harder the nearer;
 - something beside on the left (45-135 degrees) and nothing close ahead: drive on, so that the
-  target command does not pull the robot back into what it is passing;
+  target command does not pull the robot back into what it is passing (and a little while
+  turning away from something ahead-left);
 - something within `brake_range_m` ahead: back off; behind: move forward.
 Every robot turning the same way resolves head-on and crossing encounters without talking.
 
@@ -38,6 +39,11 @@ class TurnAndDrive:
     """Backing off grows from 0 at brake_range_m to full at brake_range_m - brake_ramp_m."""
     drive_on: float = 1.0
     """Forward push while an obstacle is beside the robot (and nothing is close ahead)."""
+    drive_past: float = 0.3
+    """Forward push while turning away from something ahead-left that is not close. Why: without
+    it a robot whose target lies to its left stalls there, the right turn cancelling the target's
+    left turn (random-20, 20 episodes: robot arrival 0.905 without, 0.935 with 0.3; 0.6 arrives
+    as often but collides more on circle-16 and random-32)."""
 
     def __call__(self, scan_m: np.ndarray) -> np.ndarray:
         """(N, beams) scans in metres (beam 0 ahead, counter-clockwise) -> (N, 2) (v_x, v_z),
@@ -55,7 +61,8 @@ class TurnAndDrive:
         behind = (near * np.clip(-np.cos(ang), 0.0, None)).max(axis=1)
         # Beside on the left only: the side a right turn puts an obstacle on.
         left = (ang > np.pi / 4) & (ang < 3 * np.pi / 4)
-        v_x = -ahead + behind + self.drive_on * (turn * left).max(axis=1) * (1.0 - ahead)
+        v_x = -ahead + behind + (self.drive_on * (turn * left).max(axis=1)
+                                 + self.drive_past * (turn * front_left).max(axis=1)) * (1.0 - ahead)
         return np.stack([v_x, v_z], axis=1)
 
 

@@ -26,8 +26,9 @@ def test_turn_and_drive_exact_values():
     np.testing.assert_allclose(avoid(scan_with({0: 0.4})), [[-1.0, -1.0]])
     # on the left at 1.0 m (90 degrees: beside, not front-left): drive on, no turn
     np.testing.assert_allclose(avoid(scan_with({90: 1.0})), [[(1.3 - 1.0) / 0.7, 0.0]])
-    # ahead-left at 30 degrees, 1.0 m: turn right only
-    np.testing.assert_allclose(avoid(scan_with({30: 1.0})), [[0.0, -(1.3 - 1.0) / 0.7]])
+    # ahead-left at 30 degrees, 1.0 m: turn right, and drive past a little
+    np.testing.assert_allclose(avoid(scan_with({30: 1.0})), [[0.3 * (1.3 - 1.0) / 0.7, -(1.3 - 1.0) / 0.7]])
+    np.testing.assert_allclose(TurnAndDrive(drive_past=0.0)(scan_with({30: 1.0})), [[0.0, -(1.3 - 1.0) / 0.7]])
     # right side (front-right at -45 degrees) never turns: the right turn keeps it clear
     np.testing.assert_allclose(avoid(scan_with({315: 0.9}))[0, 1], 0.0)
     # close behind: forward
