@@ -242,12 +242,18 @@ def comparison_markdown(rows: list[dict]) -> str:
     def fmt(a, b):
         return f"{a:.3f} / " + ("n/a" if math.isnan(b) else f"{b:.3f}")
 
-    for key, label in (("success_rate", "Success rate"), ("collision_rate", "Collision rate"),
-                       ("time_spent_s", "Time / ORCA time (ours: / orca-tuned)")):
+    # The paper's success + collision + "trapped" add up to 1 per robot (0.941 + 0.036 at N=20,
+    # "collision scenes account for most of the failure cases"), so its success rate reads as the
+    # fraction of robots that arrived; ours (SPEC 5) is the stricter fraction of episodes in which
+    # every robot arrived. Both are shown.
+    for key, paper_key, label in (("success_rate", "success_rate", "Success rate (ours: every robot arrived)"),
+                                  ("robot_success_rate", "success_rate", "Success rate (ours: per robot)"),
+                                  ("collision_rate", "collision_rate", "Collision rate"),
+                                  ("time_spent_s", "time_spent_s", "Time / ORCA time (ours: / orca-tuned)")):
         for i, (m, pm) in enumerate(PAPER_OF):
             cells = []
             for j, s in enumerate(PAPER_SCENARIOS):
-                p = PAPER_TABLE2[key][pm][j]
+                p = PAPER_TABLE2[paper_key][pm][j]
                 if key == "time_spent_s":
                     p = p / PAPER_TABLE2[key]["ORCA"][j]
                     o = ours(m, s, key) / ours(TIME_REFERENCE, s, key)

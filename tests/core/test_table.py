@@ -93,3 +93,15 @@ def test_table_merge_keeps_other_methods(tmp_path, capsys):
     assert len(meta["runs"]) == 2
     assert main(base[:3] + ["2"] + base[4:] + ["--methods", "orca-tuned", "--merge"]) == 0  # other episodes: dropped
     assert [r["method"] for r in json.loads(capsys.readouterr().out)["rows"]] == ["orca-tuned"]
+
+
+def test_comparison_shows_the_paper_success_against_both_of_ours():
+    from tools.table import PAPER_OF, PAPER_SCENARIOS, comparison_markdown
+
+    rows = [{"method": m, "scenario": s, "status": "ok", "success_rate": "0.25", "robot_success_rate": "0.875",
+             "collision_rate": "0.01", "time_spent_s": "10"} for m, _ in PAPER_OF for s in PAPER_SCENARIOS]
+    md = comparison_markdown(rows).splitlines()
+    every = next(i for i, l in enumerate(md) if l.startswith("| Success rate (ours: every robot arrived)"))
+    per_robot = next(i for i, l in enumerate(md) if l.startswith("| Success rate (ours: per robot)"))
+    assert "0.941 / 0.250" in md[every + len(PAPER_OF) - 1]  # HNRN row, N=20
+    assert "0.941 / 0.875" in md[per_robot + len(PAPER_OF) - 1]
