@@ -101,6 +101,7 @@ class Agent:
         self._rows: list[tuple] = []
         self._reported_total, self._reported_at = 0, -float("inf")
         self._cpu_at_first: float | None = None  # process CPU time at the first observation
+        self._step_cpu_ns = 0  # CPU of the state callbacks (decode, act, encode, put; inline): what 32 agents queue for
         self._last_stamp = (0, 0, 0)  # (stamp_ns, step, episode) of the last observation
         self._declare()
 
@@ -122,8 +123,9 @@ class Agent:
         self.diag_pub = declare_recorded_publisher(
             self.session, msg.robot_key(w, r, "diagnostics"),
             zenoh.Encoding(msg.MESSAGE_TYPES["diagnostics"].zenoh_encoding), block, cache_samples=1)
+        self._state_key = msg.robot_key(w, r, "state")
         self.subs = [
-            self.session.declare_subscriber(msg.robot_key(w, r, "state"), self._on_state),
+            self.session.declare_subscriber(self._state_key, self._on_state),
             self.session.declare_subscriber(msg.actor_key(w), self._on_actor),
         ]
         # Declared last: once the world sees the token, our subscribers are already in place.
@@ -131,7 +133,8 @@ class Agent:
 
     # The state callback decodes and acts at once (inline) or hands over to the main thread.
     def _on_state(self, sample) -> None:
-        key = str(sample.key_expr)
+        t0 = time.thread_time_ns()
+        key = self._state_key  # the subscription's exact key (no wildcard): what every sample carries
         try:
             s = msg.decode_state(sample.payload.to_bytes(), key, robot=self.cfg.robot, n_beams=self.cfg.n_beams)
         except msg.DecodeError as exc:
@@ -141,6 +144,7 @@ class Agent:
         if self.cfg.inline:
             with self._lock:  # held for one policy step (~0.1 ms), never waiting on anything else
                 self._step(s)
+            self._step_cpu_ns += time.thread_time_ns() - t0
         else:
             self.inbox.put(s)
 
@@ -309,7 +313,9 @@ def main(config: AgentConfig) -> int:
         # what one step costs this process in all (Zenoh's threads included): 32 agents on 2
         # cores wait for each other's share of it
         per_step = (time.process_time() - agent._cpu_at_first) / agent.steps_answered
-        print(f"agent {config.robot}: {agent.steps_answered} steps, {per_step * 1e6:.0f} us CPU per step", file=sys.stderr)
+        in_step = f" ({agent._step_cpu_ns / agent.steps_answered / 1e3:.0f} us in the step callback)" if config.inline else ""
+        print(f"agent {config.robot}: {agent.steps_answered} steps, {per_step * 1e6:.0f} us CPU per step{in_step}",
+              file=sys.stderr)
     rejected = agent.guard.snapshot()["rejected"]
     if rejected:
         print(f"agent {config.robot}: rejected input {rejected}", file=sys.stderr)

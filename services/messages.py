@@ -307,13 +307,20 @@ def _finite_scalars(name: str, values, key: str, bound: float = MAX_ABS_VALUE) -
             raise DecodeError("range", f"{name} beyond +-{bound:g}", key)
 
 
+_VALID_ROBOT_IDS: set[str] = set()
+"""Robot ids `robot_index` accepted already (a service sees the same few every step); bounded."""
+
+
 def _check_robot(msg_robot: str, expected: str | None, key: str) -> None:
     if not msg_robot:
         raise DecodeError("truncated", "robot id missing", key)
-    try:
-        robot_index(msg_robot)
-    except DecodeError as exc:
-        raise DecodeError(exc.reason, exc.detail, key) from None
+    if msg_robot not in _VALID_ROBOT_IDS:
+        try:
+            robot_index(msg_robot)
+        except DecodeError as exc:
+            raise DecodeError(exc.reason, exc.detail, key) from None
+        if len(_VALID_ROBOT_IDS) < 4096:
+            _VALID_ROBOT_IDS.add(msg_robot)
     if expected is not None and msg_robot != expected:
         raise DecodeError("wrong_key", f"message for {msg_robot!r} on {expected!r}'s key", key)
 
@@ -444,15 +451,21 @@ def encode_state(s: RobotState) -> bytes:
     return head + _RANGES_TAG + _varint(len(raw)) + raw if raw else head
 
 
+_STATE_TAILS: dict[int, bytes] = {}
+"""n_beams -> the bytes that precede that many packed ranges (tag + length), made once."""
+
+
 def _parse_state(data: bytes, key: str, n_beams: int | None):
     """(message, ranges or None): with `n_beams` known and the payload ending in exactly that
     many packed ranges, the head alone goes through protobuf and the ranges are a numpy view;
     anything else (another layout, ranges in the head too) takes the plain parse."""
     if n_beams is not None and n_beams > 0 and len(data) <= MAX_PAYLOAD_BYTES:
         size = 8 * n_beams
-        tail = _RANGES_TAG + _varint(size)
+        tail = _STATE_TAILS.get(n_beams)
+        if tail is None:
+            tail = _STATE_TAILS.setdefault(n_beams, _RANGES_TAG + _varint(size))
         start = len(data) - size - len(tail)
-        if start >= 0 and data[start:start + len(tail)] == tail:
+        if start >= 0 and data.startswith(tail, start):
             try:
                 m = _parse(RobotStatePb, data[:start], key)
             except DecodeError:
@@ -477,22 +490,26 @@ def _check_ranges(ranges: np.ndarray, key: str, n_beams: int | None, range_max_m
 
 
 def decode_state(payload, key: str = "", robot: str | None = None, n_beams: int | None = None) -> RobotState:
-    """`n_beams` given: the state must carry a scan of that many beams (what an agent needs)."""
+    """`n_beams` given: the state must carry a scan of that many beams (what an agent needs).
+    Every field is read off the protobuf message once (an agent decodes one state per step)."""
     m, ranges = _parse_state(bytes(payload), key, n_beams)
-    _check_robot(m.robot, robot, key)
-    _finite_scalars("state", (m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x, m.goal_y, m.radius_m, m.range_max_m,
-                              m.applied_v_mps, m.applied_w_rps), key)
-    if m.status >= len(STATUS_NAMES):
-        raise DecodeError("range", f"status {m.status}", key)
-    if not (m.radius_m > 0 and m.range_max_m > 0):
+    name = m.robot
+    _check_robot(name, robot, key)
+    floats = (m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x, m.goal_y, m.radius_m, m.range_max_m,
+              m.applied_v_mps, m.applied_w_rps)
+    _finite_scalars("state", floats, key)
+    x, y, yaw, v, w, goal_x, goal_y, radius, range_max, applied_v, applied_w = floats
+    status = m.status
+    if status >= len(STATUS_NAMES):
+        raise DecodeError("range", f"status {status}", key)
+    if not (radius > 0 and range_max > 0):
         raise DecodeError("range", "radius and range_max must be positive", key)
     if ranges is None and (len(m.ranges) or n_beams is not None):
         ranges = np.array(m.ranges, dtype=np.float64)
     if ranges is not None:
-        _check_ranges(ranges, key, n_beams, m.range_max_m)
-    return RobotState(m.stamp_ns, m.step, m.episode, m.robot, m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x,
-                      m.goal_y, m.radius_m, m.status, m.range_max_m, m.final, m.seed, m.applied_v_mps, m.applied_w_rps,
-                      ranges)
+        _check_ranges(ranges, key, n_beams, range_max)
+    return RobotState(m.stamp_ns, m.step, m.episode, name, x, y, yaw, v, w, goal_x, goal_y, radius, status, range_max,
+                      m.final, m.seed, applied_v, applied_w, ranges)
 
 
 # --------------------------------------------------------------------------------------------

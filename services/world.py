@@ -194,6 +194,8 @@ class WorldService:
         # whether anybody (Foxglove, an observer) listens to the visualisation streams.
         self.viz_probe = self.session.declare_publisher(msg.robot_key(w, self.names[0], "pose"))
         self.scene_probe = self.session.declare_publisher(msg.world_key(w, "scene"))
+        # key -> robot index, so a command's callback (32 of them in a row each step) skips parsing its key
+        self._cmd_index = {msg.robot_key(w, name, "cmd_vel"): i for i, name in enumerate(self.names)}
         self.cmd_sub = self.session.declare_subscriber(f"hnrn/{w}/*/cmd_vel", self._on_cmd)
         self.alive_sub = self.session.liveliness().declare_subscriber(f"hnrn/{w}/*/alive", self._on_alive, history=True)
 
@@ -201,11 +203,13 @@ class WorldService:
         recv = now_ns()
         key = str(sample.key_expr)
         try:
-            robot = key.split("/")[2]
-            index = msg.robot_index(robot)
-            if index >= self.n:
-                raise msg.DecodeError("unknown_robot", f"{robot} is not in this {self.n}-robot world", key)
-            cmd = msg.decode_cmd_vel(sample.payload.to_bytes(), key, robot=robot)
+            index = self._cmd_index.get(key)
+            if index is None:  # not one of our robots' keys: say why
+                robot = key.split("/")[2]
+                index = msg.robot_index(robot)
+                if index >= self.n:
+                    raise msg.DecodeError("unknown_robot", f"{robot} is not in this {self.n}-robot world", key)
+            cmd = msg.decode_cmd_vel(sample.payload.to_bytes(), key, robot=self.names[index])
         except msg.DecodeError as exc:
             # Only rejected input spends a key's flood allowance (over it, it is counted as "flood"):
             # a burst of garbage on robot A's key must not crowd out A's own valid commands, since

@@ -8,7 +8,10 @@ Three measurements in one invocation, all through `deploy.launch` (real processe
    agent's liveliness token is seen), agent_rss_mb (max over agents), and matches_in_process
    (final poses == hnrn_core.rollout.run_episode with the same policy and seed, to 1e-9);
 3. realtime: the 10 Hz loop for `--realtime-steps` ticks: latency from a robot's scan leaving the
-   world to its cmd_vel arriving back, p50/p99, and deadline misses.
+   world to its cmd_vel arriving back, p50/p99, and deadline misses; and each agent's CPU per
+   step (`agent_cpu_us_per_step`: the whole process; `agent_step_cpu_us`: the step callback),
+   the load-independent side of the latency: 32 agents woken at once on 2 cores answer after
+   about the sum of their steps' CPU / 2.
 Goals (issue 5): >= 50 lockstep steps/s with 32 agents, p99 < 20 ms, live < 10 s, < 80 MB/agent.
 """
 
@@ -16,10 +19,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -96,6 +101,27 @@ def zenoh_round_trip(pings: int) -> dict:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+
+
+AGENT_CPU_LINE = re.compile(r"agent (robot\d+): (\d+) steps, (\d+) us CPU per step(?: \((\d+) us in the step callback\))?")
+
+
+def agent_cpu_figures(log_dir: str) -> dict:
+    """Per-agent CPU per step from the agents' exit lines (median and max over agents): all of
+    the process (Zenoh's threads included) per answered step, and the part spent in the step
+    (decode, policy, encode, put). Unlike latency this hardly depends on what else runs."""
+    total, in_step = [], []
+    for path in Path(log_dir).glob("*.log"):
+        m = AGENT_CPU_LINE.search(path.read_text(errors="replace"))
+        if m:
+            total.append(int(m.group(3)))
+            if m.group(4):
+                in_step.append(int(m.group(4)))
+    out = {}
+    for name, vals in (("agent_cpu_us_per_step", total), ("agent_step_cpu_us", in_step)):
+        if vals:
+            out[name] = {"median": float(np.median(vals)), "max": max(vals), "agents": len(vals)}
+    return out
 
 
 def in_process_final_pose(scenario: str, seed: int, steps: int, policy: str, options: dict) -> np.ndarray:
@@ -175,6 +201,7 @@ def run(args) -> int:
     out["realtime_deadline_misses"] = w["deadline_misses"]
     out["realtime_steps"] = w["episodes"][0]["steps"]
     out["startup_s_realtime_run"] = rt.startup_s
+    out.update(agent_cpu_figures(rt.log_dir))  # realtime: each agent woken every 100 ms (cold caches)
     out["latency_p50_over_zenoh_rtt_p50"] = out["latency_ms_p50"] / out["zenoh_rtt_ms_p50"]
     out["goals_met"] = {
         "steps_per_s>=50": bool(out["steps_per_s"] and out["steps_per_s"] >= 50),
