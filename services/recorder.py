@@ -7,7 +7,8 @@ protobuf FileDescriptorSet, Foxglove well-known where one fits); log_time = wall
 file is flushed at least every `flush_every_s`, so a SIGKILL loses at most that much; a graceful
 stop (SIGTERM/SIGINT) drains the queue and writes the summary, losing nothing it received.
 Nothing is lost on the way either: the world publishes through cached zenoh-ext
-AdvancedPublishers and this is an AdvancedSubscriber (history on start, recovery of gaps).
+AdvancedPublishers and this is an AdvancedSubscriber (history on start, recovery of gaps), and
+`CatchUp` asks the caches again for whatever those two let through the cracks.
 """
 
 from __future__ import annotations
@@ -36,6 +37,9 @@ class RecorderConfig:
     recorder gets what was published while it started (and part of what its predecessor lost)."""
     queue_capacity: int = 1 << 16
     """Samples the receive FIFO holds while we write (a few seconds of a 32-robot run)."""
+    catch_up_after_s: tuple[float, ...] = (1.5, 3.5)
+    """Seconds after start at which the recorder asks every recorded stream's cache again for
+    what was published since it started (see `CatchUp`)."""
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
 
 
@@ -88,6 +92,116 @@ class McapSink:
         self.file.close()
 
 
+KEEP_S = 8.0
+"""How long a written sample's identity is remembered (a publisher's cache holds 5 s at 10 Hz):
+a sample fetched again within this long is recognised and not written twice."""
+
+
+class CatchUp:
+    """Fetch again from the publishers' caches what zenoh-ext's AdvancedSubscriber did not hand us.
+
+    Why: the AdvancedSubscriber's guarantees have holes exactly where a restarted recorder is
+    busiest. While its start-up history query is open it holds live samples back, and whatever a
+    stream lost then (history replies or live samples dropped by the router towards a recorder
+    swamped by that very history, a stream whose first samples never reached it) is either
+    declared missed or, before a stream's first delivered sample, not noticed at all. The
+    10-minute soak lost 84 samples that way within 0.2 s after restarts, on streams whose caches
+    still held them. So: at `catch_up_after_s` after start, one query to every cache under our
+    key for the samples published from 1 s before our start to the first catch-up (the later
+    ones ask again: their replies may be dropped too), and after every miss zenoh-ext reports,
+    a query to that one publisher's cache for its last 6 s; replies go through the same
+    writer, which skips samples it already wrote (publisher timestamp + key: every recorded
+    stream is timestamped, see `services.transport.zenoh_config`)."""
+
+    def __init__(self, session, key: str, started_ns: int, after_s: tuple[float, ...], capacity: int):
+        import zenoh
+
+        self.zenoh = zenoh
+        self.session = session
+        self.key = key
+        self.started_ns = started_ns
+        self.t0 = time.monotonic()
+        self.due = sorted(after_s)
+        self.first_s = self.due[0] if self.due else 0.0
+        self.capacity = capacity
+        self.pending: list = []  # open queries' reply channels
+        self.misses: list = []  # EntityGlobalIds zenoh-ext reported samples missed for
+        self.last_query: dict[str, float] = {}  # source -> when we last asked it
+        self.queries = 0
+
+    def _ask(self, selector: str) -> None:
+        z = self.zenoh
+        self.pending.append(self.session.get(
+            selector, z.handlers.FifoChannel(self.capacity), target=z.QueryTarget.ALL,
+            consolidation=z.ConsolidationMode.NONE, accept_replies=z.ReplyKeyExpr.ANY, timeout=10.0))
+        self.queries += 1
+
+    def _window(self, until_s: float | None = None) -> str:
+        """From 1 s before our start (the history query covered before that) to `until_s` after
+        it (None: now), as times relative to `now`: each publisher evaluates them on its clock."""
+        age = (time.time_ns() - self.started_ns) / 1e9
+        end = "" if until_s is None else f"now(-{max(0.0, age - until_s):.3f}s)"
+        return f"_time=[now(-{age + 1.0:.3f}s)..{end}]"
+
+    def on_miss(self, miss) -> None:  # zenoh-ext's callback: only note it (never block there)
+        self.misses.append(miss.source)
+
+    def poll(self) -> None:
+        """Send the queries that are due (call from the writer's loop)."""
+        now = time.monotonic()
+        while self.due and now - self.t0 >= self.due[0]:
+            self.due.pop(0)
+            # the start-up turbulence only: every catch-up asks for the same first seconds (the
+            # later ones again for what the first one's replies lost), not for all since
+            self._ask(f"{self.key}/@adv/**?{self._window(self.first_s)}")
+        while self.misses:
+            src = self.misses.pop(0)
+            name = f"{src.zid}/{src.eid}"
+            if now - self.last_query.get(name, -1e9) < 0.5:
+                continue  # asked this publisher a moment ago: those replies are on their way
+            self.last_query[name] = now
+            self._ask(f"{self.key}/@adv/pub/{src.zid}/{src.eid}/**?_time=[now(-{KEEP_S - 2.0:g}s)..]")
+
+    def replies(self):
+        """Samples that came back so far (finished queries are dropped)."""
+        still = []
+        for channel in self.pending:
+            while True:
+                try:
+                    reply = channel.try_recv()
+                except Exception:  # the query is over and its channel drained
+                    reply = None
+                    channel = None
+                if reply is None:
+                    break
+                if reply.ok is not None:
+                    yield reply.ok
+            if channel is not None:
+                still.append(channel)
+        self.pending = still
+
+
+class Written:
+    """(key, publisher timestamp) of every sample written in the last `KEEP_S` seconds."""
+
+    def __init__(self):
+        from collections import deque
+
+        self.ids: set = set()
+        self.order = deque()
+
+    def add(self, ident) -> bool:
+        """False when `ident` was written already."""
+        if ident in self.ids:
+            return False
+        now = time.monotonic()
+        self.ids.add(ident)
+        self.order.append((now, ident))
+        while self.order and now - self.order[0][0] > KEEP_S:
+            self.ids.discard(self.order.popleft()[1])
+        return True
+
+
 def check_config(config: RecorderConfig) -> None:
     """Everything that can be wrong with a recorder's config, before any session is opened."""
     from hnrn_core.errors import UserError
@@ -100,6 +214,8 @@ def check_config(config: RecorderConfig) -> None:
     for name in ("flush_every_s", "history_s"):
         if not getattr(config, name) > 0:
             raise UserError(f"--{name[:-2].replace('_', '-')} must be positive, got {getattr(config, name)}")
+    if any(not t > 0 for t in config.catch_up_after_s):
+        raise UserError(f"catch-up times must be positive, got {config.catch_up_after_s}")
     if config.chunk_size < 1024 or config.queue_capacity < 1:
         raise UserError("chunk_size must be >= 1024 bytes and queue_capacity >= 1")
     if not config.world or any(not w.strip() or any(c in w for c in "/*$?#") for w in config.world.split(",")):
@@ -114,19 +230,24 @@ def main(config: RecorderConfig) -> int:
 
     stop = stop_on_signals()
     missed = [0]
-
-    def on_miss(miss) -> None:  # samples the publisher's cache no longer had: lost for good
-        missed[0] += int(miss.nb)
-
     sink = McapSink(config.output, config.chunk_size)
     started = time.time_ns()
+    written = Written()
+    counts = {"duplicates": 0, "caught_up": 0}
     try:
         with open_session(config.zenoh) as session:
+            catch_up = CatchUp(session, config.key, started, config.catch_up_after_s, config.queue_capacity)
+
+            def on_miss(miss) -> None:  # samples zenoh-ext gave up on: ask their cache again
+                missed[0] += int(miss.nb)
+                catch_up.on_miss(miss)
+
             # A Rust-side FIFO: Zenoh's receive thread never waits for our GIL (a Python callback
             # must, and while it waits the router's queue towards us fills). History fetches what
             # the recorded streams' caches hold from before we started (what was published while
             # a restarted recorder came up); recovery fetches any sample a DROP stream lost on
-            # its way (a gap in the sequence numbers, or one a heartbeat reveals).
+            # its way (a gap in the sequence numbers, or one a heartbeat reveals); `CatchUp`
+            # fetches what those two still missed.
             sub = zx.declare_advanced_subscriber(
                 session, config.key, zenoh.handlers.FifoChannel(config.queue_capacity),
                 # Not detect_late_publishers: measured with 96 cached streams, its per-publisher
@@ -140,12 +261,26 @@ def main(config: RecorderConfig) -> int:
                       for w in config.world.split(",")]
             last_flush = time.monotonic()
 
+            def write(sample, caught: bool) -> None:
+                key = str(sample.key_expr)
+                ts = sample.timestamp
+                if ts is not None and not written.add((key, ts.get_time_as_ntp64())):
+                    counts["duplicates"] += 1
+                    return
+                att = sample.attachment
+                sink.write(key, str(sample.encoding), sample.payload.to_bytes(),
+                           att.to_bytes() if att is not None else None, time.time_ns())
+                if caught:
+                    counts["caught_up"] += 1
+
             def drain() -> int:
                 n = 0
                 while (sample := sub.try_recv()) is not None:
-                    att = sample.attachment
-                    sink.write(str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes(),
-                               att.to_bytes() if att is not None else None, time.time_ns())
+                    write(sample, False)
+                    n += 1
+                catch_up.poll()
+                for sample in catch_up.replies():
+                    write(sample, True)
                     n += 1
                 return n
 
@@ -162,9 +297,11 @@ def main(config: RecorderConfig) -> int:
             sub.undeclare()
     finally:
         sink.close({"key": config.key, "started_ns": started, "stopped_ns": time.time_ns(),
-                    "messages": sink.messages, "unrecovered_misses": missed[0],
-                    "config": json.dumps({"flush_every_s": config.flush_every_s, "history_s": config.history_s})})
-    print(f"recorder: {sink.messages} messages on {len(sink.channels)} channels -> {config.output}"
-          f"{f'; {missed[0]} samples missed and not recoverable' if missed[0] else ''}",
-          file=sys.stderr, flush=True)
+                    "messages": sink.messages, "missed_reported": missed[0],
+                    "caught_up": counts["caught_up"], "duplicates_skipped": counts["duplicates"],
+                    "config": json.dumps({"flush_every_s": config.flush_every_s, "history_s": config.history_s,
+                                          "catch_up_after_s": list(config.catch_up_after_s)})})
+    print(f"recorder: {sink.messages} messages on {len(sink.channels)} channels -> {config.output}; "
+          f"{counts['caught_up']} first written from its catch-up queries to the publishers' caches "
+          f"({missed[0]} reported missed by zenoh-ext)", file=sys.stderr, flush=True)
     return 0
