@@ -282,7 +282,9 @@ class Agent:
         while not self.stop.is_set():
             self.report()
             if self.cfg.inline:
-                self.stop.wait(0.2)
+                # Reports go out at most once per diagnostics_every_s anyway: waking more often only
+                # costs CPU (a cold wake-up of this thread is ~0.2 ms). A signal still ends the wait.
+                self.stop.wait(self.cfg.diagnostics_every_s)
                 continue
             try:
                 state = self.inbox.get(timeout=0.2)
