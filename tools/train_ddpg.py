@@ -143,6 +143,7 @@ def run(args) -> int:
         command, resumed_by = trainer.provenance()
         record_manifest(out, [actor_name, ckpt_name], cfg.seed, result["wall_s"],
                         {"updates": result["updates"], "transitions": result["transitions"], "selected": src.name,
-                         "best_eval": list(result["best"]), **resumed_by}, command=command)
+                         "best_eval": list(result["best"]), **({"prior_fit": result["prior_fit"]} if "prior_fit" in result else {}),
+                         **resumed_by}, command=command)
         print(f"wrote {out / actor_name} (from {src.name}) and {out / ckpt_name}")
     return 0

@@ -338,6 +338,8 @@ class Trainer:
         fit = start_from_prior(self.agent, self.cfg.prior, self.hazard, self.cfg.scenario_mix,
                                self.cfg.prior_episodes, self.cfg.prior_updates, self.cfg.seed + 11)
         self.prior_fit = {"prior": self.cfg.prior, "rows": fit.rows, "episodes": fit.episodes, "mse": fit.mse}
+        # Kept so that what DDPG added can be measured against the imitation alone.
+        NumpyActor.from_params(self.agent.actor_params()).save_npz(self.run_dir / "actor_prior.npz")
         for slot in self._slots:
             slot["policy"].set_actor_params(self.agent.actor_params(), 0)
         summary = self.evaluate()

@@ -93,7 +93,7 @@ def test_imitation_fits_the_prior_and_trainer_keeps_it_across_resume(tmp_path):
                       eval_fn=lambda actor: calls.append(actor) or {"success_rate": 1.0, "robot_success_rate": 1.0})
     res = trainer.run()
     assert res["prior_fit"]["rows"] > 0 and res["prior_fit"]["prior"] == "turn-and-drive"
-    assert len(calls) == 1 and (tmp_path / "actor_best.npz").exists()  # the imitated actor, evaluated at update 0
+    assert len(calls) == 1 and (tmp_path / "actor_best.npz").exists() and (tmp_path / "actor_prior.npz").exists()  # the imitated actor, evaluated at update 0
     assert read_csv(tmp_path / "train.csv")["update"][0] == 0.0
     imitated = NumpyActor.from_npz(tmp_path / "actor_best.npz").params
     again = Trainer(cfg, hmm, tmp_path, CsvLog(tmp_path / "train.csv", resume=True))
