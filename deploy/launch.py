@@ -57,6 +57,8 @@ class LaunchConfig:
     duration_s: float | None = None
     """Stop the run after this long (training with episodes=0)."""
     extra_world_args: list[str] = field(default_factory=list)
+    pin_agents: bool = True
+    """Pin agent i to CPU i mod n (see `agent_cpus`)."""
 
 
 @dataclass
@@ -127,6 +129,33 @@ def rss_mb(pid: int) -> float | None:
     return None
 
 
+def agent_cpus(n_agents: int) -> list[int | None]:
+    """The CPU each agent is pinned to: round robin over the CPUs this process may use.
+
+    Why: the world wakes every agent at once each tick. Left to itself, Linux places the woken
+    agents on whichever core is idle, so when another process holds one core (a training run
+    beside the demo) nearly all of them queue on the other one and latency doubles. Measured
+    with 32 agents on 2 cores beside one training process (nice 10): realtime latency p99 34-43
+    ms unpinned, 23 ms pinned; the agents' CPU per step is the same. None: pinning not possible
+    (one CPU only)."""
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return [None] * n_agents
+    if len(cpus) < 2:
+        return [None] * n_agents
+    return [cpus[i % len(cpus)] for i in range(n_agents)]
+
+
+def _pin(pid: int, cpu: int | None) -> None:
+    if cpu is None:
+        return
+    try:
+        os.sched_setaffinity(pid, {cpu})
+    except OSError:  # gone already, or the CPU taken away meanwhile: run unpinned
+        pass
+
+
 class Supervisor:
     """Children in one process group; ordered, bounded shutdown."""
 
@@ -136,7 +165,7 @@ class Supervisor:
         self.pgid: int | None = None
         self._logs = []
 
-    def spawn(self, role: str, name: str, argv: list[str]) -> subprocess.Popen:
+    def spawn(self, role: str, name: str, argv: list[str], cpu: int | None = None) -> subprocess.Popen:
         env = dict(os.environ, HNRN_PARENT_PID=str(os.getpid()), PYTHONUNBUFFERED="1")
         # One BLAS thread per process: dozens of processes share two cores, and idle BLAS
         # threads spin (the learner sets torch's own thread count).
@@ -148,6 +177,9 @@ class Supervisor:
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
                                 process_group=0 if self.pgid is None else self.pgid,
                                 cwd=str(Path(__file__).resolve().parent.parent))
+        # From here, not in the child (no preexec_fn: this process has Zenoh's threads): the new
+        # interpreter needs ~50 ms before it starts a thread, and its threads inherit this.
+        _pin(proc.pid, cpu)
         if self.pgid is None:
             self.pgid = proc.pid
         self.procs.append((role, name, proc))
@@ -320,9 +352,11 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
             agent_argv = ["--policy", policy, "--policy-options", json.dumps(policy_options), "--connect", endpoint]
             if cfg.learn:
                 agent_argv.append("--learn")
-            for w in worlds:
+            cpus = agent_cpus(len(worlds) * n) if cfg.pin_agents else [None] * (len(worlds) * n)
+            for j, w in enumerate(worlds):
                 for i in range(n):
-                    sup.spawn("agent", f"{w}-robot{i}", ["agent", "--world", w, "--robot", f"robot{i}", *agent_argv])
+                    sup.spawn("agent", f"{w}-robot{i}", ["agent", "--world", w, "--robot", f"robot{i}", *agent_argv],
+                              cpu=cpus[j * n + i])
             result_files = {}
             for j, w in enumerate(worlds):
                 result_files[w] = log_dir / f"{w}-result.json"
@@ -452,6 +486,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log-dir", default=None, help="children's logs (default a temporary directory)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--no-pin-agents", action="store_true",
+                        help="let Linux place the agent processes (default: agent i pinned to CPU i mod n, so agents "
+                             "woken together spread over every core even when another process holds one)")
 
 
 def config_from_args(args) -> LaunchConfig:
@@ -462,7 +499,7 @@ def config_from_args(args) -> LaunchConfig:
     return LaunchConfig(scenario=args.scenario, agents=args.agents, mode=args.mode, learn=args.learn, record=args.record,
                         seed=args.seed, backend=args.backend, episodes=args.episodes, max_steps=args.max_steps,
                         policy=args.policy, worlds=args.worlds, foxglove=args.foxglove, log_dir=args.log_dir,
-                        progress=not args.no_progress, duration_s=args.duration)
+                        progress=not args.no_progress, duration_s=args.duration, pin_agents=not args.no_pin_agents)
 
 
 def run(args) -> int:
