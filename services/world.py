@@ -162,6 +162,8 @@ class WorldService:
         self.deadline_misses = 0
         self.step_wall_s: list[float] = []
         self._recording = "recorder" in config.wait_for
+        self.results: list[dict] = []
+        """Finished episodes (kept as they finish: a world that fails still reports them)."""
         self._declare()
 
     # -- zenoh wiring ------------------------------------------------------------------------
@@ -434,12 +436,11 @@ class WorldService:
         # Load the compiled laser before the agents wait on us (the first call pays for numba).
         make_world(self.cfg.backend, make_scenario(self.cfg.scenario, self.cfg.seed), self.world_config).scans()
         self._wait_startup()
-        results = []
         episode = 0
         while not self.stop.is_set() and (self.cfg.episodes == 0 or episode < self.cfg.episodes):
-            results.append(self.run_episode(episode))
+            self.results.append(self.run_episode(episode))
             episode += 1
-        return results
+        return self.results
 
     def timing(self) -> dict:
         lat = np.frombuffer(self.latencies_ns, dtype=np.int64).astype(float) / 1e6 if self.latencies_ns else np.zeros(0)
@@ -490,13 +491,19 @@ def main(config: WorldServiceConfig) -> int:
     sys.setswitchinterval(0.001)
     with open_session(config.zenoh) as session:
         service = WorldService(config, session, stop)
-        results = service.run()
-        out = {"world": config.world, "scenario": config.scenario, "mode": config.mode, "episodes": results,
-               **service.timing()}
-        if config.result_file:
-            with open(config.result_file, "w") as f:
-                json.dump(out, f)
-        print(json.dumps({k: v for k, v in out.items() if k != "episodes"}), file=sys.stderr, flush=True)
+        error = None
+        try:
+            service.run()
+        except Exception as exc:  # still write what we have, with the reason, then fail loudly
+            error = f"{type(exc).__name__}: {exc}"
+            raise
+        finally:
+            out = {"world": config.world, "scenario": config.scenario, "mode": config.mode,
+                   "episodes": service.results, **service.timing(), **({"error": error} if error else {})}
+            if config.result_file:
+                with open(config.result_file, "w") as f:
+                    json.dump(out, f)
+            print(json.dumps({k: v for k, v in out.items() if k != "episodes"}), file=sys.stderr, flush=True)
         if config.mode == "realtime" and service._recording:
             # Realtime streams may drop on the way: keep the caches up past the next heartbeat, so
             # a recorder that lost one of the last samples notices and fetches it before we go.

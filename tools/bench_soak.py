@@ -451,6 +451,7 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
         # How the world ended (exit code, seconds its stop took, last log lines): a world that
         # wrote no result file died or hung on the way out, and this says which.
         "world_exit": world_exit, "world_result_written": bool(world_result),
+        "world_error": world_result.get("error"),  # what ended a world that failed (it still writes its result)
         "deadline_misses": world_result.get("deadline_misses"),
         "deadline_miss_rate": (world_result["deadline_misses"] / max(1, n * sum(e.get("steps", 0) for e in episodes))
                                if "deadline_misses" in world_result else None),

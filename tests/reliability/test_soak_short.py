@@ -16,7 +16,8 @@ def test_short_soak_survives_every_fault_and_loses_no_message(tmp_path):
     assert res["faults"]["agent_kill"]["injected"] >= 3 and res["faults"]["recorder_drop"]["injected"] >= 1
     assert res["faults_survived"] == res["faults_injected"], res["faults"]
     assert res["messages_published"] > 3000
-    assert res["world_result_written"] and res["steps"] > 100, res["world_exit"]
+    assert res["world_result_written"] and res["world_error"] is None and res["steps"] > 100, \
+        (res["world_exit"], res["world_error"])
     assert set(res["max_rss_mb"]) >= {"router", "world", "agent", "recorder"}
     # every kind of recorded message was accounted for, and the split adds up
     assert set(res["messages_by_topic"]) >= {"state", "scan", "pose", "goal", "clock", "scene", "cmd_vel", "events"}
