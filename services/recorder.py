@@ -182,7 +182,7 @@ class CatchUp:
 
 
 class Written:
-    """(key, publisher timestamp) of every sample written in the last `KEEP_S` seconds."""
+    """(key, publisher timestamp: time and session id) of every sample written in the last `KEEP_S` s."""
 
     def __init__(self):
         from collections import deque
@@ -264,7 +264,7 @@ def main(config: RecorderConfig) -> int:
             def write(sample, caught: bool) -> None:
                 key = str(sample.key_expr)
                 ts = sample.timestamp
-                if ts is not None and not written.add((key, ts.get_time_as_ntp64())):
+                if ts is not None and not written.add((key, ts.get_time_as_ntp64(), str(ts.get_id()))):
                     counts["duplicates"] += 1
                     return
                 att = sample.attachment

@@ -49,13 +49,20 @@ ROUTER_DROPS_POSES = {
 
 
 def _poses_and_ticks(path) -> tuple[set[int], set[int]]:
+    """robot0's pose stamps and the clock's, each recorded exactly once (the catch-up fetches the
+    first seconds again: the recorder must skip what it already wrote)."""
+    from collections import Counter
+
     from mcap.reader import make_reader
 
-    poses, ticks = set(), set()
+    poses, ticks = Counter(), Counter()
     with open(path, "rb") as f:
         for _, channel, message in make_reader(f).iter_messages(topics=["hnrn/w0/robot0/pose", "hnrn/w0/clock"]):
-            (poses if channel.topic.endswith("pose") else ticks).add(message.publish_time)
-    return poses, ticks
+            (poses if channel.topic.endswith("pose") else ticks)[message.publish_time] += 1
+    for name, seen in (("pose", poses), ("clock", ticks)):
+        twice = sorted(k for k, n in seen.items() if n > 1)
+        assert not twice, f"{name} recorded more than once: {twice[:5]}"
+    return set(poses), set(ticks)
 
 
 def test_recorder_recovers_what_its_history_flush_declared_missed(tmp_path):
