@@ -20,6 +20,7 @@ trained further by DDPG with the paper's collision-only reward) and (b) as the a
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -85,8 +86,6 @@ class ScriptedHNRNPolicy(HNRNPolicy):
 
 def make_hnrn_scripted(weights_dir=None, lambda_mode: str = "rank", fixed_lambda: float | None = None,
                        seed: int = 0, **kw) -> ScriptedHNRNPolicy:
-    from pathlib import Path
-
     d = WEIGHTS_DIR if weights_dir is None else Path(weights_dir)
     hmm = None if lambda_mode == "fixed" else HazardModel.load(d / "hmm.npz")
     return ScriptedHNRNPolicy(hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda, seed=seed, **kw)
