@@ -451,6 +451,7 @@ def encode_state(s: RobotState) -> bytes:
     return head + _RANGES_TAG + _varint(len(raw)) + raw if raw else head
 
 
+_LITTLE_ENDIAN = np.dtype(np.float64) == np.dtype("<f8")
 _STATE_TAILS: dict[int, bytes] = {}
 """n_beams -> the bytes that precede that many packed ranges (tag + length), made once."""
 
@@ -471,7 +472,9 @@ def _parse_state(data: bytes, key: str, n_beams: int | None):
             except DecodeError:
                 m = None
             if m is not None and not len(m.ranges):
-                return m, np.frombuffer(data, dtype="<f8", count=n_beams, offset=start + len(tail)).astype(np.float64)
+                # one copy into a writable buffer, viewed as float64 (not a read-only view + astype)
+                raw = bytearray(memoryview(data)[start + len(tail):])
+                return m, np.frombuffer(raw, dtype=np.float64) if _LITTLE_ENDIAN else np.frombuffer(raw, "<f8").astype(np.float64)
     m = _parse(RobotStatePb, data, key)
     return m, None
 
@@ -483,7 +486,8 @@ def _check_ranges(ranges: np.ndarray, key: str, n_beams: int | None, range_max_m
     if n == 0:
         raise DecodeError("size", "scan has no beams", key)
     top = MAX_ABS_VALUE if range_max_m is None else range_max_m + 1e-9
-    if not (ranges.min() >= 0.0 and ranges.max() <= top):
+    # the ufuncs' reduce is what .min()/.max() call, without numpy's Python wrappers (hot path)
+    if not (np.minimum.reduce(ranges) >= 0.0 and np.maximum.reduce(ranges) <= top):
         if not np.all(np.isfinite(ranges)):
             raise DecodeError("nonfinite", "scan ranges have NaN or infinite values", key)
         raise DecodeError("range", f"scan ranges outside [0, {top:g}] m", key)

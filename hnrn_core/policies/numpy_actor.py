@@ -51,7 +51,7 @@ def actor_input(scan_m: np.ndarray, range_max_m: float, beams: int = ACTOR_BEAMS
     if n_in == beams:
         pooled = np.array(scan)  # a copy: the ufuncs below write in place
     elif n_in % beams == 0:
-        pooled = scan.take(_sector_index(n_in, beams), axis=1).min(axis=2)
+        pooled = np.minimum.reduce(scan.take(_sector_index(n_in, beams), axis=1), axis=2)  # = .min(axis=2)
     else:
         raise ValueError(f"scan has {n_in} beams, which is not a multiple of the actor's {beams} sectors")
     np.maximum(0.0, pooled, out=pooled)
