@@ -1,5 +1,6 @@
 """Policy benchmarks printing JSON: the hazard filter's one-step update against hmmlearn
-re-decoding a 30-step window (SPEC 2.3 / issue 3), and the agent's per-step HNRN inference.
+re-decoding a 30-step window (SPEC 2.3 / issue 3), the agent's per-step HNRN inference (warm, in
+a loop), and one agent step as a distributed agent runs it every 100 ms (cold caches).
 
 Run: `hnrn bench policy [--json]` (or `python -m tools.bench_policy [--json]`).
 """
@@ -64,6 +65,52 @@ def bench_agent_step(weights_dir=None, repeat: int = 500) -> dict:
     return res
 
 
+def bench_agent_step_cold(weights_dir=None, steps: int = 40, gap_s: float = 0.1) -> dict:
+    """One agent's step as its Zenoh callback runs it (decode the world's state message, build the
+    observation, HNRN act, encode the command), timed in thread CPU with `gap_s` of sleep before
+    each step, as an agent woken every 100 ms runs it: caches cold, unlike `hnrn_act_*`'s loop."""
+    import threading
+
+    import numpy as np
+
+    from hnrn_core.config import WorldConfig
+    from hnrn_core.policies.base import Observation, to_cmd_vel
+    from hnrn_core.policies.hnrn import make_hnrn
+    from hnrn_core.scenarios import make_scenario
+    from hnrn_core.world import World
+    from services import messages as msg
+
+    world = World(make_scenario("random-32", 0))
+    scans, st, cfg = world.scans(), world.state, WorldConfig()
+    payloads = [msg.encode_state(msg.RobotState(
+        k * 10**8, k, 0, "robot3", float(st.x[k % 32]), float(st.y[k % 32]), float(st.yaw[k % 32]), 0.3, 0.1,
+        float(st.goal[k % 32, 0]), float(st.goal[k % 32, 1]), float(st.radius[k % 32]), 0, cfg.lidar.range_max_m,
+        False, 0, 0.3, 0.1, scans[k % 32])) for k in range(steps)]
+    policy = make_hnrn(weights_dir)
+    policy.reset(1, 0)
+    cpu: list[int] = []
+
+    def run() -> None:  # a thread of its own, as Zenoh's callback thread
+        for k, data in enumerate(payloads):
+            time.sleep(gap_s)
+            t0 = time.thread_time_ns()
+            s = msg.decode_state(data, "hnrn/w0/robot3/state", robot="robot3", n_beams=scans.shape[1])
+            obs = Observation(scan=s.ranges[None, :], pose=np.array([[s.x, s.y, s.yaw]]),
+                              velocity=np.array([[s.v_mps, s.w_rps]]), goal=np.array([[s.goal_x, s.goal_y]]),
+                              radius=np.array([s.radius_m]), active=np.array([s.active]),
+                              range_max_m=s.range_max_m, robot_ids=np.array([3]))
+            c = to_cmd_vel(policy.act(obs), cfg)[0]
+            msg.encode_cmd_vel(msg.CmdVel(s.stamp_ns, s.step, s.episode, "robot3", float(c[0]), float(c[1])))
+            msg.encode_attachment(s.stamp_ns, s.step, s.episode)
+            if k >= 5:
+                cpu.append(time.thread_time_ns() - t0)
+
+    t = threading.Thread(target=run)
+    t.start()
+    t.join()
+    return {"agent_step_cold_us": float(np.median(cpu)) / 1e3, "agent_step_cold_gap_s": gap_s}
+
+
 AGENT_START = "import sys, time; t=time.perf_counter(); from hnrn_core.policies.hnrn import make_hnrn; make_hnrn(sys.argv[1] or None); " \
               "import resource; print(time.perf_counter()-t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
 
@@ -84,7 +131,8 @@ def run(args) -> int:
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(1):
-        res = {"bench": "policy", **bench_hazard(args.weights_dir), **bench_agent_step(args.weights_dir), **bench_agent_start(args.weights_dir)}
+        res = {"bench": "policy", **bench_hazard(args.weights_dir), **bench_agent_step(args.weights_dir),
+               **bench_agent_step_cold(args.weights_dir), **bench_agent_start(args.weights_dir)}
     if args.json:
         print(json.dumps(res))
     else:
