@@ -112,7 +112,10 @@ def bench_agent_step_cold(weights_dir=None, steps: int = 40, gap_s: float = 0.1)
 
 
 AGENT_START = "import sys, time; t=time.perf_counter(); from hnrn_core.policies.hnrn import make_hnrn; make_hnrn(sys.argv[1] or None); " \
-              "import resource; print(time.perf_counter()-t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+              "hwm = [l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM:')][0]; " \
+              "print(time.perf_counter()-t, hwm)"
+"""VmHWM (this interpreter's own peak, in kB), not ru_maxrss: Linux carries ru_maxrss over exec,
+so a child of this bench process (which has hmmlearn and friends loaded) reported the parent's."""
 
 
 def bench_agent_start(weights_dir=None) -> dict:
