@@ -439,16 +439,32 @@ def _varint(n: int) -> bytes:
 
 
 def encode_state(s: RobotState) -> bytes:
+    return encode_state_values(s.stamp_ns, s.step, s.episode, s.robot, s.x, s.y, s.yaw, s.v_mps, s.w_rps, s.goal_x,
+                               s.goal_y, s.radius_m, s.status, s.range_max_m, s.final, s.seed, s.applied_v_mps,
+                               s.applied_w_rps, s.ranges)
+
+
+def encode_state_values(stamp_ns: int, step: int, episode: int, robot: str, x: float, y: float, yaw: float,
+                        v_mps: float, w_rps: float, goal_x: float, goal_y: float, radius_m: float, status: int,
+                        range_max_m: float, final: bool, seed: int, applied_v_mps: float, applied_w_rps: float,
+                        ranges: np.ndarray | None) -> bytes:
+    """`encode_state` from the field values, without a RobotState first (the world encodes one
+    per robot per step, inside the window its agents wait in)."""
     head = RobotStatePb(
-        stamp_ns=s.stamp_ns, step=s.step, episode=s.episode, robot=s.robot, x=s.x, y=s.y, yaw=s.yaw,
-        v_mps=s.v_mps, w_rps=s.w_rps, goal_x=s.goal_x, goal_y=s.goal_y, radius_m=s.radius_m,
-        status=s.status, range_max_m=s.range_max_m, final=s.final, seed=s.seed, schema_version=SCHEMA_VERSION,
-        applied_v_mps=s.applied_v_mps, applied_w_rps=s.applied_w_rps,
+        stamp_ns=stamp_ns, step=step, episode=episode, robot=robot, x=x, y=y, yaw=yaw, v_mps=v_mps, w_rps=w_rps,
+        goal_x=goal_x, goal_y=goal_y, radius_m=radius_m, status=status, range_max_m=range_max_m, final=final,
+        seed=seed, schema_version=SCHEMA_VERSION, applied_v_mps=applied_v_mps, applied_w_rps=applied_w_rps,
     ).SerializeToString()
-    if s.ranges is None:
+    if ranges is None:
         return head
-    raw = np.ascontiguousarray(s.ranges, dtype="<f8").tobytes()
-    return head + _RANGES_TAG + _varint(len(raw)) + raw if raw else head
+    raw = np.ascontiguousarray(ranges, dtype="<f8").tobytes()
+    if not raw:
+        return head
+    n = len(raw) // 8
+    tail = _STATE_TAILS.get(n)
+    if tail is None:
+        tail = _STATE_TAILS.setdefault(n, _RANGES_TAG + _varint(len(raw)))
+    return head + tail + raw
 
 
 _LITTLE_ENDIAN = np.dtype(np.float64) == np.dtype("<f8")

@@ -308,14 +308,17 @@ class WorldService:
         viz = self._recording or self.viz_probe.matching_status.matching
         robot_topics, world_topics = tick_topics(self.cfg, step, final)
         goal_now = viz and "goal" in robot_topics
-        # The agents' messages first, so that they compute while the rest goes out.
+        # The agents' messages first, so that they compute while the rest goes out. Python floats
+        # for the lot at once (tolist), not 11 numpy scalars per robot.
+        poses, v, w, goal, radius = pose.tolist(), st.v.tolist(), st.w.tolist(), st.goal.tolist(), st.radius.tolist()
+        applied, codes = self._applied.tolist(), status.tolist()
+        encode, clock = msg.encode_state_values, time.time_ns
         for i, name in enumerate(self.names):
-            x, y, yaw = float(pose[i, 0]), float(pose[i, 1]), float(pose[i, 2])
-            self.pubs[name]["state"].put(msg.encode_state(msg.RobotState(
-                stamp, step, episode, name, x, y, yaw, float(st.v[i]), float(st.w[i]), float(st.goal[i, 0]),
-                float(st.goal[i, 1]), float(st.radius[i]), int(status[i]), rmax, final, seed,
-                float(self._applied[i, 0]), float(self._applied[i, 1]), scans[i])), attachment=att)
-            sent[i] = time.time_ns()
+            x, y, yaw = poses[i]
+            self.pubs[name]["state"].put(encode(
+                stamp, step, episode, name, x, y, yaw, v[i], w[i], goal[i][0], goal[i][1], radius[i], codes[i], rmax,
+                final, seed, applied[i][0], applied[i][1], scans[i]), attachment=att)
+            sent[i] = clock()
         if viz:
             for i, name in enumerate(self.names):
                 p = self.pubs[name]
