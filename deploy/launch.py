@@ -136,8 +136,8 @@ def agent_cpus(n_agents: int) -> list[int | None]:
     agents on whichever core is idle, so when another process holds one core (a training run
     beside the demo) nearly all of them queue on the other one and latency doubles. Measured
     with 32 agents on 2 cores beside one training process (nice 10): realtime latency p99 34-43
-    ms unpinned, 23 ms pinned; the agents' CPU per step is the same. Each agent pins itself once
-    it is live (`--cpu`), so start-up still uses every core. None: pinning not possible (one CPU)."""
+    ms unpinned, 23 ms pinned; the agents' CPU per step is the same. None: pinning not possible
+    (one CPU only)."""
     try:
         cpus = sorted(os.sched_getaffinity(0))
     except (AttributeError, OSError):
@@ -145,6 +145,15 @@ def agent_cpus(n_agents: int) -> list[int | None]:
     if len(cpus) < 2:
         return [None] * n_agents
     return [cpus[i % len(cpus)] for i in range(n_agents)]
+
+
+def _pin(pid: int, cpu: int | None) -> None:
+    if cpu is None:
+        return
+    try:
+        os.sched_setaffinity(pid, {cpu})
+    except OSError:  # gone already, or the CPU taken away meanwhile: run unpinned
+        pass
 
 
 class Supervisor:
@@ -156,7 +165,7 @@ class Supervisor:
         self.pgid: int | None = None
         self._logs = []
 
-    def spawn(self, role: str, name: str, argv: list[str]) -> subprocess.Popen:
+    def spawn(self, role: str, name: str, argv: list[str], cpu: int | None = None) -> subprocess.Popen:
         env = dict(os.environ, HNRN_PARENT_PID=str(os.getpid()), PYTHONUNBUFFERED="1")
         # One BLAS thread per process: dozens of processes share two cores, and idle BLAS
         # threads spin (the learner sets torch's own thread count).
@@ -168,6 +177,9 @@ class Supervisor:
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
                                 process_group=0 if self.pgid is None else self.pgid,
                                 cwd=str(Path(__file__).resolve().parent.parent))
+        # From here, not in the child (no preexec_fn: this process has Zenoh's threads): the new
+        # interpreter needs ~50 ms before it starts a thread, and its threads inherit this.
+        _pin(proc.pid, cpu)
         if self.pgid is None:
             self.pgid = proc.pid
         self.procs.append((role, name, proc))
@@ -343,9 +355,8 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
             cpus = agent_cpus(len(worlds) * n) if cfg.pin_agents else [None] * (len(worlds) * n)
             for j, w in enumerate(worlds):
                 for i in range(n):
-                    cpu = cpus[j * n + i]
-                    sup.spawn("agent", f"{w}-robot{i}", ["agent", "--world", w, "--robot", f"robot{i}", *agent_argv,
-                                                         *([] if cpu is None else ["--cpu", str(cpu)])])
+                    sup.spawn("agent", f"{w}-robot{i}", ["agent", "--world", w, "--robot", f"robot{i}", *agent_argv],
+                              cpu=cpus[j * n + i])
             result_files = {}
             for j, w in enumerate(worlds):
                 result_files[w] = log_dir / f"{w}-result.json"

@@ -52,9 +52,6 @@ class AgentConfig:
     inline: bool = True
     """Act in the Zenoh callback (saves a thread hand-off per step); False hands each
     observation to the main thread instead."""
-    cpu: int | None = None
-    """Pin this process (every thread) to this CPU once it is live (`hnrn launch` spreads its
-    agents over the cores this way, see `deploy.launch.agent_cpus`); None: wherever Linux likes."""
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
 
 
@@ -73,8 +70,6 @@ def check_config(config: AgentConfig):
         raise UserError(f"--robot {config.robot!r} is not a robot id: use robot0, robot1, ...") from None
     if config.experience_batch < 1:
         raise UserError(f"--experience-batch must be >= 1, got {config.experience_batch}")
-    if config.cpu is not None and config.cpu not in os.sched_getaffinity(0):
-        raise UserError(f"--cpu {config.cpu} is not one of this process's CPUs {sorted(os.sched_getaffinity(0))}")
     if config.n_beams < 1 or not config.diagnostics_every_s > 0:
         raise UserError("n_beams must be >= 1 and diagnostics_every_s positive")
     if not isinstance(config.policy_options, dict):
@@ -298,16 +293,6 @@ class Agent:
             self._step(state)
 
 
-def pin_threads(cpu: int) -> None:
-    """Every thread of this process onto `cpu` (threads started later inherit it). After start-up,
-    not before: 32 interpreters importing numpy and zenoh at once start faster on every core."""
-    for tid in os.listdir("/proc/self/task"):
-        try:
-            os.sched_setaffinity(int(tid), {cpu})
-        except OSError:  # a thread that just ended
-            pass
-
-
 def main(config: AgentConfig) -> int:
     policy = check_config(config)
     stop = stop_on_signals()
@@ -317,8 +302,6 @@ def main(config: AgentConfig) -> int:
         # out of the collector's sight, so a step's garbage never triggers a full scan of it.
         gc.collect()
         gc.freeze()
-        if config.cpu is not None:
-            pin_threads(config.cpu)
         agent.run()
         # No step may publish on a closing session ("callback error: session closed" at exit):
         # stop the callbacks, then let one still acting finish (it holds the lock).

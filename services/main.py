@@ -80,7 +80,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--learn", action="store_true", help="publish experience for the learner")
     p.add_argument("--experience-batch", type=int, default=10)
     p.add_argument("--no-inline", action="store_true", help="act in the main thread instead of the Zenoh callback")
-    p.add_argument("--cpu", type=int, default=None, help="pin the agent to this CPU once it is live (hnrn launch does)")
     _zenoh_args(p, "client")
 
     p = sub.add_parser("learner", help="DDPG on the experience of every agent of every world")
@@ -134,7 +133,7 @@ def run(args) -> int:
         except json.JSONDecodeError as exc:
             raise UserError(f"--policy-options is not JSON ({exc}): pass e.g. '{{\"exploration_noise\": 0.1}}'") from None
         return main(AgentConfig(world=args.world, robot=args.robot, policy=args.policy, policy_options=options,
-                                learn=args.learn, experience_batch=args.experience_batch, inline=not args.no_inline, cpu=args.cpu,
+                                learn=args.learn, experience_batch=args.experience_batch, inline=not args.no_inline,
                                 zenoh=_zenoh_from(args)))
     if role == "learner":
         from services.learner import LearnerConfig, main

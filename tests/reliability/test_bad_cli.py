@@ -69,7 +69,6 @@ def test_bad_service_configs_against_a_live_router(tmp_path):
     (["serve", "agent", "--robot", "bob"], "bob"),
     (["serve", "agent", "--robot", "robot0", "--experience-batch", "0"], "--experience-batch"),
     (["serve", "agent", "--robot", "robot0", "--connect", "carrier-pigeon"], "not a zenoh endpoint"),
-    (["serve", "agent", "--robot", "robot0", "--cpu", "4096"], "--cpu 4096"),
     (["serve", "learner", "--init-actor", "/nonexistent/actor.npz"], "not found"),
     (["serve", "recorder", "--output", "/tmp", "--flush-every", "1"], "is a directory"),
     (["serve", "recorder", "--output", "x.mcap", "--flush-every", "0"], "--flush-every"),
