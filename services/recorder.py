@@ -100,13 +100,13 @@ a sample fetched again within this long is recognised and not written twice."""
 class CatchUp:
     """Fetch again from the publishers' caches what zenoh-ext's AdvancedSubscriber did not hand us.
 
-    Why: the AdvancedSubscriber's guarantees have holes exactly where a restarted recorder is
-    busiest. While its start-up history query is open it holds live samples back, and whatever a
-    stream lost then (history replies or live samples dropped by the router towards a recorder
-    swamped by that very history, a stream whose first samples never reached it) is either
-    declared missed or, before a stream's first delivered sample, not noticed at all. The
-    10-minute soak lost 84 samples that way within 0.2 s after restarts, on streams whose caches
-    still held them. So: at `catch_up_after_s` after start, one query to every cache under our
+    Why: in the 10-minute soak, recorders restarted under load got nothing at all (neither
+    history nor live samples) of some streams until ~0.4 s after their liveliness token, although
+    the publishers' caches held those samples (84 lost on graceful paths). Which step lost them
+    was not pinned down (history replies and DROP samples the router sheds towards a recorder
+    swamped by that very history are candidates; zenoh-ext also delivers a stream from its first
+    sample on, so what came before is not even a gap to it, and gaps it gives up on are only
+    reported as missed). So: at `catch_up_after_s` after start, one query to every cache under our
     key for the samples published from 1 s before our start to the first catch-up (the later
     ones ask again: their replies may be dropped too), and after every miss zenoh-ext reports,
     a query to that one publisher's cache for its last 6 s; replies go through the same
@@ -234,6 +234,7 @@ def main(config: RecorderConfig) -> int:
     started = time.time_ns()
     written = Written()
     counts = {"duplicates": 0, "caught_up": 0}
+    catch_up = None
     try:
         with open_session(config.zenoh) as session:
             catch_up = CatchUp(session, config.key, started, config.catch_up_after_s, config.queue_capacity)
@@ -299,6 +300,7 @@ def main(config: RecorderConfig) -> int:
         sink.close({"key": config.key, "started_ns": started, "stopped_ns": time.time_ns(),
                     "messages": sink.messages, "missed_reported": missed[0],
                     "caught_up": counts["caught_up"], "duplicates_skipped": counts["duplicates"],
+                    "catch_up_queries": catch_up.queries if catch_up is not None else 0,
                     "config": json.dumps({"flush_every_s": config.flush_every_s, "history_s": config.history_s,
                                           "catch_up_after_s": list(config.catch_up_after_s)})})
     print(f"recorder: {sink.messages} messages on {len(sink.channels)} channels -> {config.output}; "
