@@ -121,3 +121,11 @@ def test_anchor_holds_the_actor_near_the_prior_and_survives_a_checkpoint(tmp_pat
     back = DDPG.from_checkpoint(tmp_path / "ck.pt")
     x = torch.as_tensor(rows[:8])
     torch.testing.assert_close(back.anchor(x), agent.anchor(x))
+
+
+def test_cli_prior_weight_without_a_prior_is_one_clear_error(tmp_path, capsys):
+    from tools.cli import main
+
+    rc = main(["train", "ddpg", "--prior-weight", "0.3", "--out", "none", "--run-dir", str(tmp_path / "run")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--prior-weight needs --prior" in err[0]
