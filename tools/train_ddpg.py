@@ -42,7 +42,7 @@ def add_arguments(p) -> None:
                    help="periodic evaluation (and best-actor choice): comma-separated scenarios, --eval-episodes of each (default: %(default)s)")
     p.add_argument("--scan-only-critic", action="store_true",
                    help="variant hnrn: the critic sees the scan only, like the actor (default: it also sees the target command and velocity)")
-    p.add_argument("--prior", choices=["", "turn-and-drive"], default=d.prior,
+    p.add_argument("--prior", choices=["none", "turn-and-drive"], default=d.prior or "none",
                    help="start the actor by imitating a scripted avoidance before DDPG (default: none, a random actor)")
     p.add_argument("--prior-episodes", type=int, default=d.prior_episodes, help="roll-outs the imitation learns from (default: %(default)s)")
     p.add_argument("--prior-updates", type=int, default=d.prior_updates, help="regression steps of the imitation (default: %(default)s)")
@@ -104,7 +104,8 @@ def run(args) -> int:
     mix = parse_scenario_mix(args.scenarios)
     if not args.collision_penalty < 0:
         raise UserError(f"--collision-penalty must be negative, got {args.collision_penalty}")
-    if args.prior_weight and not args.prior:
+    prior = "" if args.prior == "none" else args.prior
+    if args.prior_weight and not prior:
         raise UserError("--prior-weight needs --prior (the anchor is the imitated prior actor)")
     if not 0.0 <= args.movers <= 1.0 or not 0.0 <= args.noise_correlation < 1.0:
         raise UserError("--movers must be in [0, 1] and --noise-correlation in [0, 1)")
@@ -114,7 +115,7 @@ def run(args) -> int:
                       movers=args.movers, collision_penalty=args.collision_penalty, collision_terminal=not args.collision_bootstrap,
                       eval_scenario=parse_eval_scenarios(args.eval_scenarios), noise_correlation=args.noise_correlation, critic_sees_target=not args.scan_only_critic,
                       reward_range_m=None if not args.reward_range_m else float(args.reward_range_m),
-                      noise_final=args.noise_final, prior=args.prior, prior_episodes=args.prior_episodes,
+                      noise_final=args.noise_final, prior=prior, prior_episodes=args.prior_episodes,
                       prior_updates=args.prior_updates, critic_warmup=args.critic_warmup, learning_starts=args.learning_starts,
                       updates_per_step=args.updates_per_step, eval_every=args.eval_every,
                       eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,
