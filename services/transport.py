@@ -172,7 +172,11 @@ def stop_on_signals() -> threading.Event:
     stop = threading.Event()
 
     def handler(signum, frame):
-        stop.set()
+        # Not stop.set() here: Python runs this handler in the main thread between two bytecodes,
+        # possibly while that thread is inside stop.wait() holding the event's own lock, and
+        # set() would then wait for that lock forever (an agent orphaned by a SIGKILLed launcher
+        # hung exactly so: gdb showed the handler's set() blocked inside the main thread's wait).
+        threading.Thread(target=stop.set, name="stop-signal", daemon=True).start()
 
     for sig in (signal.SIGTERM, signal.SIGINT):
         try:
