@@ -174,11 +174,15 @@ def _dir(weights_dir) -> Path:
     return WEIGHTS_DIR if weights_dir is None else Path(weights_dir)
 
 
+def load_hazard(weights_dir, lambda_mode: str) -> HazardModel | None:
+    """The weights directory's hmm.npz, or None when lambda_s is fixed (no HMM needed)."""
+    return None if lambda_mode == "fixed" else HazardModel.load(_dir(weights_dir) / "hmm.npz")
+
+
 def _make_fused(cls, actor_file: str, weights_dir, lambda_mode: str, exploration_noise: float, seed: int,
                 fixed_lambda: float | None, **kw):
-    d = _dir(weights_dir)
-    actor = NumpyActor.from_npz(d / actor_file)
-    hmm = None if lambda_mode == "fixed" else HazardModel.load(d / "hmm.npz")
+    actor = NumpyActor.from_npz(_dir(weights_dir) / actor_file)
+    hmm = load_hazard(weights_dir, lambda_mode)
     return cls(actor, hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
                exploration_noise=exploration_noise, seed=seed, **kw)
 

@@ -20,13 +20,12 @@ trained further by DDPG with the paper's collision-only reward) and (b) as the a
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from hnrn_core.policies.base import Observation
 from hnrn_core.policies.hazard import HazardModel
-from hnrn_core.policies.hnrn import HNRNPolicy, WEIGHTS_DIR
+from hnrn_core.policies.hnrn import HNRNPolicy, load_hazard
 
 
 @dataclass(frozen=True)
@@ -76,9 +75,11 @@ class ScriptedHNRNPolicy(HNRNPolicy):
     def __init__(self, hazard_model: HazardModel | None, avoidance: TurnAndDrive | None = None, **kw):
         super().__init__(actor=None, hazard_model=hazard_model, **kw)
         self.avoidance = avoidance or TurnAndDrive()
+        self.last_avoidance: np.ndarray | None = None
+        """The avoidance of the last act() before exploration noise: what an imitation learns."""
 
     def collision_action(self, obs: Observation, v_target: np.ndarray | None = None) -> np.ndarray:
-        a = self.avoidance(obs.scan)
+        a = self.last_avoidance = self.avoidance(obs.scan)
         if self.exploration_noise > 0:
             a = a + self._exploration(a.shape)
         return a
@@ -86,6 +87,4 @@ class ScriptedHNRNPolicy(HNRNPolicy):
 
 def make_hnrn_scripted(weights_dir=None, lambda_mode: str = "rank", fixed_lambda: float | None = None,
                        seed: int = 0, **kw) -> ScriptedHNRNPolicy:
-    d = WEIGHTS_DIR if weights_dir is None else Path(weights_dir)
-    hmm = None if lambda_mode == "fixed" else HazardModel.load(d / "hmm.npz")
-    return ScriptedHNRNPolicy(hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda, seed=seed, **kw)
+    return ScriptedHNRNPolicy(load_hazard(weights_dir, lambda_mode), lambda_mode=lambda_mode, fixed_lambda=fixed_lambda, seed=seed, **kw)

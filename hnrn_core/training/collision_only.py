@@ -338,19 +338,24 @@ class Trainer:
         fit = start_from_prior(self.agent, self.cfg.prior, self.hazard, self.cfg.scenario_mix,
                                self.cfg.prior_episodes, self.cfg.prior_updates, self.cfg.seed + 11)
         self.prior_fit = {"prior": self.cfg.prior, "rows": fit.rows, "episodes": fit.episodes, "mse": fit.mse}
+        params = self.agent.actor_params()
         # Kept so that what DDPG added can be measured against the imitation alone.
-        NumpyActor.from_params(self.agent.actor_params()).save_npz(self.run_dir / "actor_prior.npz")
+        NumpyActor.from_params(params).save_npz(self.run_dir / "actor_prior.npz")
         for slot in self._slots:
-            slot["policy"].set_actor_params(self.agent.actor_params(), 0)
+            slot["policy"].set_actor_params(params, 0)
         summary = self.evaluate()
         if summary is not None:
             self._consider_best(summary, 0)
-            row = {"update": 0, "wall_s": time.time() - self._t0, "actor_loss": float("nan"), "critic_loss": float("nan"),
-                   "reward": float("nan"), "eval_success_rate": float(summary["success_rate"]),
-                   "eval_robot_success_rate": float(summary["robot_success_rate"])}
-            self.history.append(row)
-            if self.log is not None:
-                self.log.write(**row)
+            self._record({"update": 0, "wall_s": time.time() - self._t0, "actor_loss": float("nan"),
+                          "critic_loss": float("nan"), "reward": float("nan"),
+                          "eval_success_rate": float(summary["success_rate"]),
+                          "eval_robot_success_rate": float(summary["robot_success_rate"])})
+
+    def _record(self, row: dict) -> None:
+        """One curve row: kept in `history` and written to the CSV log."""
+        self.history.append(row)
+        if self.log is not None:
+            self.log.write(**row)
 
     def _consider_best(self, summary: dict, u: int) -> None:
         # Best-actor order: episode success first, then the fraction of robots that arrived
@@ -391,9 +396,7 @@ class Trainer:
                        # Fraction of the evaluation's robots that arrived: it moves long before a
                        # whole episode of 20 robots succeeds.
                        "eval_robot_success_rate": ev_robots}
-                self.history.append(row)
-                if self.log is not None:
-                    self.log.write(**row)
+                self._record(row)
                 if progress is not None:
                     progress.set_postfix(actor=f"{row['actor_loss']:.3f}", critic=f"{row['critic_loss']:.4f}",
                                          reward=f"{row['reward']:.3f}", best=f"{self.best[0]:.2f}")

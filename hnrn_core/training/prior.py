@@ -24,6 +24,7 @@ from hnrn_core.policies.hazard import HazardModel
 from hnrn_core.policies.numpy_actor import actor_input
 from hnrn_core.policies.scripted import ScriptedHNRNPolicy, TurnAndDrive
 from hnrn_core.rollout import run_episode
+from hnrn_core.training.collision_only import training_scenario
 from hnrn_core.world import World
 
 PRIORS = {"turn-and-drive": TurnAndDrive}
@@ -38,25 +39,22 @@ class PriorFit:
 
 
 def collect_prior_rows(prior: str, hazard: HazardModel, scenario_mix, episodes: int, seed: int,
-                       noise: float = 0.3, noise_correlation: float = 0.9, max_steps: int = 300,
-                       make_scenario=None) -> tuple[np.ndarray, np.ndarray]:
+                       noise: float = 0.3, noise_correlation: float = 0.9,
+                       max_steps: int = 300) -> tuple[np.ndarray, np.ndarray]:
     """(actor inputs (R, 60) float32, scripted actions clipped to [-1, 1] (R, 2) float32)."""
     if prior not in PRIORS:
         raise UserError(f"unknown prior {prior!r}: use one of {', '.join(PRIORS)}")
-    if make_scenario is None:
-        from hnrn_core.training.collision_only import training_scenario as make_scenario
-    avoidance = PRIORS[prior]()
-    policy = ScriptedHNRNPolicy(hazard, avoidance, exploration_noise=noise, noise_correlation=noise_correlation)
+    policy = ScriptedHNRNPolicy(hazard, PRIORS[prior](), exploration_noise=noise, noise_correlation=noise_correlation)
     xs, ys = [], []
 
-    def grab(world, obs, cmd):
+    def grab(world, obs, cmd):  # after policy.act(obs): its noiseless avoidance is the label
         a = obs.active
         xs.append(actor_input(obs.scan[a], obs.range_max_m))
-        ys.append(avoidance(obs.scan[a]))
+        ys.append(policy.last_avoidance[a])
 
     for e in range(episodes):
         name = scenario_mix[e % len(scenario_mix)]
-        world = World(make_scenario(name, seed + e))
+        world = World(training_scenario(name, seed + e))
         run_episode(world, policy, seed=seed + e, max_steps=max_steps, on_step=grab)
     return np.concatenate(xs), np.clip(np.concatenate(ys), -1.0, 1.0).astype(np.float32)
 
