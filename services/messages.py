@@ -460,16 +460,19 @@ def encode_state_values(stamp_ns: int, step: int, episode: int, robot: str, x: f
     raw = np.ascontiguousarray(ranges, dtype="<f8").tobytes()
     if not raw:
         return head
-    n = len(raw) // 8
-    tail = _STATE_TAILS.get(n)
-    if tail is None:
-        tail = _STATE_TAILS.setdefault(n, _RANGES_TAG + _varint(len(raw)))
-    return head + tail + raw
+    return head + _ranges_tail(len(raw) // 8) + raw
 
 
 _LITTLE_ENDIAN = np.dtype(np.float64) == np.dtype("<f8")
 _STATE_TAILS: dict[int, bytes] = {}
 """n_beams -> the bytes that precede that many packed ranges (tag + length), made once."""
+
+
+def _ranges_tail(n_beams: int) -> bytes:
+    tail = _STATE_TAILS.get(n_beams)
+    if tail is None:
+        tail = _STATE_TAILS.setdefault(n_beams, _RANGES_TAG + _varint(8 * n_beams))
+    return tail
 
 
 def _parse_state(data: bytes, key: str, n_beams: int | None):
@@ -478,9 +481,7 @@ def _parse_state(data: bytes, key: str, n_beams: int | None):
     anything else (another layout, ranges in the head too) takes the plain parse."""
     if n_beams is not None and n_beams > 0 and len(data) <= MAX_PAYLOAD_BYTES:
         size = 8 * n_beams
-        tail = _STATE_TAILS.get(n_beams)
-        if tail is None:
-            tail = _STATE_TAILS.setdefault(n_beams, _RANGES_TAG + _varint(size))
+        tail = _ranges_tail(n_beams)
         start = len(data) - size - len(tail)
         if start >= 0 and data.startswith(tail, start):
             try:
