@@ -247,13 +247,16 @@ def test_frozen_agent_is_stopped_by_the_watchdog_and_drives_again_when_thawed(tm
         time.sleep(0.3)
         with obs.lock:
             r1 = {s.step: s for _, s in obs.seen.states["robot1"] if s.episode == 0}
-            last_cmd = max(c.step for t, c in obs.seen.cmds["robot1"] if t < t_freeze)
+            # robot1 can send nothing between SIGSTOP and SIGCONT, so every command seen before
+            # the thaw left before the freeze (one still in flight at t_freeze arrives after it)
+            last_cmd = max(c.step for t, c in obs.seen.cmds["robot1"] if t < t_thaw)
         lost = [e for _, e in obs.events("lost") if e.robot == "robot1"]
     assert not lost  # still live: not marked lost, just held
     # at most the watchdog's 3 steps on its last command, then held until the thaw
     frozen = [r1[k] for k in range(last_cmd + 4, step_thaw + 1) if k in r1]
     assert len(frozen) >= 10, (last_cmd, step_thaw)
-    assert all(s.v_mps == 0.0 and s.w_rps == 0.0 and s.status == 0 for s in frozen)
+    assert all(s.v_mps == 0.0 and s.w_rps == 0.0 and s.status == 0 for s in frozen), \
+        (last_cmd, [(s.step, s.v_mps, s.w_rps, s.status) for s in frozen if (s.v_mps, s.w_rps, s.status) != (0.0, 0.0, 0)])
     assert len({(s.x, s.y) for s in frozen}) == 1
     moved = [r1[k] for k in sorted(r1) if k > step_thaw + 5]
     assert moved and np.hypot(moved[-1].x - frozen[-1].x, moved[-1].y - frozen[-1].y) > 0.1
