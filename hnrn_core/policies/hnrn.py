@@ -16,6 +16,7 @@ from hnrn_core.errors import UserError
 from hnrn_core.policies.base import Observation
 from hnrn_core.policies.hazard import HazardFilter, HazardModel
 from hnrn_core.policies.numpy_actor import NumpyActor, actor_input
+from hnrn_core.policies.recovery import StallRecovery
 from hnrn_core.policies.target import target_velocity
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
@@ -39,7 +40,7 @@ class HNRNPolicy:
     def __init__(self, actor: NumpyActor, hazard_model: HazardModel | None, lambda_mode: str = "rank",
                  fixed_lambda: float | None = None, exploration_noise: float = 0.0, seed: int = 0,
                  lambda1: float = LAMBDA1, lambda2: float = LAMBDA2, actor_version: int = 0,
-                 noise_correlation: float = 0.0):
+                 noise_correlation: float = 0.0, recovery: StallRecovery | None = None):
         if lambda_mode not in LAMBDA_MODES:
             raise UserError(f"unknown lambda mode {lambda_mode!r}: use one of {', '.join(LAMBDA_MODES)}")
         if lambda_mode == "fixed" and fixed_lambda is None:
@@ -56,6 +57,9 @@ class HNRNPolicy:
         self.noise_correlation = float(noise_correlation)
         self.lambda1, self.lambda2 = float(lambda1), float(lambda2)
         self.actor_version = actor_version
+        self.recovery = recovery
+        """Stall recovery (hnrn_core/policies/recovery.py), on in the deployed and evaluated `hnrn`,
+        off in training roll-outs and in the ablation `hnrn-no-recovery` (the paper's hierarchy)."""
         self._seed = seed
         self.reset(1, seed)
 
@@ -67,6 +71,8 @@ class HNRNPolicy:
         self.last_hazard = np.ones(n_robots)
         self.last_actor_input = None
         self._noise = None
+        if self.recovery is not None:
+            self.recovery.reset(n_robots)
 
     def set_actor_params(self, params: dict[str, np.ndarray], version: int) -> None:
         """Swap the actor between steps (the learner publishes new versions); filters are kept."""
@@ -112,7 +118,8 @@ class HNRNPolicy:
         return self._noise
 
     def act(self, obs: Observation) -> np.ndarray:
-        v_target = target_velocity(obs.pose, obs.goal)
+        goal = obs.goal if self.recovery is None else self.recovery.targets(obs)
+        v_target = target_velocity(obs.pose, goal)
         a_col = self.collision_action(obs, v_target)
         hazard = self._hazard(obs)
         self.last_collision_action = a_col
@@ -179,17 +186,27 @@ def load_hazard(weights_dir, lambda_mode: str) -> HazardModel | None:
     return None if lambda_mode == "fixed" else HazardModel.load(_dir(weights_dir) / "hmm.npz")
 
 
+def stall_recovery(recovery: bool) -> StallRecovery | None:
+    """The factories' `recovery` option: True (default) -> StallRecovery with its defaults."""
+    return StallRecovery() if recovery else None
+
+
 def _make_fused(cls, actor_file: str, weights_dir, lambda_mode: str, exploration_noise: float, seed: int,
-                fixed_lambda: float | None, **kw):
+                fixed_lambda: float | None, recovery: bool = True, **kw):
     actor = NumpyActor.from_npz(_dir(weights_dir) / actor_file)
     hmm = load_hazard(weights_dir, lambda_mode)
     return cls(actor, hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
-               exploration_noise=exploration_noise, seed=seed, **kw)
+               exploration_noise=exploration_noise, seed=seed, recovery=stall_recovery(recovery), **kw)
 
 
 def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
               fixed_lambda: float | None = None, **kw) -> HNRNPolicy:
     return _make_fused(HNRNPolicy, "actor.npz", weights_dir, lambda_mode, exploration_noise, seed, fixed_lambda, **kw)
+
+
+def make_hnrn_no_recovery(**kw) -> HNRNPolicy:
+    """Ablation `hnrn-no-recovery`: the paper's hierarchy exactly, memoryless eq 9."""
+    return make_hnrn(recovery=False, **kw)
 
 
 def make_hnrn_plus(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,

@@ -16,7 +16,9 @@ from deploy.launch import LaunchConfig, launch
 
 pytestmark = pytest.mark.slow
 
-SCENARIO, SEED, STEPS = "random-5", 3, 60
+SCENARIO, SEED, STEPS = "random-5", 7, 150
+"""Seed 7: robot 0 stalls and detours (stall recovery) within the 150 steps, so the lockstep check
+covers the policy's per-robot memory too."""
 
 
 @pytest.fixture(scope="module")
@@ -74,8 +76,9 @@ def test_lockstep_equals_in_process(run, hnrn_weights):
     from hnrn_core.scenarios import make_scenario
     from hnrn_core.world import World
 
-    ref = run_episode(World(make_scenario(SCENARIO, SEED)), make_policy("hnrn", weights_dir=str(hnrn_weights)),
-                      seed=SEED, max_steps=STEPS, record=True)
+    policy = make_policy("hnrn", weights_dir=str(hnrn_weights))
+    ref = run_episode(World(make_scenario(SCENARIO, SEED)), policy, seed=SEED, max_steps=STEPS, record=True)
+    assert policy.recovery.detours.sum() >= 1  # the agents' stall memory is part of what must agree
     poses, commands = ref.trajectory.arrays()
     topics = read_mcap(run.record)
     dist = np.zeros_like(poses)

@@ -1,0 +1,115 @@
+"""Stall recovery: exact timing and geometry of the detour, per-robot independence, and the
+wall stall it exists for (a roll-out with the shipped weights)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hnrn_core.policies.base import Observation
+from hnrn_core.policies.recovery import RecoveryConfig, StallRecovery, sector_clearance
+from hnrn_core.policies.registry import make_policy
+from hnrn_core.rollout import run_episode
+from hnrn_core.scenarios.base import Obstacles, Scenario
+from hnrn_core.world import World, WorldConfig
+
+OPEN = 3.5
+WINDOW = round(RecoveryConfig().window_s / RecoveryConfig().dt_s)  # 80 steps
+DETOUR = round(RecoveryConfig().detour_s / RecoveryConfig().dt_s)  # 30 steps
+
+
+def obs_of(pose, goal, scan=None, active=None) -> Observation:
+    pose = np.asarray(pose, float).reshape(-1, 3)
+    n = len(pose)
+    return Observation(scan=np.full((n, 360), OPEN) if scan is None else np.asarray(scan, float),
+                       pose=pose, velocity=np.zeros((n, 2)), goal=np.asarray(goal, float).reshape(-1, 2),
+                       radius=np.full(n, 0.225), active=np.ones(n, bool) if active is None else np.asarray(active))
+
+
+def test_sector_clearance_reads_the_sector_around_a_bearing():
+    scan = np.full(360, OPEN)
+    scan[90] = 0.8  # 90 degrees to the left
+    scan[300] = 1.2  # 60 degrees to the right
+    assert sector_clearance(scan, np.pi / 2, np.pi / 6) == 0.8
+    assert sector_clearance(scan, -np.pi / 2, np.pi / 6) == 1.2  # beam 300 is within 30 degrees of 270
+    assert sector_clearance(scan, -np.pi / 2 - 2 * np.pi, np.pi / 6) == 1.2  # bearings wrap
+    assert sector_clearance(scan, 0.0, np.pi / 6) == OPEN
+
+
+def test_a_robot_standing_still_detours_after_the_window_to_the_open_side():
+    rec = StallRecovery()
+    rec.reset(1)
+    scan = np.full((1, 360), OPEN)
+    scan[0, 80:100] = 0.6  # something on its left
+    o = obs_of([0.0, 0.0, 0.0], [3.0, 0.0], scan)  # target straight ahead (+x)
+    for _ in range(WINDOW):  # call 1 sets the best distance; calls 2..80 count 79 steps without progress
+        np.testing.assert_array_equal(rec.targets(o), [[3.0, 0.0]])
+    sub = rec.targets(o)  # the 80th step without progress
+    np.testing.assert_allclose(sub, [[0.0, -1.5]], atol=1e-12)  # perpendicular, on the right (open) side
+    assert rec.detours.tolist() == [1]
+    for _ in range(DETOUR - 1):
+        np.testing.assert_allclose(rec.targets(o), sub)
+    np.testing.assert_array_equal(rec.targets(o), [[3.0, 0.0]])  # detour over after detour_s
+
+
+def test_the_detour_ends_when_the_subgoal_is_reached_and_progress_restarts():
+    rec = StallRecovery()
+    rec.reset(1)
+    o = obs_of([0.0, 0.0, 0.0], [3.0, 0.0])
+    for _ in range(WINDOW + 1):
+        sub = rec.targets(o)
+    assert rec.detouring.all()
+    at_sub = obs_of([sub[0, 0], sub[0, 1] - 0.1, 0.0], [3.0, 0.0])
+    np.testing.assert_array_equal(rec.targets(at_sub), [[3.0, 0.0]])
+    assert not rec.detouring.any()
+    # the best distance was forgotten at the detour: the robot gets a full window again
+    for _ in range(WINDOW - 1):
+        rec.targets(at_sub)
+    assert rec.detours.tolist() == [1]
+
+
+def test_progress_and_inactivity_prevent_detours():
+    rec = StallRecovery()
+    rec.reset(2)
+    for k in range(3 * WINDOW):
+        x = 0.01 * k  # robot 0 closes in 1 m per 100 steps: 0.5 m progress every 50 steps
+        o = obs_of([[x, 0.0, 0.0], [0.0, 5.0, 0.0]], [[20.0, 0.0], [3.0, 5.0]], active=[True, False])
+        np.testing.assert_array_equal(rec.targets(o), o.goal)
+    assert rec.detours.tolist() == [0, 0]
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-3, 3)), min_size=2, max_size=4),
+       st.integers(0, 2**31 - 1))
+def test_a_batch_decides_as_its_robots_alone(poses, seed):
+    """The distributed invariant: an agent process (N = 1) sees what its row of the batch sees."""
+    rng = np.random.default_rng(seed)
+    n = len(poses)
+    goals = rng.uniform(-5, 5, (n, 2))
+    batch, alone = StallRecovery(), [StallRecovery() for _ in range(n)]
+    batch.reset(n)
+    for r in alone:
+        r.reset(1)
+    pose = np.array(poses, float)
+    for _ in range(WINDOW + 40):
+        pose[:, :2] += rng.normal(0, 0.004, (n, 2))  # jitter, no progress: everybody stalls
+        scans = rng.uniform(0.3, OPEN, (n, 360))
+        out = batch.targets(obs_of(pose, goals, scans))
+        for i, r in enumerate(alone):
+            np.testing.assert_array_equal(out[i], r.targets(obs_of(pose[i], goals[i], scans[i:i + 1]))[0])
+    assert batch.detours.sum() >= n
+
+
+@pytest.mark.parametrize("method, arrives", [("hnrn-no-recovery", False), ("hnrn", True)])
+def test_the_wall_stall_is_what_recovery_breaks(method, arrives):
+    """Shipped weights, a layout from random-20 seed 0: robot facing the south wall, its target
+    1 m to its left along the wall. The memoryless hierarchy stands still (the actor's right turn
+    cancels the target's left turn); with recovery it detours once and arrives."""
+    sc = Scenario(name="wall-stall", seed=0, starts=np.array([[1.42, -5.33]]), yaws=np.array([-1.29]),
+                  goals=np.array([[2.41, -5.32]]), radii=np.array([0.225]), obstacles=Obstacles())
+    policy = make_policy(method)
+    res = run_episode(World(sc, WorldConfig()), policy, seed=0)
+    assert bool(res.world.state.arrived[0]) is arrives
+    assert not res.world.state.collided[0]
+    if arrives:
+        assert policy.recovery.detours[0] >= 1
