@@ -70,19 +70,27 @@ class StallRecovery:
             self.reset(obs.n_robots)
         pos = np.asarray(obs.pose, float)[:, :2]
         goal = np.asarray(obs.goal, float)
-        dist = np.hypot(*(goal - pos).T)
+        dist = np.hypot(goal[:, 0] - pos[:, 0], goal[:, 1] - pos[:, 1])
         progressed = dist < self.best_m - cfg.min_progress_m
-        self.best_m = np.where(progressed, dist, self.best_m)
-        self.steps_without_progress = np.where(progressed, 0, self.steps_without_progress + 1)
-
-        reached = self.detouring & (np.hypot(*(self.subgoal - pos).T) < cfg.reach_m)
-        self.detour_steps_left = np.where(reached, 0, np.maximum(self.detour_steps_left - 1, 0))
-        stalled = (~self.detouring & np.asarray(obs.active, bool)
-                   & (self.steps_without_progress >= round(cfg.window_s / cfg.dt_s)))
-        for i in np.flatnonzero(stalled):
-            self._start_detour(i, obs, pos[i], goal[i])
-        out = goal.copy()
-        out[self.detouring] = self.subgoal[self.detouring]
+        np.copyto(self.best_m, dist, where=progressed)
+        self.steps_without_progress += 1
+        self.steps_without_progress[progressed] = 0
+        # Why the branches: an agent process calls this for one robot every step, and the
+        # common case (nobody detouring, nobody stalled) then costs a few array operations.
+        detouring = self.detour_steps_left > 0
+        if detouring.any():
+            reached = detouring & (np.hypot(*(self.subgoal - pos).T) < cfg.reach_m)
+            self.detour_steps_left[reached] = 0
+            np.maximum(self.detour_steps_left - 1, 0, out=self.detour_steps_left)
+        stalled = self.steps_without_progress >= round(cfg.window_s / cfg.dt_s)
+        if stalled.any():
+            for i in np.flatnonzero(stalled & (self.detour_steps_left == 0) & np.asarray(obs.active, bool)):
+                self._start_detour(i, obs, pos[i], goal[i])
+        detouring = self.detour_steps_left > 0
+        if not detouring.any():
+            return np.array(goal, dtype=float)
+        out = np.array(goal, dtype=float)
+        out[detouring] = self.subgoal[detouring]
         return out
 
     def _start_detour(self, i: int, obs: Observation, pos: np.ndarray, goal: np.ndarray) -> None:
