@@ -54,6 +54,10 @@ def add_arguments(p) -> None:
                    help="HNRN hazard coefficient: rank of the MAP state (default), expected rank, or fixed")
     p.add_argument("--fixed-lambda", type=float, default=None, help="lambda_s when --lambda-mode fixed (1..10)")
     p.add_argument("--weights-dir", default=None, help="weights directory (default: the shipped hnrn_core/weights)")
+    p.add_argument("--no-recovery", dest="recovery", action="store_false", default=None,
+                   help="HNRN without the stall recovery (ours; hnrn_core/policies/recovery.py)")
+    p.add_argument("--no-guard", dest="guard", action="store_false", default=None,
+                   help="HNRN without the reverse guard (ours; hnrn_core/policies/safety.py)")
     p.add_argument("--max-steps", type=int, default=None, help="step cap (default: 60 s = 600 steps, SPEC 5)")
     p.add_argument("--table", action="store_true", help="run the whole Table 2 sweep instead (tools.table)")
     from tools.table import add_table_arguments  # --methods, --scenarios, --beyond, --out-dir, ... (D1)
@@ -74,7 +78,7 @@ def run(args) -> int:
         args.lambda_mode = "fixed"
     res = evaluate_method(args.method, args.scenario, args.episodes, args.seed, progress=not args.json,
                           max_steps=args.max_steps, lambda_mode=args.lambda_mode, fixed_lambda=args.fixed_lambda,
-                          weights_dir=args.weights_dir)
+                          weights_dir=args.weights_dir, recovery=args.recovery, guard=args.guard)
     if args.json:
         # strict JSON: undefined means (e.g. time of failed episodes) become null, not NaN
         clean = {k: (None if isinstance(v, float) and v != v else v) for k, v in res.items()}

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 PAPER_METHODS = ("orca-paper", "orca-tuned", "supervised", "e2e-rl", "two-stage", "hnrn")
-LEARNED = ("hnrn", "hnrn-no-recovery", "ddpg", "supervised", "e2e-rl", "two-stage")
+LEARNED = ("hnrn", "hnrn-paper", "ddpg", "supervised", "e2e-rl", "two-stage")
 PAPER_SCENARIOS = ("circle-2", "circle-4", "circle-8", "circle-16", "random-20", "random-32")
 BEYOND_SCENARIOS = ("obstacles-8", "obstacles-16", "hetero-8", "hetero-16", "doorway-8", "doorway-16")
 
@@ -98,7 +98,7 @@ def _cost(job: tuple) -> float:
 def method_options(method: str, options: dict) -> dict:
     """The options a method's factory takes: weights for the learned ones, lambda mode for HNRN."""
     keep = {"weights_dir"} if method in LEARNED else set()
-    if method in ("hnrn", "hnrn-no-recovery"):
+    if method in ("hnrn", "hnrn-paper"):
         keep |= {"lambda_mode", "fixed_lambda"}
     return {k: v for k, v in options.items() if k in keep and v is not None}
 

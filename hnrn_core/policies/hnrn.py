@@ -17,6 +17,7 @@ from hnrn_core.policies.base import Observation
 from hnrn_core.policies.hazard import HazardFilter, HazardModel
 from hnrn_core.policies.numpy_actor import NumpyActor, actor_input
 from hnrn_core.policies.recovery import StallRecovery
+from hnrn_core.policies.safety import ReverseGuard
 from hnrn_core.policies.target import target_velocity
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
@@ -40,7 +41,8 @@ class HNRNPolicy:
     def __init__(self, actor: NumpyActor, hazard_model: HazardModel | None, lambda_mode: str = "rank",
                  fixed_lambda: float | None = None, exploration_noise: float = 0.0, seed: int = 0,
                  lambda1: float = LAMBDA1, lambda2: float = LAMBDA2, actor_version: int = 0,
-                 noise_correlation: float = 0.0, recovery: StallRecovery | None = None):
+                 noise_correlation: float = 0.0, recovery: StallRecovery | None = None,
+                 guard: ReverseGuard | None = None):
         if lambda_mode not in LAMBDA_MODES:
             raise UserError(f"unknown lambda mode {lambda_mode!r}: use one of {', '.join(LAMBDA_MODES)}")
         if lambda_mode == "fixed" and fixed_lambda is None:
@@ -59,7 +61,9 @@ class HNRNPolicy:
         self.actor_version = actor_version
         self.recovery = recovery
         """Stall recovery (hnrn_core/policies/recovery.py), on in the deployed and evaluated `hnrn`,
-        off in training roll-outs and in the ablation `hnrn-no-recovery` (the paper's hierarchy)."""
+        off in training roll-outs and in the ablation `hnrn-paper` (the paper's hierarchy)."""
+        self.guard = guard
+        """Reverse guard after eq 9 (hnrn_core/policies/safety.py); on and off like `recovery`."""
         self._seed = seed
         self.reset(1, seed)
 
@@ -124,7 +128,8 @@ class HNRNPolicy:
         hazard = self._hazard(obs)
         self.last_collision_action = a_col
         self.last_hazard = hazard
-        return fuse(v_target, a_col, hazard, self.lambda1, self.lambda2)
+        v = fuse(v_target, a_col, hazard, self.lambda1, self.lambda2)
+        return v if self.guard is None else self.guard(v, obs.scan, obs.radius)
 
 
 PLUS_EXTRA = 4
@@ -186,17 +191,18 @@ def load_hazard(weights_dir, lambda_mode: str) -> HazardModel | None:
     return None if lambda_mode == "fixed" else HazardModel.load(_dir(weights_dir) / "hmm.npz")
 
 
-def stall_recovery(recovery: bool) -> StallRecovery | None:
-    """The factories' `recovery` option: True (default) -> StallRecovery with its defaults."""
-    return StallRecovery() if recovery else None
+def additions(recovery: bool = True, guard: bool = True) -> dict:
+    """The factories' `recovery` and `guard` options (both on by default) as constructor
+    arguments: our two additions to the paper's hierarchy, each with its defaults."""
+    return {"recovery": StallRecovery() if recovery else None, "guard": ReverseGuard() if guard else None}
 
 
 def _make_fused(cls, actor_file: str, weights_dir, lambda_mode: str, exploration_noise: float, seed: int,
-                fixed_lambda: float | None, recovery: bool = True, **kw):
+                fixed_lambda: float | None, recovery: bool = True, guard: bool = True, **kw):
     actor = NumpyActor.from_npz(_dir(weights_dir) / actor_file)
     hmm = load_hazard(weights_dir, lambda_mode)
     return cls(actor, hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
-               exploration_noise=exploration_noise, seed=seed, recovery=stall_recovery(recovery), **kw)
+               exploration_noise=exploration_noise, seed=seed, **additions(recovery, guard), **kw)
 
 
 def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
@@ -204,9 +210,10 @@ def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: fl
     return _make_fused(HNRNPolicy, "actor.npz", weights_dir, lambda_mode, exploration_noise, seed, fixed_lambda, **kw)
 
 
-def make_hnrn_no_recovery(**kw) -> HNRNPolicy:
-    """Ablation `hnrn-no-recovery`: the paper's hierarchy exactly, memoryless eq 9."""
-    return make_hnrn(recovery=False, **kw)
+def make_hnrn_paper(**kw) -> HNRNPolicy:
+    """Ablation `hnrn-paper`: the paper's hierarchy exactly (memoryless eq 9, no stall recovery,
+    no reverse guard), with the shipped weights."""
+    return make_hnrn(recovery=False, guard=False, **kw)
 
 
 def make_hnrn_plus(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,

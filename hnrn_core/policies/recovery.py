@@ -7,7 +7,8 @@ left turn; a robot whose target lies 1 m from a robot that has already arrived c
 until the time cap (random-20, shipped actor, 20 episodes: every failure was one of the two).
 Nothing in the scan tells the actor it has been there for ten seconds.
 
-What it does (our addition to the paper's hierarchy, measured as the ablation `hnrn-no-recovery`).
+What it does (our addition to the paper's hierarchy, measured by `hnrn evaluate --no-recovery`;
+the ablation `hnrn-paper` has neither this nor the reverse guard).
 Each robot remembers the best distance to its target so far. When that has not improved by
 `min_progress_m` for `window_s`, the target controller is handed a sub-goal instead of the
 target for `detour_s` (or until the robot is within `reach_m` of it): a point `detour_m` away,

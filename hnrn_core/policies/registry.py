@@ -16,7 +16,7 @@ METHODS: dict[str, str] = {
     "target": "hnrn_core.policies.target:TargetPolicy",
     "hnrn": "hnrn_core.policies.hnrn:make_hnrn",
     "ddpg": "hnrn_core.policies.hnrn:make_ddpg_only",
-    "hnrn-no-recovery": "hnrn_core.policies.hnrn:make_hnrn_no_recovery",
+    "hnrn-paper": "hnrn_core.policies.hnrn:make_hnrn_paper",
     "hnrn-plus": "hnrn_core.policies.hnrn:make_hnrn_plus",
     "hnrn-scripted": "hnrn_core.policies.scripted:make_hnrn_scripted",
     "orca-paper": "hnrn_core.policies.orca:make_orca_paper",

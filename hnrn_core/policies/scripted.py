@@ -25,7 +25,7 @@ import numpy as np
 
 from hnrn_core.policies.base import Observation
 from hnrn_core.policies.hazard import HazardModel
-from hnrn_core.policies.hnrn import HNRNPolicy, load_hazard, stall_recovery
+from hnrn_core.policies.hnrn import HNRNPolicy, additions, load_hazard
 
 
 @dataclass(frozen=True)
@@ -86,6 +86,6 @@ class ScriptedHNRNPolicy(HNRNPolicy):
 
 
 def make_hnrn_scripted(weights_dir=None, lambda_mode: str = "rank", fixed_lambda: float | None = None,
-                       seed: int = 0, recovery: bool = True, **kw) -> ScriptedHNRNPolicy:
+                       seed: int = 0, recovery: bool = True, guard: bool = True, **kw) -> ScriptedHNRNPolicy:
     return ScriptedHNRNPolicy(load_hazard(weights_dir, lambda_mode), lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
-                              seed=seed, recovery=stall_recovery(recovery), **kw)
+                              seed=seed, **additions(recovery, guard), **kw)

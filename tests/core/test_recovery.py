@@ -100,7 +100,7 @@ def test_a_batch_decides_as_its_robots_alone(poses, seed):
     assert batch.detours.sum() >= n
 
 
-@pytest.mark.parametrize("method, arrives", [("hnrn-no-recovery", False), ("hnrn", True)])
+@pytest.mark.parametrize("method, arrives", [("hnrn-paper", False), ("hnrn", True)])
 def test_the_wall_stall_is_what_recovery_breaks(method, arrives):
     """Shipped weights, a layout from random-20 seed 0: robot facing the south wall, its target
     1 m to its left along the wall. The memoryless hierarchy stands still (the actor's right turn
