@@ -58,6 +58,8 @@ def add_arguments(p) -> None:
                    help="HNRN without the stall recovery (ours; hnrn_core/policies/recovery.py)")
     p.add_argument("--no-guard", dest="guard", action="store_false", default=None,
                    help="HNRN without the reverse guard (ours; hnrn_core/policies/safety.py)")
+    p.add_argument("--lambda-max", type=float, default=None,
+                   help="HNRN cap on the HMM's lambda_s (ours; default 6, 10 = the paper's full range)")
     p.add_argument("--max-steps", type=int, default=None, help="step cap (default: 60 s = 600 steps, SPEC 5)")
     p.add_argument("--table", action="store_true", help="run the whole Table 2 sweep instead (tools.table)")
     from tools.table import add_table_arguments  # --methods, --scenarios, --beyond, --out-dir, ... (D1)
@@ -78,7 +80,8 @@ def run(args) -> int:
         args.lambda_mode = "fixed"
     res = evaluate_method(args.method, args.scenario, args.episodes, args.seed, progress=not args.json,
                           max_steps=args.max_steps, lambda_mode=args.lambda_mode, fixed_lambda=args.fixed_lambda,
-                          weights_dir=args.weights_dir, recovery=args.recovery, guard=args.guard)
+                          weights_dir=args.weights_dir, recovery=args.recovery, guard=args.guard,
+                          lambda_max=args.lambda_max)
     if args.json:
         # strict JSON: undefined means (e.g. time of failed episodes) become null, not NaN
         clean = {k: (None if isinstance(v, float) and v != v else v) for k, v in res.items()}

@@ -24,6 +24,10 @@ WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 LAMBDA1 = 1.0
 LAMBDA2 = 0.4
 LAMBDA_MODES = ("rank", "expected", "fixed")
+LAMBDA_MAX = 6.0
+"""The shipped `hnrn`'s cap on lambda_s. Chosen on seeds 1000+ (random-20 50 episodes,
+random-32 30; success / robots arrived): no cap 0.68/0.982 and 0.17/0.923, cap 5 0.74/0.984 and
+0.20/0.947, cap 6 0.72/0.986 and 0.27/0.950, fixed lambda_s 5 0.70/0.980 and 0.10/0.943."""
 
 
 def fuse(v_target: np.ndarray, v_collision: np.ndarray, hazard: np.ndarray,
@@ -42,7 +46,7 @@ class HNRNPolicy:
                  fixed_lambda: float | None = None, exploration_noise: float = 0.0, seed: int = 0,
                  lambda1: float = LAMBDA1, lambda2: float = LAMBDA2, actor_version: int = 0,
                  noise_correlation: float = 0.0, recovery: StallRecovery | None = None,
-                 guard: ReverseGuard | None = None):
+                 guard: ReverseGuard | None = None, lambda_max: float | None = None):
         if lambda_mode not in LAMBDA_MODES:
             raise UserError(f"unknown lambda mode {lambda_mode!r}: use one of {', '.join(LAMBDA_MODES)}")
         if lambda_mode == "fixed" and fixed_lambda is None:
@@ -63,6 +67,13 @@ class HNRNPolicy:
         """Stall recovery (hnrn_core/policies/recovery.py), on in the deployed and evaluated `hnrn`,
         off in training roll-outs and in the ablation `hnrn-paper` (the paper's hierarchy)."""
         self.guard = guard
+        if lambda_max is not None and not lambda_max >= 1.0:
+            raise UserError(f"lambda_max must be at least 1 (lambda_s runs 1..10), got {lambda_max}")
+        self.lambda_max = None if lambda_max is None else float(lambda_max)
+        """Cap on the HMM's lambda_s (None: the paper's 1..10). Ours, on in the shipped `hnrn`
+        (LAMBDA_MAX): above it the avoidance outweighs the target so far that a robot in a crowd
+        drives wherever the avoidance pushes it (random-20 seed 1001: 4 m away from its target at
+        lambda_s 7-10)."""
         """Reverse guard after eq 9 (hnrn_core/policies/safety.py); on and off like `recovery`."""
         self._seed = seed
         self.reset(1, seed)
@@ -89,7 +100,8 @@ class HNRNPolicy:
         if self._filter is None or self._filter.n_robots != obs.n_robots:
             self._filter = HazardFilter(self.hazard_model, obs.n_robots, mode=self.lambda_mode)
         feats = self.hazard_model.features(obs.scan, obs.range_max_m)
-        return self._filter.update(feats, obs.active)
+        hazard = self._filter.update(feats, obs.active)
+        return hazard if self.lambda_max is None else np.minimum(hazard, self.lambda_max)
 
     def actor_features(self, obs: Observation, v_target: np.ndarray) -> np.ndarray:
         """What the actor sees: the scan only (SPEC 2.2)."""
@@ -191,18 +203,20 @@ def load_hazard(weights_dir, lambda_mode: str) -> HazardModel | None:
     return None if lambda_mode == "fixed" else HazardModel.load(_dir(weights_dir) / "hmm.npz")
 
 
-def additions(recovery: bool = True, guard: bool = True) -> dict:
-    """The factories' `recovery` and `guard` options (both on by default) as constructor
-    arguments: our two additions to the paper's hierarchy, each with its defaults."""
-    return {"recovery": StallRecovery() if recovery else None, "guard": ReverseGuard() if guard else None}
+def additions(recovery: bool = True, guard: bool = True, lambda_max: float | None = LAMBDA_MAX) -> dict:
+    """The factories' options for our additions to the paper's hierarchy (all on by default), as
+    constructor arguments: stall recovery, reverse guard, the cap on lambda_s (None: no cap)."""
+    return {"recovery": StallRecovery() if recovery else None, "guard": ReverseGuard() if guard else None,
+            "lambda_max": lambda_max}
 
 
 def _make_fused(cls, actor_file: str, weights_dir, lambda_mode: str, exploration_noise: float, seed: int,
-                fixed_lambda: float | None, recovery: bool = True, guard: bool = True, **kw):
+                fixed_lambda: float | None, recovery: bool = True, guard: bool = True,
+                lambda_max: float | None = LAMBDA_MAX, **kw):
     actor = NumpyActor.from_npz(_dir(weights_dir) / actor_file)
     hmm = load_hazard(weights_dir, lambda_mode)
     return cls(actor, hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
-               exploration_noise=exploration_noise, seed=seed, **additions(recovery, guard), **kw)
+               exploration_noise=exploration_noise, seed=seed, **additions(recovery, guard, lambda_max), **kw)
 
 
 def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
@@ -211,9 +225,9 @@ def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: fl
 
 
 def make_hnrn_paper(**kw) -> HNRNPolicy:
-    """Ablation `hnrn-paper`: the paper's hierarchy exactly (memoryless eq 9, no stall recovery,
-    no reverse guard), with the shipped weights."""
-    return make_hnrn(recovery=False, guard=False, **kw)
+    """Ablation `hnrn-paper`: the paper's hierarchy exactly (memoryless eq 9, lambda_s over the
+    full 1..10, no stall recovery, no reverse guard), with the shipped weights."""
+    return make_hnrn(recovery=False, guard=False, lambda_max=None, **kw)
 
 
 def make_hnrn_plus(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
