@@ -31,7 +31,7 @@ from hnrn_core.policies.registry import make_policy
 from services import messages as msg
 from services.input_guard import InputGuard
 from services.transport import (ZenohConfig, check_zenoh_config, declare_recorded_publisher, open_session,
-                                stop_on_signals)
+                                stop_on_signals, use_agent_runtime)
 from services.weights_verify import WeightsGate
 
 
@@ -78,8 +78,9 @@ def check_config(config: AgentConfig):
 
 
 class Agent:
-    def __init__(self, config: AgentConfig, session, stop, policy):
-        """`config` as `check_config` passed it, `policy` the one it loaded."""
+    def __init__(self, config: AgentConfig, session, stop, policy, wake: threading.Event | None = None):
+        """`config` as `check_config` passed it, `policy` the one it loaded; `wake` is set on a
+        stop as well (`stop_on_signals(also=wake)`): the main thread sleeps on it."""
         self.cfg = config
         self.session = session
         self.stop = stop
@@ -88,7 +89,9 @@ class Agent:
         self.policy = policy
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._lock = threading.Lock()
-        self.guard = InputGuard(f"agent {config.robot}")
+        self._wake = wake if wake is not None else threading.Event()
+        """Set by every rejection (and by a stop): the only reasons for the main thread to wake."""
+        self.guard = InputGuard(f"agent {config.robot}", on_reject=self._wake.set)
         actor = getattr(self.policy, "actor", None)
         self.gate = WeightsGate(reference=getattr(actor, "params", None), version=None)
         self.weight_version = int(getattr(self.policy, "actor_version", 0) or 0)
@@ -116,9 +119,12 @@ class Agent:
         self.cmd_pub = declare_recorded_publisher(
             self.session, msg.robot_key(w, r, "cmd_vel"), zenoh.Encoding(msg.MESSAGE_TYPES["cmd_vel"].zenoh_encoding),
             block, express=True)
+        # Only a learning agent has experience to send (a recorded publisher costs a heartbeat
+        # timer even when silent: two cold wake-ups a second).
         self.exp_pub = declare_recorded_publisher(
             self.session, msg.robot_key(w, r, "experience"),
-            zenoh.Encoding(msg.MESSAGE_TYPES["experience"].zenoh_encoding), block, cache_samples=4)
+            zenoh.Encoding(msg.MESSAGE_TYPES["experience"].zenoh_encoding), block, cache_samples=4) \
+            if self.cfg.learn else None
         # Rejected input, counted per kind, reported where a monitor (and the recording) sees it.
         self.diag_pub = declare_recorded_publisher(
             self.session, msg.robot_key(w, r, "diagnostics"),
@@ -280,12 +286,18 @@ class Agent:
 
     def run(self) -> None:
         while not self.stop.is_set():
-            self.report()
             if self.cfg.inline:
-                # Reports go out at most once per diagnostics_every_s anyway: waking more often only
-                # costs CPU (a cold wake-up of this thread is ~0.2 ms). A signal still ends the wait.
-                self.stop.wait(self.cfg.diagnostics_every_s)
+                # Nothing to do until input is rejected (or a stop): no periodic wake-ups (each is
+                # a cold ~0.2 ms of CPU, 32 agents on 2 cores). A burst of rejections within one
+                # diagnostics period gives one report, at the period's end, with all its counts.
+                self._wake.wait()
+                self._wake.clear()
+                rest = self._reported_at + self.cfg.diagnostics_every_s - time.monotonic()
+                if self.stop.is_set() or (rest > 0 and self.stop.wait(rest)):
+                    break
+                self.report()
                 continue
+            self.report()
             try:
                 state = self.inbox.get(timeout=0.2)
             except queue.Empty:
@@ -295,9 +307,11 @@ class Agent:
 
 def main(config: AgentConfig) -> int:
     policy = check_config(config)
-    stop = stop_on_signals()
+    wake = threading.Event()
+    stop = stop_on_signals(also=wake)
+    use_agent_runtime()
     with open_session(config.zenoh) as session:
-        agent = Agent(config, session, stop, policy)
+        agent = Agent(config, session, stop, policy, wake)
         # Everything loaded so far (numpy, protobuf, zenoh, the policy) lives to the end: move it
         # out of the collector's sight, so a step's garbage never triggers a full scan of it.
         gc.collect()

@@ -48,7 +48,9 @@ class InputGuard:
     """Counters, rate limits and rate-limited log lines of one service's rejected input."""
 
     def __init__(self, service: str, rate_hz: float = 200.0, burst: int = 50, log_every_s: float = 10.0,
-                 log: Callable[[str], None] | None = None, clock: Callable[[], float] = time.monotonic):
+                 log: Callable[[str], None] | None = None, clock: Callable[[], float] = time.monotonic,
+                 on_reject: Callable[[], None] | None = None):
+        """`on_reject` is called after each rejection is counted (an agent wakes its reporter)."""
         self.service = service
         self.rate_hz = float(rate_hz)
         self.burst = float(burst)
@@ -61,6 +63,7 @@ class InputGuard:
         self._last_summary = -math.inf
         self._logged_kinds: set[str] = set()
         self._lock = threading.Lock()
+        self.on_reject = on_reject
 
     def admit(self, key: str) -> bool:
         """Token bucket per key; False (and a "flood" count) when the sender is over its rate."""
@@ -95,6 +98,8 @@ class InputGuard:
             self.log(f"{self.service}: rejected {kind} on {key}: {detail} (further ones are counted on the diagnostics key)")
         elif summary:
             self.log(f"{self.service}: rejected so far {counts}")
+        if self.on_reject is not None:
+            self.on_reject()
 
     def snapshot(self) -> dict:
         """What the diagnostics key carries."""

@@ -110,6 +110,17 @@ def check_zenoh_config(cfg: ZenohConfig) -> None:
         raise UserError(f"zenoh connect timeout must be positive, got {cfg.connect_timeout_s}")
 
 
+AGENT_RUNTIME = "(rx: (worker_threads: 1))"
+"""The Zenoh (tokio) runtime of an agent process: one rx worker instead of zenoh's two. An agent
+has one link (to the router) and one message per step; a second worker only wakes up to look for
+work to steal, a cold thread wake-up per message on a host where 32 agents share 2 cores.
+Set through ZENOH_RUNTIME before the first session opens (a ZENOH_RUNTIME already set wins)."""
+
+
+def use_agent_runtime() -> None:
+    os.environ.setdefault("ZENOH_RUNTIME", AGENT_RUNTIME)
+
+
 def open_session(cfg: ZenohConfig):
     """Open a session or raise UserError naming the endpoint (port in use, router down)."""
     import zenoh
@@ -167,16 +178,22 @@ def wait_for_port(host: str, port: int, timeout_s: float) -> bool:
     return False
 
 
-def stop_on_signals() -> threading.Event:
-    """An event set by SIGTERM/SIGINT (main thread only); services poll it between steps."""
+def stop_on_signals(also: threading.Event | None = None) -> threading.Event:
+    """An event set by SIGTERM/SIGINT (main thread only); services poll it between steps. `also`
+    is set with it (an agent's main thread sleeps on one event for both a stop and a rejection)."""
     stop = threading.Event()
+
+    def set_both():
+        stop.set()
+        if also is not None:
+            also.set()
 
     def handler(signum, frame):
         # Not stop.set() here: Python runs this handler in the main thread between two bytecodes,
         # possibly while that thread is inside stop.wait() holding the event's own lock, and
         # set() would then wait for that lock forever (an agent orphaned by a SIGKILLed launcher
         # hung exactly so: gdb showed the handler's set() blocked inside the main thread's wait).
-        threading.Thread(target=stop.set, name="stop-signal", daemon=True).start()
+        threading.Thread(target=set_both, name="stop-signal", daemon=True).start()
 
     for sig in (signal.SIGTERM, signal.SIGINT):
         try:
