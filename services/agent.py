@@ -55,6 +55,32 @@ class AgentConfig:
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
 
 
+ZENOH_THREADS = ("rx", "tx", "app", "net", "acc")
+"""Name prefixes (`rx-0`, ...) of the Zenoh runtime's worker threads."""
+
+
+def zenoh_thread_cpu_ns() -> dict[str, int]:
+    """CPU time so far of this process's Zenoh worker threads, per kind (rx, tx, app, net, acc),
+    from /proc (empty where there is none): with the step callback's own CPU, the split of what
+    an agent costs per step between our code and Zenoh's message plumbing."""
+    out: dict[str, int] = {}
+    try:
+        tasks = os.listdir("/proc/self/task")
+    except OSError:
+        return out
+    for tid in tasks:
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as f:
+                kind = f.read().strip().split("-", 1)[0]
+            if kind not in ZENOH_THREADS:
+                continue
+            with open(f"/proc/self/task/{tid}/schedstat") as f:
+                out[kind] = out.get(kind, 0) + int(f.read().split()[0])
+        except (OSError, ValueError, IndexError):
+            continue
+    return out
+
+
 def robot_seed(seed: int, index: int) -> int:
     """Each robot's generator comes from the run seed and its index (STYLE 6)."""
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
@@ -104,6 +130,7 @@ class Agent:
         self._rows: list[tuple] = []
         self._reported_total, self._reported_at = 0, -float("inf")
         self._cpu_at_first: float | None = None  # process CPU time at the first observation
+        self._zenoh_at_first: dict[str, int] = {}  # Zenoh threads' CPU then (zenoh_thread_cpu_ns)
         self._step_cpu_ns = 0  # CPU of the state callbacks (decode, act, encode, put; inline): what 32 agents queue for
         self._last_stamp = (0, 0, 0)  # (stamp_ns, step, episode) of the last observation
         self._declare()
@@ -192,6 +219,7 @@ class Agent:
         self._last_stamp = (state.stamp_ns, state.step, state.episode)
         if self._cpu_at_first is None:
             self._cpu_at_first = time.process_time()
+            self._zenoh_at_first = zenoh_thread_cpu_ns()
         if state.episode == self.episode and state.step < self._last_step:
             # The step went back within an episode: a restarted world. Start over as for a new
             # episode (filters reset, no transition across the two worlds).
@@ -332,6 +360,11 @@ def main(config: AgentConfig) -> int:
         in_step = f" ({agent._step_cpu_ns / agent.steps_answered / 1e3:.0f} us in the step callback)" if config.inline else ""
         print(f"agent {config.robot}: {agent.steps_answered} steps, {per_step * 1e6:.0f} us CPU per step{in_step}",
               file=sys.stderr)
+        now = zenoh_thread_cpu_ns()
+        parts = {k: (now[k] - agent._zenoh_at_first.get(k, 0)) / agent.steps_answered / 1e3 for k in now}
+        if parts:
+            detail = ", ".join(f"{k} {v:.0f}" for k, v in sorted(parts.items()))
+            print(f"agent {config.robot}: zenoh threads {sum(parts.values()):.0f} us per step ({detail})", file=sys.stderr)
     rejected = agent.guard.snapshot()["rejected"]
     if rejected:
         print(f"agent {config.robot}: rejected input {rejected}", file=sys.stderr)

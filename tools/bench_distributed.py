@@ -9,7 +9,9 @@ Three measurements in one invocation, all through `deploy.launch` (real processe
    (final poses == hnrn_core.rollout.run_episode with the same policy and seed, to 1e-9);
 3. realtime: the 10 Hz loop for `--realtime-steps` ticks: latency from a robot's scan leaving the
    world to its cmd_vel arriving back, p50/p99, and deadline misses; and each agent's CPU per
-   step (`agent_cpu_us_per_step`: the whole process; `agent_step_cpu_us`: the step callback),
+   step (`agent_cpu_us_per_step`: the whole process; `agent_step_cpu_us`: the step callback;
+   `agent_zenoh_threads_cpu_us`: Zenoh's worker threads; the rest is the callback thread's own
+   overhead, the main thread and the garbage collector),
    the load-independent side of the latency: 32 agents woken at once on 2 cores answer after
    about the sum of their steps' CPU / 2.
 Goals (issue 5): >= 50 lockstep steps/s with 32 agents, p99 < 20 ms, live < 10 s, < 80 MB/agent.
@@ -104,21 +106,28 @@ def zenoh_round_trip(pings: int) -> dict:
 
 
 AGENT_CPU_LINE = re.compile(r"agent (robot\d+): (\d+) steps, (\d+) us CPU per step(?: \((\d+) us in the step callback\))?")
+AGENT_ZENOH_LINE = re.compile(r"agent (robot\d+): zenoh threads (\d+) us per step")
 
 
 def agent_cpu_figures(log_dir: str) -> dict:
     """Per-agent CPU per step from the agents' exit lines (median and max over agents): all of
     the process (Zenoh's threads included) per answered step, and the part spent in the step
-    (decode, policy, encode, put). Unlike latency this hardly depends on what else runs."""
-    total, in_step = [], []
+    (decode, policy, encode, put), and that of Zenoh's worker threads (rx, tx, app, net: receiving,
+    sending, timers). Unlike latency this hardly depends on what else runs."""
+    total, in_step, zenoh = [], [], []
     for path in Path(log_dir).glob("*.log"):
-        m = AGENT_CPU_LINE.search(path.read_text(errors="replace"))
+        text = path.read_text(errors="replace")
+        m = AGENT_CPU_LINE.search(text)
         if m:
             total.append(int(m.group(3)))
             if m.group(4):
                 in_step.append(int(m.group(4)))
+        z = AGENT_ZENOH_LINE.search(text)
+        if z:
+            zenoh.append(int(z.group(2)))
     out = {}
-    for name, vals in (("agent_cpu_us_per_step", total), ("agent_step_cpu_us", in_step)):
+    for name, vals in (("agent_cpu_us_per_step", total), ("agent_step_cpu_us", in_step),
+                       ("agent_zenoh_threads_cpu_us", zenoh)):
         if vals:
             out[name] = {"median": float(np.median(vals)), "max": max(vals), "agents": len(vals)}
     return out
