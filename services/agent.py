@@ -30,8 +30,8 @@ from hnrn_core.policies.base import Observation, to_cmd_vel
 from hnrn_core.policies.registry import make_policy
 from services import messages as msg
 from services.input_guard import InputGuard
-from services.transport import (ZenohConfig, check_zenoh_config, declare_recorded_publisher, open_session,
-                                stop_on_signals, use_agent_runtime)
+from services.transport import (AGENT_HEARTBEAT_S, ZenohConfig, check_zenoh_config, declare_recorded_publisher,
+                                open_session, stop_on_signals, use_agent_runtime)
 from services.weights_verify import WeightsGate
 
 
@@ -145,17 +145,19 @@ class Agent:
         # the "late" ones); commands are small, a batch of experience is not (a short cache).
         self.cmd_pub = declare_recorded_publisher(
             self.session, msg.robot_key(w, r, "cmd_vel"), zenoh.Encoding(msg.MESSAGE_TYPES["cmd_vel"].zenoh_encoding),
-            block, express=True)
+            block, express=True, heartbeat_s=AGENT_HEARTBEAT_S)
         # Only a learning agent has experience to send (a recorded publisher costs a heartbeat
         # timer even when silent: two cold wake-ups a second).
         self.exp_pub = declare_recorded_publisher(
             self.session, msg.robot_key(w, r, "experience"),
-            zenoh.Encoding(msg.MESSAGE_TYPES["experience"].zenoh_encoding), block, cache_samples=4) \
+            zenoh.Encoding(msg.MESSAGE_TYPES["experience"].zenoh_encoding), block, cache_samples=4,
+            heartbeat_s=AGENT_HEARTBEAT_S) \
             if self.cfg.learn else None
         # Rejected input, counted per kind, reported where a monitor (and the recording) sees it.
         self.diag_pub = declare_recorded_publisher(
             self.session, msg.robot_key(w, r, "diagnostics"),
-            zenoh.Encoding(msg.MESSAGE_TYPES["diagnostics"].zenoh_encoding), block, cache_samples=1)
+            zenoh.Encoding(msg.MESSAGE_TYPES["diagnostics"].zenoh_encoding), block, cache_samples=1,
+            heartbeat_s=AGENT_HEARTBEAT_S)
         self._state_key = msg.robot_key(w, r, "state")
         self.subs = [
             self.session.declare_subscriber(self._state_key, self._on_state),
