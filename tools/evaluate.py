@@ -4,6 +4,7 @@ over to the whole Table 2 sweep (tools.table)."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 
@@ -57,7 +58,9 @@ def add_arguments(p) -> None:
     p.add_argument("--no-recovery", dest="recovery", action="store_false", default=None,
                    help="HNRN without the stall recovery (ours; hnrn_core/policies/recovery.py)")
     p.add_argument("--no-guard", dest="guard", action="store_false", default=None,
-                   help="HNRN without the reverse guard (ours; hnrn_core/policies/safety.py)")
+                   help="HNRN without the speed guard (ours; hnrn_core/policies/safety.py: reverse and side limits)")
+    p.add_argument("--side-guard", action=argparse.BooleanOptionalAction, default=None,
+                   help="HNRN speed guard's side limit (ours; default on for hnrn-plus, off for hnrn)")
     p.add_argument("--lambda-max", type=float, default=None,
                    help="HNRN cap on the HMM's lambda_s (ours; default 6, 10 = the paper's full range)")
     p.add_argument("--max-steps", type=int, default=None, help="step cap (default: 60 s = 600 steps, SPEC 5)")
@@ -81,7 +84,7 @@ def run(args) -> int:
     res = evaluate_method(args.method, args.scenario, args.episodes, args.seed, progress=not args.json,
                           max_steps=args.max_steps, lambda_mode=args.lambda_mode, fixed_lambda=args.fixed_lambda,
                           weights_dir=args.weights_dir, recovery=args.recovery, guard=args.guard,
-                          lambda_max=args.lambda_max)
+                          lambda_max=args.lambda_max, side_guard=args.side_guard)
     if args.json:
         # strict JSON: undefined means (e.g. time of failed episodes) become null, not NaN
         clean = {k: (None if isinstance(v, float) and v != v else v) for k, v in res.items()}

@@ -17,7 +17,7 @@ from hnrn_core.policies.base import Observation
 from hnrn_core.policies.hazard import HazardFilter, HazardModel
 from hnrn_core.policies.numpy_actor import NumpyActor, actor_input
 from hnrn_core.policies.recovery import StallRecovery
-from hnrn_core.policies.safety import ReverseGuard
+from hnrn_core.policies.safety import SpeedGuard
 from hnrn_core.policies.target import target_velocity
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
@@ -46,7 +46,7 @@ class HNRNPolicy:
                  fixed_lambda: float | None = None, exploration_noise: float = 0.0, seed: int = 0,
                  lambda1: float = LAMBDA1, lambda2: float = LAMBDA2, actor_version: int = 0,
                  noise_correlation: float = 0.0, recovery: StallRecovery | None = None,
-                 guard: ReverseGuard | None = None, lambda_max: float | None = None):
+                 guard: SpeedGuard | None = None, lambda_max: float | None = None):
         if lambda_mode not in LAMBDA_MODES:
             raise UserError(f"unknown lambda mode {lambda_mode!r}: use one of {', '.join(LAMBDA_MODES)}")
         if lambda_mode == "fixed" and fixed_lambda is None:
@@ -74,7 +74,7 @@ class HNRNPolicy:
         (LAMBDA_MAX): above it the avoidance outweighs the target so far that a robot in a crowd
         drives wherever the avoidance pushes it (random-20 seed 1001: 4 m away from its target at
         lambda_s 7-10)."""
-        """Reverse guard after eq 9 (hnrn_core/policies/safety.py); on and off like `recovery`."""
+        """Speed guard after eq 9 (hnrn_core/policies/safety.py); on and off like `recovery`."""
         self._seed = seed
         self.reset(1, seed)
 
@@ -203,20 +203,22 @@ def load_hazard(weights_dir, lambda_mode: str) -> HazardModel | None:
     return None if lambda_mode == "fixed" else HazardModel.load(_dir(weights_dir) / "hmm.npz")
 
 
-def additions(recovery: bool = True, guard: bool = True, lambda_max: float | None = LAMBDA_MAX) -> dict:
-    """The factories' options for our additions to the paper's hierarchy (all on by default), as
-    constructor arguments: stall recovery, reverse guard, the cap on lambda_s (None: no cap)."""
-    return {"recovery": StallRecovery() if recovery else None, "guard": ReverseGuard() if guard else None,
-            "lambda_max": lambda_max}
+def additions(recovery: bool = True, guard: bool = True, lambda_max: float | None = LAMBDA_MAX,
+              side_guard: bool = False) -> dict:
+    """The factories' options for our additions to the paper's hierarchy, as constructor
+    arguments: stall recovery, speed guard (its side limit only with `side_guard`), the cap on
+    lambda_s (None: no cap)."""
+    return {"recovery": StallRecovery() if recovery else None,
+            "guard": SpeedGuard(side=side_guard) if guard else None, "lambda_max": lambda_max}
 
 
 def _make_fused(cls, actor_file: str, weights_dir, lambda_mode: str, exploration_noise: float, seed: int,
                 fixed_lambda: float | None, recovery: bool = True, guard: bool = True,
-                lambda_max: float | None = LAMBDA_MAX, **kw):
+                lambda_max: float | None = LAMBDA_MAX, side_guard: bool = False, **kw):
     actor = NumpyActor.from_npz(_dir(weights_dir) / actor_file)
     hmm = load_hazard(weights_dir, lambda_mode)
-    return cls(actor, hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
-               exploration_noise=exploration_noise, seed=seed, **additions(recovery, guard, lambda_max), **kw)
+    return cls(actor, hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda, exploration_noise=exploration_noise,
+               seed=seed, **additions(recovery, guard, lambda_max, side_guard), **kw)
 
 
 def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
@@ -226,14 +228,18 @@ def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: fl
 
 def make_hnrn_paper(**kw) -> HNRNPolicy:
     """Ablation `hnrn-paper`: the paper's hierarchy exactly (memoryless eq 9, lambda_s over the
-    full 1..10, no stall recovery, no reverse guard), with the shipped weights."""
+    full 1..10, no stall recovery, no speed guard), with the shipped weights."""
     return make_hnrn(recovery=False, guard=False, lambda_max=None, **kw)
 
 
 def make_hnrn_plus(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
-                   fixed_lambda: float | None = None, **kw) -> HNRNPlusPolicy:
+                   fixed_lambda: float | None = None, side_guard: bool = True, **kw) -> HNRNPlusPolicy:
+    """hnrn-plus with the speed guard's side limit on: it removes the residual actor's sideswipes
+    (table seeds 0-99, circle-16 0.25 -> 0.93). For `hnrn` the side limit is off: there it
+    changed circle-16 / random-20 / random-32 by -0.03 / +0.04 / -0.04, and it doubled the
+    scripted avoidance's collisions on circle-16."""
     return _make_fused(HNRNPlusPolicy, "actor_plus.npz", weights_dir, lambda_mode, exploration_noise, seed,
-                       fixed_lambda, **kw)
+                       fixed_lambda, side_guard=side_guard, **kw)
 
 
 def make_ddpg_only(weights_dir=None, exploration_noise: float = 0.0, seed: int = 0, **_ignored) -> ActorOnlyPolicy:

@@ -1,15 +1,23 @@
-"""Reverse guard: a robot does not back into what its laser sees behind it.
+"""Speed guard after eq 9: a robot does not back into what its laser sees behind it, and does
+not drive on at full speed with something right beside it.
 
-Why it exists. The target controller (eqs 6-8) drives backwards when the target is behind
-(v = cos(angle) < 0), and the avoidance mostly answers what is ahead: its push away from
-something behind is weighted by 0.4 lambda_s and loses to the target's -1 whenever lambda_s <= 2.
-With the stall recovery on, every collision of the shipped `hnrn` in random-20 seeds 0-35 (11 of
-11) was such a robot reversing into a robot that had arrived, at 145-180 degrees behind it.
+Why it exists.
+- Reverse. The target controller (eqs 6-8) drives backwards when the target is behind
+  (v = cos(angle) < 0), and the avoidance mostly answers what is ahead: its push away from
+  something behind is weighted by 0.4 lambda_s and loses to the target's -1 whenever
+  lambda_s <= 2. With the stall recovery on, every collision of the shipped `hnrn` in random-20
+  seeds 0-35 (11 of 11) was such a robot reversing into a robot that had arrived, at 145-180
+  degrees behind it.
+- Beside. In dense symmetric crowds (circle-16, hetero-16) the collisions of `hnrn-plus` were
+  sideswipes: two robots at 70-95 degrees to each other, both at full speed and both turning
+  away at full rate, too late: the turn needs time, and the forward speed closes the gap first.
 
-What it does (our addition; the ablation `hnrn-paper` has no guard). After eq 9, the backward
-speed is limited by the free space behind: the nearest return within +-`half_width_deg` of
-straight back, minus the robot's radius and a margin, allows full reverse from `ramp_m` of free
-space on and none at zero. Forward motion and turning are not touched.
+What it does (ours; the ablation `hnrn-paper` has no guard). The backward speed is limited by
+the free space behind (the nearest return within +-`rear_half_width_deg` of straight back,
+minus the robot's radius and `rear_margin_m`: full reverse from `rear_ramp_m` of free space on,
+none at zero). The forward speed is limited the same way by the free space beside (returns
+between `side_from_deg` and `side_to_deg` off the heading, on either side). Turning is never
+touched, so a guarded robot can always turn away.
 """
 
 from __future__ import annotations
@@ -20,22 +28,46 @@ import numpy as np
 
 
 @dataclass(frozen=True)
-class ReverseGuard:
-    half_width_deg: float = 60.0
-    """The rear sector: +-60 degrees. 45 left collisions at 0.6 % of robots in random-32 (seeds
-    1000+, 20 episodes); 60 had none."""
-    margin_m: float = 0.1
-    ramp_m: float = 0.3
+class SpeedGuard:
+    rear_half_width_deg: float = 60.0
+    """+-45 degrees left collisions at 0.6 % of robots in random-32 (seeds 1000+, 20 episodes);
+    60 had none."""
+    rear_margin_m: float = 0.1
+    rear_ramp_m: float = 0.3
+    side: bool = True
+    """Limit the forward speed by the side clearance too (False: the reverse guard alone; the
+    factories turn it on for `hnrn-plus` only, see `make_hnrn_plus`)."""
+    side_from_deg: float = 45.0
+    side_to_deg: float = 135.0
+    side_margin_m: float = 0.0
+    side_ramp_m: float = 0.2
+    """hnrn-plus on seeds 1000+ (circle-16 / hetero-16 / random-20 / random-32, 20-30 episodes):
+    success 0.30/0.15/0.93/0.70 without the side limit, 0.95/0.65/0.97/0.80 with it; a 0.3 m
+    ramp with 0.05 m margin, and a 60-120 degree sector, did worse on hetero-16."""
+
+    def _sector_min(self, scan_m: np.ndarray, beams_deg: np.ndarray) -> np.ndarray:
+        beams = scan_m.shape[1]
+        return scan_m[:, np.unique(np.round(beams_deg / 360.0 * beams).astype(int) % beams)].min(axis=1)
 
     def rear_clearance(self, scan_m: np.ndarray) -> np.ndarray:
         """(N,) nearest return within the rear sector of (N, beams) scans (beam 0 ahead, ccw)."""
-        beams = scan_m.shape[1]
-        half = int(round(self.half_width_deg / 360.0 * beams))
-        return scan_m[:, beams // 2 - half: beams // 2 + half + 1].min(axis=1)
+        h = self.rear_half_width_deg
+        return self._sector_min(scan_m, np.arange(180.0 - h, 180.0 + h + 1e-9, 360.0 / scan_m.shape[1]))
+
+    def side_clearance(self, scan_m: np.ndarray) -> np.ndarray:
+        """(N,) nearest return beside the robot, on either side."""
+        step = 360.0 / scan_m.shape[1]
+        left = np.arange(self.side_from_deg, self.side_to_deg + 1e-9, step)
+        return self._sector_min(scan_m, np.concatenate([left, 360.0 - left]))
 
     def __call__(self, action: np.ndarray, scan_m: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
-        """(N, 2) normalized (v_x, v_z) -> the same with v_x >= -(free space behind / ramp)."""
-        free = self.rear_clearance(np.asarray(scan_m, float)) - np.asarray(radius_m, float) - self.margin_m
+        """(N, 2) normalized (v_x, v_z) -> the same with v_x bounded by the free space."""
+        scan = np.asarray(scan_m, float)
+        radius = np.asarray(radius_m, float)
         out = np.array(action, dtype=float)
-        np.maximum(out[:, 0], -np.clip(free / self.ramp_m, 0.0, 1.0), out=out[:, 0])
+        rear_free = self.rear_clearance(scan) - radius - self.rear_margin_m
+        np.maximum(out[:, 0], -np.clip(rear_free / self.rear_ramp_m, 0.0, 1.0), out=out[:, 0])
+        if self.side:
+            side_free = self.side_clearance(scan) - radius - self.side_margin_m
+            np.minimum(out[:, 0], np.clip(side_free / self.side_ramp_m, 0.0, 1.0), out=out[:, 0])
         return out

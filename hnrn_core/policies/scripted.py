@@ -87,6 +87,6 @@ class ScriptedHNRNPolicy(HNRNPolicy):
 
 def make_hnrn_scripted(weights_dir=None, lambda_mode: str = "rank", fixed_lambda: float | None = None,
                        seed: int = 0, recovery: bool = True, guard: bool = True,
-                       lambda_max: float | None = LAMBDA_MAX, **kw) -> ScriptedHNRNPolicy:
+                       lambda_max: float | None = LAMBDA_MAX, side_guard: bool = False, **kw) -> ScriptedHNRNPolicy:
     return ScriptedHNRNPolicy(load_hazard(weights_dir, lambda_mode), lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
-                              seed=seed, **additions(recovery, guard, lambda_max), **kw)
+                              seed=seed, **additions(recovery, guard, lambda_max, side_guard), **kw)

@@ -1,10 +1,10 @@
-"""Reverse guard: exact limits on the backward speed, and the reversing collision it prevents."""
+"""Speed guard: exact limits on the backward and forward speed, and the reversing collision it prevents."""
 
 import numpy as np
 import pytest
 
 from hnrn_core.policies.registry import make_policy
-from hnrn_core.policies.safety import ReverseGuard
+from hnrn_core.policies.safety import SpeedGuard
 from hnrn_core.rollout import run_episode
 from hnrn_core.scenarios.base import Obstacles, Scenario
 from hnrn_core.world import World, WorldConfig
@@ -13,7 +13,7 @@ OPEN = 3.5
 
 
 def test_backward_speed_is_limited_by_the_free_space_behind():
-    g = ReverseGuard()  # +-60 degrees, margin 0.1 m, full reverse from 0.3 m of free space
+    g = SpeedGuard()  # rear: +-60 degrees, margin 0.1 m, full reverse from 0.3 m of free space
     scan = np.full((4, 360), OPEN)
     scan[1, 180] = 0.225 + 0.1 + 0.15  # half the ramp free straight behind
     scan[2, 180 + 60] = 0.3  # at the sector's edge (60 degrees off straight back): counts
@@ -25,11 +25,23 @@ def test_backward_speed_is_limited_by_the_free_space_behind():
     np.testing.assert_array_equal(act[:, 0], [-1.0, -1.0, -0.4, -0.4])  # the input is not modified
 
 
-def test_forward_motion_and_turns_pass_unchanged():
-    g = ReverseGuard()
+def test_forward_speed_is_limited_by_the_free_space_beside():
+    g = SpeedGuard()  # side: 45-135 degrees either side, no margin, full speed from 0.2 m free
+    scan = np.full((5, 360), OPEN)
+    scan[0, 90] = 0.225 + 0.05  # a quarter of the ramp free on the left
+    scan[1, 270] = 0.225 + 0.1  # half of it on the right
+    scan[2, 44] = 0.25  # ahead of the side sector: not the side guard's business
+    scan[3, 136] = 0.25  # behind it, but within the rear sector: limits reversing only
+    act = np.array([[1.0, 0.3], [0.8, -1.0], [1.0, 0.0], [1.0, 0.0], [0.1, 0.0]])
+    np.testing.assert_allclose(g(act, scan, np.full(5, 0.225)), [[0.25, 0.3], [0.5, -1.0], [1.0, 0.0], [1.0, 0.0], [0.1, 0.0]])
+
+
+def test_the_side_limit_can_be_switched_off_and_turns_always_pass():
     scan = np.full((3, 360), 0.2)  # boxed in on every side
-    act = np.array([[0.8, -1.0], [0.0, 1.0], [1.0, 0.0]])
-    np.testing.assert_array_equal(g(act, scan, np.full(3, 0.225)), act)
+    act = np.array([[0.8, -1.0], [0.0, 1.0], [-1.0, 0.5]])
+    r = np.full(3, 0.225)
+    np.testing.assert_array_equal(SpeedGuard(side=False)(act, scan, r), [[0.8, -1.0], [0.0, 1.0], [0.0, 0.5]])
+    np.testing.assert_array_equal(SpeedGuard()(act, scan, r), [[0.0, -1.0], [0.0, 1.0], [0.0, 0.5]])
 
 
 @pytest.mark.parametrize("method, collides", [("hnrn-paper", True), ("hnrn", False)])
