@@ -117,6 +117,8 @@ class Agent:
         self._lock = threading.Lock()
         self._wake = wake if wake is not None else threading.Event()
         """Set by every rejection (and by a stop): the only reasons for the main thread to wake."""
+        self._poll_stop_s = None if wake is not None else config.diagnostics_every_s
+        """Without a `wake` that a stop sets, `run` looks at `stop` once per period (as before)."""
         self.guard = InputGuard(f"agent {config.robot}", on_reject=self._wake.set)
         actor = getattr(self.policy, "actor", None)
         self.gate = WeightsGate(reference=getattr(actor, "params", None), version=None)
@@ -320,7 +322,7 @@ class Agent:
                 # Nothing to do until input is rejected (or a stop): no periodic wake-ups (each is
                 # a cold ~0.2 ms of CPU, 32 agents on 2 cores). A burst of rejections within one
                 # diagnostics period gives one report, at the period's end, with all its counts.
-                self._wake.wait()
+                self._wake.wait(self._poll_stop_s)
                 self._wake.clear()
                 rest = self._reported_at + self.cfg.diagnostics_every_s - time.monotonic()
                 if self.stop.is_set() or (rest > 0 and self.stop.wait(rest)):

@@ -23,7 +23,7 @@ def _agent(period_s: float) -> Agent:
     """The reporting half of an Agent (no session: `run` and `report` only touch these)."""
     a = object.__new__(Agent)
     a.cfg = AgentConfig(robot="robot2", diagnostics_every_s=period_s)
-    a.stop, a._wake = threading.Event(), threading.Event()
+    a.stop, a._wake, a._poll_stop_s = threading.Event(), threading.Event(), None
     a.guard = InputGuard("agent robot2", log=lambda line: None, on_reject=a._wake.set)
     a._reported_total, a._reported_at = 0, -float("inf")
     a._last_stamp, a.weight_version, a.steps_answered = (0, 0, 0), 0, 0
@@ -75,6 +75,18 @@ def test_stop_ends_a_reporter_waiting_out_its_period():
     t = threading.Thread(target=a.run, daemon=True)
     t.start()
     a.guard.reject("truncated", "hnrn/w0/robot2/state", "test")
+    time.sleep(0.1)
+    a.stop.set()
+    t.join(10)
+    assert not t.is_alive() and a.diag_pub.sent == []
+
+
+def test_without_a_wake_event_a_stop_alone_still_ends_run():
+    """An Agent built without `wake` (nothing sets it on a stop) looks at stop once per period."""
+    a = _agent(period_s=0.2)
+    a._poll_stop_s = a.cfg.diagnostics_every_s
+    t = threading.Thread(target=a.run, daemon=True)
+    t.start()
     time.sleep(0.1)
     a.stop.set()
     t.join(10)
