@@ -48,6 +48,7 @@ class StallRecovery:
 
     def __init__(self, config: RecoveryConfig | None = None):
         self.config = config or RecoveryConfig()
+        self._window_steps = round(self.config.window_s / self.config.dt_s)
         self.reset(0)
 
     def reset(self, n_robots: int) -> None:
@@ -78,19 +79,19 @@ class StallRecovery:
         self.steps_without_progress[progressed] = 0
         # Why the branches: an agent process calls this for one robot every step, and the
         # common case (nobody detouring, nobody stalled) then costs a few array operations.
-        detouring = self.detour_steps_left > 0
-        if detouring.any():
+        if self.detour_steps_left.any():
+            detouring = self.detour_steps_left > 0
             reached = detouring & (np.hypot(*(self.subgoal - pos).T) < cfg.reach_m)
             self.detour_steps_left[reached] = 0
             np.maximum(self.detour_steps_left - 1, 0, out=self.detour_steps_left)
-        stalled = self.steps_without_progress >= round(cfg.window_s / cfg.dt_s)
-        if stalled.any():
+        if self.steps_without_progress.max() >= self._window_steps:
+            stalled = self.steps_without_progress >= self._window_steps
             for i in np.flatnonzero(stalled & (self.detour_steps_left == 0) & np.asarray(obs.active, bool)):
                 self._start_detour(i, obs, pos[i], goal[i])
+        if not self.detour_steps_left.any():
+            return goal  # read only: the target controller does not write it
         detouring = self.detour_steps_left > 0
-        if not detouring.any():
-            return np.array(goal, dtype=float)
-        out = np.array(goal, dtype=float)
+        out = goal.copy()
         out[detouring] = self.subgoal[detouring]
         return out
 

@@ -23,8 +23,21 @@ touched, so a guarded robot can always turn away.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
+
+
+@lru_cache(maxsize=16)
+def _sector_beams(beams: int, sectors: tuple[tuple[float, float], ...]) -> np.ndarray:
+    """Sorted beam indices whose directions (degrees, beam k at k * 360 / beams) lie in any of
+    the closed sectors. Cached: an agent guards one scan layout every step, and building the
+    index each call cost more than the guard itself."""
+    step = 360.0 / beams
+    idx = [np.round(np.arange(lo, hi + 1e-9, step) / step).astype(int) % beams for lo, hi in sectors]
+    out = np.unique(np.concatenate(idx))
+    out.setflags(write=False)
+    return out
 
 
 @dataclass(frozen=True)
@@ -45,20 +58,22 @@ class SpeedGuard:
     success 0.30/0.15/0.93/0.70 without the side limit, 0.95/0.65/0.97/0.80 with it; a 0.3 m
     ramp with 0.05 m margin, and a 60-120 degree sector, did worse on hetero-16."""
 
-    def _sector_min(self, scan_m: np.ndarray, beams_deg: np.ndarray) -> np.ndarray:
-        beams = scan_m.shape[1]
-        return scan_m[:, np.unique(np.round(beams_deg / 360.0 * beams).astype(int) % beams)].min(axis=1)
+    def rear_beams(self, beams: int) -> np.ndarray:
+        """Beam indices of the rear sector for a scan of `beams` beams (beam 0 ahead, ccw)."""
+        return _sector_beams(beams, ((180.0 - self.rear_half_width_deg, 180.0 + self.rear_half_width_deg),))
+
+    def side_beams(self, beams: int) -> np.ndarray:
+        """Beam indices beside the robot, on either side."""
+        return _sector_beams(beams, ((self.side_from_deg, self.side_to_deg),
+                                     (360.0 - self.side_to_deg, 360.0 - self.side_from_deg)))
 
     def rear_clearance(self, scan_m: np.ndarray) -> np.ndarray:
-        """(N,) nearest return within the rear sector of (N, beams) scans (beam 0 ahead, ccw)."""
-        h = self.rear_half_width_deg
-        return self._sector_min(scan_m, np.arange(180.0 - h, 180.0 + h + 1e-9, 360.0 / scan_m.shape[1]))
+        """(N,) nearest return within the rear sector of (N, beams) scans."""
+        return scan_m[:, self.rear_beams(scan_m.shape[1])].min(axis=1)
 
     def side_clearance(self, scan_m: np.ndarray) -> np.ndarray:
         """(N,) nearest return beside the robot, on either side."""
-        step = 360.0 / scan_m.shape[1]
-        left = np.arange(self.side_from_deg, self.side_to_deg + 1e-9, step)
-        return self._sector_min(scan_m, np.concatenate([left, 360.0 - left]))
+        return scan_m[:, self.side_beams(scan_m.shape[1])].min(axis=1)
 
     def __call__(self, action: np.ndarray, scan_m: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
         """(N, 2) normalized (v_x, v_z) -> the same with v_x bounded by the free space."""
