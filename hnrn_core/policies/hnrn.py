@@ -67,6 +67,7 @@ class HNRNPolicy:
         """Stall recovery (hnrn_core/policies/recovery.py), on in the deployed and evaluated `hnrn`,
         off in training roll-outs and in the ablation `hnrn-paper` (the paper's hierarchy)."""
         self.guard = guard
+        """Speed guard after eq 9 (hnrn_core/policies/safety.py); on and off like `recovery`."""
         if lambda_max is not None and not lambda_max >= 1.0:
             raise UserError(f"lambda_max must be at least 1 (lambda_s runs 1..10), got {lambda_max}")
         self.lambda_max = None if lambda_max is None else float(lambda_max)
@@ -74,7 +75,6 @@ class HNRNPolicy:
         (LAMBDA_MAX): above it the avoidance outweighs the target so far that a robot in a crowd
         drives wherever the avoidance pushes it (random-20 seed 1001: 4 m away from its target at
         lambda_s 7-10)."""
-        """Speed guard after eq 9 (hnrn_core/policies/safety.py); on and off like `recovery`."""
         self._seed = seed
         self.reset(1, seed)
 
@@ -212,13 +212,19 @@ def additions(recovery: bool = True, guard: bool = True, lambda_max: float | Non
             "guard": SpeedGuard(side=side_guard) if guard else None, "lambda_max": lambda_max}
 
 
+def pop_additions(options: dict) -> dict:
+    """Take `additions`' options out of a factory's keyword options (defaults for the missing
+    ones) and return the constructor arguments they make."""
+    names = ("recovery", "guard", "lambda_max", "side_guard")
+    return additions(**{k: options.pop(k) for k in names if k in options})
+
+
 def _make_fused(cls, actor_file: str, weights_dir, lambda_mode: str, exploration_noise: float, seed: int,
-                fixed_lambda: float | None, recovery: bool = True, guard: bool = True,
-                lambda_max: float | None = LAMBDA_MAX, side_guard: bool = False, **kw):
+                fixed_lambda: float | None, **kw):
     actor = NumpyActor.from_npz(_dir(weights_dir) / actor_file)
     hmm = load_hazard(weights_dir, lambda_mode)
     return cls(actor, hmm, lambda_mode=lambda_mode, fixed_lambda=fixed_lambda, exploration_noise=exploration_noise,
-               seed=seed, **additions(recovery, guard, lambda_max, side_guard), **kw)
+               seed=seed, **pop_additions(kw), **kw)
 
 
 def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,

@@ -8,7 +8,7 @@ until the time cap (random-20, shipped actor, 20 episodes: every failure was one
 Nothing in the scan tells the actor it has been there for ten seconds.
 
 What it does (our addition to the paper's hierarchy, measured by `hnrn evaluate --no-recovery`;
-the ablation `hnrn-paper` has neither this nor the reverse guard).
+the ablation `hnrn-paper` has none of the additions).
 Each robot remembers the best distance to its target so far. When that has not improved by
 `min_progress_m` for `window_s`, the target controller is handed a sub-goal instead of the
 target for `detour_s` (or until the robot is within `reach_m` of it): a point `detour_m` away,
@@ -80,8 +80,7 @@ class StallRecovery:
         # Why the branches: an agent process calls this for one robot every step, and the
         # common case (nobody detouring, nobody stalled) then costs a few array operations.
         if self.detour_steps_left.any():
-            detouring = self.detour_steps_left > 0
-            reached = detouring & (np.hypot(*(self.subgoal - pos).T) < cfg.reach_m)
+            reached = self.detouring & (np.hypot(*(self.subgoal - pos).T) < cfg.reach_m)
             self.detour_steps_left[reached] = 0
             np.maximum(self.detour_steps_left - 1, 0, out=self.detour_steps_left)
         if self.steps_without_progress.max() >= self._window_steps:
@@ -90,7 +89,7 @@ class StallRecovery:
                 self._start_detour(i, obs, pos[i], goal[i])
         if not self.detour_steps_left.any():
             return goal  # read only: the target controller does not write it
-        detouring = self.detour_steps_left > 0
+        detouring = self.detouring
         out = goal.copy()
         out[detouring] = self.subgoal[detouring]
         return out

@@ -25,7 +25,7 @@ import numpy as np
 
 from hnrn_core.policies.base import Observation
 from hnrn_core.policies.hazard import HazardModel
-from hnrn_core.policies.hnrn import LAMBDA_MAX, HNRNPolicy, additions, load_hazard
+from hnrn_core.policies.hnrn import HNRNPolicy, load_hazard, pop_additions
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,6 @@ class ScriptedHNRNPolicy(HNRNPolicy):
 
 
 def make_hnrn_scripted(weights_dir=None, lambda_mode: str = "rank", fixed_lambda: float | None = None,
-                       seed: int = 0, recovery: bool = True, guard: bool = True,
-                       lambda_max: float | None = LAMBDA_MAX, side_guard: bool = False, **kw) -> ScriptedHNRNPolicy:
+                       seed: int = 0, **kw) -> ScriptedHNRNPolicy:
     return ScriptedHNRNPolicy(load_hazard(weights_dir, lambda_mode), lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
-                              seed=seed, **additions(recovery, guard, lambda_max, side_guard), **kw)
+                              seed=seed, **pop_additions(kw), **kw)
