@@ -44,21 +44,59 @@ class RecoveryConfig:
 
 
 class StallRecovery:
-    """Per-robot stall memory for a batch of robots (N = 1 in an agent process)."""
+    """Per-robot stall memory for a batch of robots (N = 1 in an agent process).
+
+    Two code paths, one decision. A batch (N > 1, in-process evaluation and training) works on
+    arrays. One robot (an agent process, every step) keeps its memory in Python floats and ints
+    and makes two numpy calls in the common case instead of about fifteen: an agent acts on
+    cold caches (32 processes share 2 cores), where each numpy call costs microseconds of cache
+    misses. The one-robot path computes the same values with the same functions (np.hypot and
+    np.arctan2 on the hot values, Python arithmetic where numpy's elementwise arithmetic gives the
+    same IEEE result), so an agent decides bit for bit as its row of the batch does
+    (tests/core/test_one_robot_path.py compares the two)."""
 
     def __init__(self, config: RecoveryConfig | None = None):
         self.config = config or RecoveryConfig()
         self._window_steps = round(self.config.window_s / self.config.dt_s)
+        self._detour_steps = round(self.config.detour_s / self.config.dt_s)
         self.reset(0)
 
     def reset(self, n_robots: int) -> None:
         n = int(n_robots)
-        self.best_m = np.full(n, np.inf)
-        self.steps_without_progress = np.zeros(n, int)
-        self.detour_steps_left = np.zeros(n, int)
-        self.subgoal = np.zeros((n, 2))
-        self.detours = np.zeros(n, int)
+        self._n = n
+        if n == 1:
+            self._one = _OneRobot()
+            return
+        self._one = None
+        self._best_m = np.full(n, np.inf)
+        self._idle = np.zeros(n, int)
+        self._left = np.zeros(n, int)
+        self._subgoal = np.zeros((n, 2))
+        self._detours = np.zeros(n, int)
+
+    # The memory as arrays, whichever path keeps it (copies for one robot: read them, do not write).
+    @property
+    def best_m(self) -> np.ndarray:
+        """(N,) best distance to the target since the last detour (inf: none yet)."""
+        return np.array([self._one.best_m]) if self._one is not None else self._best_m
+
+    @property
+    def steps_without_progress(self) -> np.ndarray:
+        return np.array([self._one.idle]) if self._one is not None else self._idle
+
+    @property
+    def detour_steps_left(self) -> np.ndarray:
+        return np.array([self._one.left]) if self._one is not None else self._left
+
+    @property
+    def subgoal(self) -> np.ndarray:
+        """(N, 2) each robot's last sub-goal (zeros before its first detour)."""
+        return np.array([self._one.subgoal]) if self._one is not None else self._subgoal
+
+    @property
+    def detours(self) -> np.ndarray:
         """Detours started per robot in this episode (for logs and tests)."""
+        return np.array([self._one.detours]) if self._one is not None else self._detours
 
     @property
     def detouring(self) -> np.ndarray:
@@ -67,47 +105,86 @@ class StallRecovery:
     def targets(self, obs: Observation) -> np.ndarray:
         """(N, 2) what the target controller should steer to this step: the target, or the
         sub-goal of a robot on a detour. Call once per control step."""
-        cfg = self.config
-        if self.best_m.shape[0] != obs.n_robots:
+        if self._n != obs.n_robots:
             self.reset(obs.n_robots)
+        if self._one is not None:
+            return self._targets_one(obs)
+        cfg = self.config
         pos = np.asarray(obs.pose, float)[:, :2]
         goal = np.asarray(obs.goal, float)
         dist = np.hypot(goal[:, 0] - pos[:, 0], goal[:, 1] - pos[:, 1])
-        progressed = dist < self.best_m - cfg.min_progress_m
-        np.copyto(self.best_m, dist, where=progressed)
-        self.steps_without_progress += 1
-        self.steps_without_progress[progressed] = 0
-        # Why the branches: an agent process calls this for one robot every step, and the
-        # common case (nobody detouring, nobody stalled) then costs a few array operations.
-        if self.detour_steps_left.any():
-            reached = self.detouring & (np.hypot(*(self.subgoal - pos).T) < cfg.reach_m)
-            self.detour_steps_left[reached] = 0
-            np.maximum(self.detour_steps_left - 1, 0, out=self.detour_steps_left)
-        if self.steps_without_progress.max() >= self._window_steps:
-            stalled = self.steps_without_progress >= self._window_steps
-            for i in np.flatnonzero(stalled & (self.detour_steps_left == 0) & np.asarray(obs.active, bool)):
-                self._start_detour(i, obs, pos[i], goal[i])
-        if not self.detour_steps_left.any():
+        progressed = dist < self._best_m - cfg.min_progress_m
+        np.copyto(self._best_m, dist, where=progressed)
+        self._idle += 1
+        self._idle[progressed] = 0
+        if self._left.any():
+            reached = (self._left > 0) & (np.hypot(*(self._subgoal - pos).T) < cfg.reach_m)
+            self._left[reached] = 0
+            np.maximum(self._left - 1, 0, out=self._left)
+        if self._idle.max() >= self._window_steps:
+            stalled = self._idle >= self._window_steps
+            for i in np.flatnonzero(stalled & (self._left == 0) & np.asarray(obs.active, bool)):
+                sub = self._subgoal_for(pos[i, 0], pos[i, 1], goal[i, 0], goal[i, 1], float(obs.pose[i, 2]), obs.scan[i])
+                self._subgoal[i] = sub
+                self._left[i] = self._detour_steps
+                self._detours[i] += 1
+                # The detour moves the robot away from the target: measure progress afresh after it.
+                self._idle[i] = 0
+                self._best_m[i] = np.inf
+        if not self._left.any():
             return goal  # read only: the target controller does not write it
-        detouring = self.detouring
+        detouring = self._left > 0
         out = goal.copy()
-        out[detouring] = self.subgoal[detouring]
+        out[detouring] = self._subgoal[detouring]
         return out
 
-    def _start_detour(self, i: int, obs: Observation, pos: np.ndarray, goal: np.ndarray) -> None:
+    def _targets_one(self, obs: Observation) -> np.ndarray:
+        """`targets` for one robot, step for step the batch path's operations on its row."""
+        cfg, m = self.config, self._one
+        (px, py, yaw), = obs.pose.tolist()
+        (gx, gy), = obs.goal.tolist()
+        dist = float(np.hypot(gx - px, gy - py))
+        if dist < m.best_m - cfg.min_progress_m:
+            m.best_m = dist
+            m.idle = 0
+        else:
+            m.idle += 1
+        if m.left > 0:
+            sx, sy = m.subgoal
+            m.left = 0 if np.hypot(sx - px, sy - py) < cfg.reach_m else m.left - 1
+        if m.idle >= self._window_steps and m.left == 0 and bool(obs.active[0]):
+            m.subgoal = tuple(self._subgoal_for(px, py, gx, gy, yaw, obs.scan[0]).tolist())
+            m.left = self._detour_steps
+            m.detours += 1
+            m.idle = 0
+            m.best_m = np.inf
+        if m.left == 0:
+            return np.asarray(obs.goal, float)  # read only, as in the batch path
+        return np.array([m.subgoal])
+
+    def _subgoal_for(self, px: float, py: float, gx: float, gy: float, yaw: float, scan: np.ndarray) -> np.ndarray:
+        """(2,) a robot's detour sub-goal: `detour_m` from it, perpendicular to the target
+        bearing, on the side whose laser sector is more open. Both paths call this."""
         cfg = self.config
-        bearing = float(np.arctan2(goal[1] - pos[1], goal[0] - pos[0]))
-        yaw = float(obs.pose[i, 2])
-        scan = np.asarray(obs.scan[i], float)
+        bearing = float(np.arctan2(gy - py, gx - px))
+        scan = np.asarray(scan, float)
         left, right = bearing + np.pi / 2, bearing - np.pi / 2
         side = left if sector_clearance(scan, left - yaw, cfg.side_sector_rad) >= \
             sector_clearance(scan, right - yaw, cfg.side_sector_rad) else right
-        self.subgoal[i] = pos + cfg.detour_m * np.array([np.cos(side), np.sin(side)])
-        self.detour_steps_left[i] = round(cfg.detour_s / cfg.dt_s)
-        self.detours[i] += 1
-        # The detour moves the robot away from the target: measure progress afresh after it.
-        self.steps_without_progress[i] = 0
-        self.best_m[i] = np.inf
+        return np.array([px, py]) + cfg.detour_m * np.array([np.cos(side), np.sin(side)])
+
+
+class _OneRobot:
+    """One robot's stall memory as Python numbers (see `StallRecovery`)."""
+
+    __slots__ = ("best_m", "idle", "left", "subgoal", "detours")
+
+    def __init__(self):
+        self.best_m = np.inf
+        self.idle = 0
+        self.left = 0
+        self.subgoal = (0.0, 0.0)
+        self.detours = 0
 
 
 def sector_clearance(scan_m: np.ndarray, bearing_rad: float, half_width_rad: float) -> float:

@@ -78,6 +78,8 @@ class SpeedGuard:
     def __call__(self, action: np.ndarray, scan_m: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
         """(N, 2) normalized (v_x, v_z) -> the same with v_x bounded by the free space."""
         scan = np.asarray(scan_m, float)
+        if scan.ndim == 2 and scan.shape[0] == 1:
+            return self._one(action, scan, radius_m)
         radius = np.asarray(radius_m, float)
         out = np.array(action, dtype=float)
         rear_free = self.rear_clearance(scan) - radius - self.rear_margin_m
@@ -86,3 +88,30 @@ class SpeedGuard:
             side_free = self.side_clearance(scan) - radius - self.side_margin_m
             np.minimum(out[:, 0], np.clip(side_free / self.side_ramp_m, 0.0, 1.0), out=out[:, 0])
         return out
+
+    def _one(self, action: np.ndarray, scan: np.ndarray, radius_m) -> np.ndarray:
+        """`__call__` for one robot (an agent process, every step): the same operations on
+        Python floats, a gather and a reduction per sector instead of about a dozen numpy
+        calls on (1,) arrays. Equal to the batch path for finite scans (decode refuses others):
+        the sector minimum is numpy's, IEEE subtraction, division and comparison of floats are
+        numpy's elementwise ones, and ties go as in np.maximum / np.minimum / np.clip (the second
+        argument of maximum and minimum, x itself for clip: signed zeros come out the same).
+        tests/core/test_one_robot_path.py compares the two bit for bit."""
+        row = scan[0]
+        (v, w), = np.asarray(action, float).tolist()
+        (radius,) = np.asarray(radius_m, float).reshape(1).tolist()
+        rear = float(np.minimum.reduce(row.take(self.rear_beams(row.shape[0])))) - radius - self.rear_margin_m
+        limit = -_clip01(rear / self.rear_ramp_m)
+        if not (v > limit or v != v):  # np.maximum(v, limit): v only if greater (or NaN)
+            v = limit
+        if self.side:
+            side = float(np.minimum.reduce(row.take(self.side_beams(row.shape[0])))) - radius - self.side_margin_m
+            limit = _clip01(side / self.side_ramp_m)
+            if not (v < limit or v != v):  # np.minimum(v, limit)
+                v = limit
+        return np.array([[v, w]])
+
+
+def _clip01(x: float) -> float:
+    """np.clip(x, 0, 1) for a float (NaN and -0.0 stay what they are, as in numpy)."""
+    return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
