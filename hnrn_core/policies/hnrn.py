@@ -16,6 +16,7 @@ from hnrn_core.errors import UserError
 from hnrn_core.policies.base import Observation
 from hnrn_core.policies.hazard import HazardFilter, HazardModel
 from hnrn_core.policies.numpy_actor import NumpyActor, actor_input
+from hnrn_core.policies.one_robot import fuse_one, target_velocity_one
 from hnrn_core.policies.recovery import StallRecovery
 from hnrn_core.policies.safety import SpeedGuard
 from hnrn_core.policies.target import target_velocity
@@ -134,13 +135,14 @@ class HNRNPolicy:
         return self._noise
 
     def act(self, obs: Observation) -> np.ndarray:
+        one = obs.n_robots == 1  # an agent process: eqs 6-9 on floats, the same values (one_robot.py)
         goal = obs.goal if self.recovery is None else self.recovery.targets(obs)
-        v_target = target_velocity(obs.pose, goal)
+        v_target = target_velocity_one(obs.pose, goal) if one else target_velocity(obs.pose, goal)
         a_col = self.collision_action(obs, v_target)
         hazard = self._hazard(obs)
         self.last_collision_action = a_col
         self.last_hazard = hazard
-        v = fuse(v_target, a_col, hazard, self.lambda1, self.lambda2)
+        v = (fuse_one if one else fuse)(v_target, a_col, hazard, self.lambda1, self.lambda2)
         return v if self.guard is None else self.guard(v, obs.scan, obs.radius)
 
 

@@ -13,9 +13,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hnrn_core.policies.base import Observation
+from hnrn_core.policies.hnrn import fuse
+from hnrn_core.policies.one_robot import fuse_one, target_velocity_one
 from hnrn_core.policies.recovery import RecoveryConfig, StallRecovery
 from hnrn_core.policies.registry import make_policy
 from hnrn_core.policies.safety import SpeedGuard
+from hnrn_core.policies.target import target_velocity
 from hnrn_core.rollout import observe
 from hnrn_core.scenarios import make_scenario
 from hnrn_core.world import World
@@ -47,7 +50,7 @@ def memory(rec: StallRecovery, i: int | None = None) -> tuple:
 def test_recovery_one_robot_path_equals_the_batch(n, seed, window_s, detour_s, speed):
     """Robots jitter in place (no progress: they stall and detour) and, while detouring, drive
     towards the sub-goal at `speed` m/step (0.2: it is reached and the detour ends early; 0:
-    the detour runs out). Some robots go inactive and back."""
+    the detour runs out). Robots other than robot 0 go inactive and back."""
     rng = np.random.default_rng(seed)
     cfg = RecoveryConfig(window_s=window_s, detour_s=detour_s)
     batch, alone = StallRecovery(cfg), [StallRecovery(cfg) for _ in range(n)]
@@ -75,6 +78,7 @@ def test_recovery_one_robot_path_equals_the_batch(n, seed, window_s, detour_s, s
         pose[:, :2] += np.where(detouring[:, None], speed * step / norm[:, None], rng.normal(0, 0.004, (n, 2)))
         pose[:, 2] = rng.uniform(-np.pi, np.pi, n)
         flip = rng.random(n) < 0.02
+        flip[0] = False  # robot 0 stays active: it detours in every example
         active[flip] = ~active[flip]
     assert batch.detours.sum() >= 1
 
@@ -188,3 +192,41 @@ def test_policy_batch_equals_one_policy_per_robot(method, scenario, seed, steps,
     assert bool(batch.recovery.detours.sum() >= 1) is detours
     assert bool(batch.guard.engaged >= 1) is guarded
     assert sum(int(p.recovery.detours[0]) for p in alone) == int(batch.recovery.detours.sum())
+
+
+ANGLES = st.one_of(st.floats(-10.0, 10.0, allow_nan=False),
+                   st.sampled_from([0.0, -0.0, np.pi, -np.pi, np.pi / 2, -np.pi / 2, 2 * np.pi, 3 * np.pi, 1e-300]))
+COORDS = st.one_of(st.floats(-6.0, 6.0, allow_nan=False), st.sampled_from([0.0, -0.0, 1.0, -1.0]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(x=COORDS, y=COORDS, yaw=ANGLES, gx=COORDS, gy=COORDS, others=st.integers(0, 20), seed=st.integers(0, 2**31 - 1))
+def test_target_controller_one_robot_equals_the_batch(x, y, yaw, gx, gy, others, seed):
+    """Including a target on the robot (atan2(0, 0)), straight behind (the wrap at +-pi), yaws
+    beyond +-pi, and signed zeros; the robot sits among `others` random rows of a batch."""
+    rng = np.random.default_rng(seed)
+    pose = np.vstack([[x, y, yaw], np.column_stack([rng.uniform(-6, 6, (others, 2)), rng.uniform(-4, 4, others)])])
+    goal = np.vstack([[gx, gy], rng.uniform(-6, 6, (others, 2))])
+    batch = target_velocity(pose, goal)
+    for i in range(len(pose)):
+        assert bits(target_velocity_one(pose[i:i + 1], goal[i:i + 1])).tolist() == bits(batch[i:i + 1]).tolist()
+
+
+FUSE_VALUES = st.one_of(st.floats(-1.0, 1.0, allow_nan=False), st.sampled_from([0.0, -0.0, 1.0, -1.0, 0.5, -0.25]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(vt=st.tuples(FUSE_VALUES, FUSE_VALUES), vc=st.tuples(FUSE_VALUES, FUSE_VALUES),
+       hazard=st.one_of(st.floats(1.0, 10.0), st.sampled_from([1.0, 2.5, 6.0, 10.0])),
+       lambdas=st.sampled_from([(1.0, 0.4), (1.0, 1.0), (0.5, 0.25)]), others=st.integers(0, 9),
+       seed=st.integers(0, 2**31 - 1))
+def test_fusion_one_robot_equals_the_batch(vt, vc, hazard, lambdas, others, seed):
+    """Eq 9 with sums on and beyond the clip bounds (e.g. 1 + 0.4 * 2.5 * 1 = 2), signed zeros."""
+    rng = np.random.default_rng(seed)
+    v_t = np.vstack([vt, rng.uniform(-1, 1, (others, 2))])
+    v_c = np.vstack([vc, rng.uniform(-1, 1, (others, 2))])
+    h = np.concatenate([[hazard], rng.integers(1, 11, others).astype(float)])
+    batch = fuse(v_t, v_c, h, *lambdas)
+    for i in range(len(h)):
+        assert bits(fuse_one(v_t[i:i + 1], v_c[i:i + 1], h[i:i + 1], *lambdas)).tolist() == bits(batch[i:i + 1]).tolist()
+    assert bits(fuse_one(np.array([[np.nan, 0.0]]), v_c[:1], h[:1], *lambdas))[0, 0] == bits(np.nan)  # NaN passes
