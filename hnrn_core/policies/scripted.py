@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hnrn_core.errors import UserError
 from hnrn_core.policies.base import Observation
 from hnrn_core.policies.hazard import HazardModel
 from hnrn_core.policies.hnrn import HNRNPolicy, load_hazard, pop_additions
@@ -66,13 +67,79 @@ class TurnAndDrive:
         return np.stack([v_x, v_z], axis=1)
 
 
+@dataclass(frozen=True)
+class CorridorAvoidance:
+    """A scanned-corridor avoidance, scan only: it answers only what lies in the strip the robot
+    would sweep driving straight on, and turns away from the side that strip is blocked on.
+
+    Why (a second prior beside TurnAndDrive). TurnAndDrive turns right for anything ahead-left
+    (-20 to 90 degrees): a robot whose target lies to its left along a wall, or behind a parked
+    robot on its left, turns right into the wall or around the robot, and eq 9 then cancels the
+    target's left turn or drives the robot in circles (circle-16 seed 1002, random-32 seed 1002:
+    robots looping for the whole minute). Here something beside the robot but outside its path
+    asks for nothing, and a blockage ahead-right turns it left.
+
+    - The corridor: returns with x > 0 and |y| < radius + margin in the robot frame; the weight
+      of a return fades linearly to 0 over `edge_m` outside it, so the command is continuous in
+      the robot's pose (a hard edge made robots chatter between two commands at 5 Hz).
+    - Turn: away from the nearer side, -max over returns left of the centre line (y > 0) of
+      their closeness + max over the others (the centre line counts as right); closeness grows
+      from 0 at `turn_range_m` of free gap to 1 at `turn_range_m - turn_ramp_m`. Two robots
+      meeting head-on each see the other on the same side of their own heading (a half-turn
+      keeps left on the left), so both turn the same way. A right-of-centre bias of 0.1 m (a
+      keep-right rule) did no better in the hierarchy (seeds 1000+, random-20 / random-32,
+      20 episodes: 0.75/0.05 against 0.75/0.20), nor did turning right whenever both sides are
+      blocked (v_z - min(left, right); circle-16 / random-20 / random-32, 50 episodes:
+      0.84/0.56/0.04 against 0.92/0.82/0.14). A nearly centred robot ahead is thus answered by
+      a weak turn and the brake.
+    - Brake: back off as the free gap ahead shrinks below `brake_range_m`; push forward for
+      something close behind.
+    """
+
+    radius_m: float = 0.225
+    """The robot's own radius (SPEC default): the gap is measured from its front."""
+    margin_m: float = 0.15
+    edge_m: float = 0.15
+    turn_range_m: float = 1.0
+    turn_ramp_m: float = 0.6
+    brake_range_m: float = 0.45
+    brake_ramp_m: float = 0.25
+    behind_range_m: float = 0.5
+    behind_ramp_m: float = 0.25
+
+    def __call__(self, scan_m: np.ndarray) -> np.ndarray:
+        """(N, beams) scans in metres (beam 0 ahead, counter-clockwise) -> (N, 2) (v_x, v_z),
+        unclipped (eq 9 clips after fusing)."""
+        scan = np.asarray(scan_m, float)
+        if scan.ndim == 1:
+            scan = scan[None, :]
+        ang = 2 * np.pi * np.arange(scan.shape[1]) / scan.shape[1]
+        cos, sin = np.cos(ang), np.sin(ang)
+        x, y = scan * cos, scan * sin
+        half = self.radius_m + self.margin_m
+        weight = np.clip((half + self.edge_m - np.abs(y)) / self.edge_m, 0.0, 1.0) * (x > 0)
+        gap = x - self.radius_m
+        close = weight * np.clip((self.turn_range_m - gap) / self.turn_ramp_m, 0.0, 1.0)
+        left = y > 0
+        v_z = -(close * left).max(axis=1) + (close * ~left).max(axis=1)
+        brake = (weight * np.clip((self.brake_range_m - gap) / self.brake_ramp_m, 0.0, 1.0)).max(axis=1)
+        behind = np.clip((self.behind_range_m - (scan - self.radius_m)) / self.behind_ramp_m, 0.0, 1.0)
+        v_x = -brake + (behind * np.clip(-cos, 0.0, None)).max(axis=1)
+        return np.stack([v_x, v_z], axis=1)
+
+
+AVOIDANCES = {"turn-and-drive": TurnAndDrive, "corridor": CorridorAvoidance}
+"""The scripted avoidances by name: `hnrn train ddpg --prior NAME` and `hnrn-scripted`'s
+`avoidance` option."""
+
+
 class ScriptedHNRNPolicy(HNRNPolicy):
     """Ablation `hnrn-scripted`: target controller + HMM lambda_s + eq 9, with TurnAndDrive as
     the avoidance instead of the DDPG actor."""
 
     name = "hnrn-scripted"
 
-    def __init__(self, hazard_model: HazardModel | None, avoidance: TurnAndDrive | None = None, **kw):
+    def __init__(self, hazard_model: HazardModel | None, avoidance=None, **kw):
         super().__init__(actor=None, hazard_model=hazard_model, **kw)
         self.avoidance = avoidance or TurnAndDrive()
         self.last_avoidance: np.ndarray | None = None
@@ -85,7 +152,15 @@ class ScriptedHNRNPolicy(HNRNPolicy):
         return a
 
 
+def scripted_avoidance(name: str):
+    """The scripted avoidance called `name` (AVOIDANCES), with its default parameters."""
+    try:
+        return AVOIDANCES[name]()
+    except KeyError:
+        raise UserError(f"unknown scripted avoidance {name!r}: use one of {', '.join(AVOIDANCES)}") from None
+
+
 def make_hnrn_scripted(weights_dir=None, lambda_mode: str = "rank", fixed_lambda: float | None = None,
-                       seed: int = 0, **kw) -> ScriptedHNRNPolicy:
-    return ScriptedHNRNPolicy(load_hazard(weights_dir, lambda_mode), lambda_mode=lambda_mode, fixed_lambda=fixed_lambda,
-                              seed=seed, **pop_additions(kw), **kw)
+                       seed: int = 0, avoidance: str = "turn-and-drive", **kw) -> ScriptedHNRNPolicy:
+    return ScriptedHNRNPolicy(load_hazard(weights_dir, lambda_mode), scripted_avoidance(avoidance), lambda_mode=lambda_mode,
+                              fixed_lambda=fixed_lambda, seed=seed, **pop_additions(kw), **kw)

@@ -22,12 +22,12 @@ import torch
 from hnrn_core.errors import UserError
 from hnrn_core.policies.hazard import HazardModel
 from hnrn_core.policies.numpy_actor import actor_input
-from hnrn_core.policies.scripted import ScriptedHNRNPolicy, TurnAndDrive
+from hnrn_core.policies.scripted import AVOIDANCES, ScriptedHNRNPolicy
 from hnrn_core.rollout import run_episode
 from hnrn_core.training.collision_only import training_scenario
 from hnrn_core.world import World
 
-PRIORS = {"turn-and-drive": TurnAndDrive}
+PRIORS = AVOIDANCES
 
 
 @dataclass

@@ -1,11 +1,12 @@
-"""The scripted turn-and-drive avoidance, its imitation, and critic-only DDPG warm-up."""
+"""The scripted avoidances (turn-and-drive, corridor), their imitation, and critic-only DDPG warm-up."""
 
 import numpy as np
 import pytest
 import torch
 
 from hnrn_core.policies.registry import make_policy
-from hnrn_core.policies.scripted import TurnAndDrive
+from hnrn_core.errors import UserError
+from hnrn_core.policies.scripted import CorridorAvoidance, TurnAndDrive, scripted_avoidance
 from hnrn_core.rollout import run_scenario
 from hnrn_core.training.ddpg import DDPG, DDPGConfig
 
@@ -44,6 +45,73 @@ def test_turn_and_drive_properties():
     # moving an obstacle nearer never lessens the turn
     nearer = TurnAndDrive()(np.minimum(scans, scans * 0.8))
     assert np.all(nearer[:, 1] <= a[:, 1] + 1e-12)
+
+
+def test_corridor_exact_values():
+    avoid = CorridorAvoidance()
+    np.testing.assert_allclose(avoid(np.full((2, 360), 3.5)), 0.0)
+    # dead ahead, gap 0.6 - 0.225 = 0.375 m: turn left (the centre line counts as right) at full
+    # closeness, brake (0.45 - 0.375) / 0.25 = 0.3
+    np.testing.assert_allclose(avoid(scan_with({0: 0.6})), [[-0.3, 1.0]])
+    # beside on the left at 0.6 m (90 degrees): outside the path and its 0.15 m fade, nothing
+    np.testing.assert_allclose(avoid(scan_with({90: 0.6})), [[0.0, 0.0]])
+    # ahead-right, 1.0 m at -10 degrees: y = -0.174 (inside), gap 0.985 - 0.225 = 0.760 m:
+    # turn left with closeness (1.0 - 0.760) / 0.6, no brake
+    x, y = np.cos(np.radians(-10)), np.sin(np.radians(-10))
+    np.testing.assert_allclose(avoid(scan_with({350: 1.0})), [[0.0, (1.0 - (x - 0.225)) / 0.6]], atol=1e-12)
+    # at the corridor's fading edge: 0.3 m outside the 0.375 m half-width -> weight 0; 0.075 m
+    # outside -> weight 0.5
+    r = 0.675 / np.sin(np.radians(30))
+    assert avoid(scan_with({30: r}))[0, 1] == 0.0
+    y_edge = 0.375 + 0.075
+    k = 20
+    r = y_edge / np.sin(np.radians(k))
+    gap = r * np.cos(np.radians(k)) - 0.225
+    np.testing.assert_allclose(avoid(scan_with({k: r}))[0, 1], -0.5 * np.clip((1.0 - gap) / 0.6, 0, 1), atol=1e-12)
+    # close behind: forward
+    np.testing.assert_allclose(avoid(scan_with({180: 0.45})), [[1.0, 0.0]])
+
+
+def test_corridor_properties():
+    rng = np.random.default_rng(0)
+    scans = rng.uniform(0.12, OPEN, (400, 360))
+    a = CorridorAvoidance()(scans)
+    assert a.shape == (400, 2) and np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1.0)
+    # mirror symmetry: a scan mirrored left-right gives the mirrored turn (except on the centre
+    # line, which counts as right): use scans with nothing on the centre beams 0 and 180
+    scans[:, [0, 180]] = OPEN
+    a = CorridorAvoidance()(scans)
+    b = CorridorAvoidance()(scans[:, (-np.arange(360)) % 360])
+    np.testing.assert_allclose(b[:, 0], a[:, 0])
+    np.testing.assert_allclose(b[:, 1], -a[:, 1])
+    # continuity: a small change of one range moves the command a little
+    k = rng.integers(0, 360, 400)
+    bumped = scans.copy()
+    bumped[np.arange(400), k] *= 1.001
+    assert np.abs(CorridorAvoidance()(bumped) - CorridorAvoidance()(scans)).max() < 0.05
+
+
+def test_corridor_two_robots_head_on_turn_the_same_way():
+    """A half-turn keeps left on the left: two robots 1 m apart, facing each other, offset
+    sideways, each see the other on the same side of their own heading and turn the same way
+    (away from it), so they pass each other instead of mirroring into a collision."""
+    from hnrn_core.scenarios.base import Scenario
+    from hnrn_core.world import World
+
+    for offset in (0.1, -0.1, 0.3):
+        sc = Scenario(name="head-on", seed=0, starts=np.array([[-0.5, offset / 2], [0.5, -offset / 2]]),
+                      yaws=np.array([0.0, np.pi]), goals=np.array([[3.0, 0.0], [-3.0, 0.0]]), radii=np.full(2, 0.225))
+        turn = CorridorAvoidance()(World(sc).scans())[:, 1]
+        # offset > 0: the other robot is on each one's right, both turn left (counter-clockwise)
+        assert np.all(np.sign(turn) == np.sign(offset)) and np.all(np.abs(turn) > 0.02), (offset, turn)
+        assert turn[0] == pytest.approx(turn[1], abs=1e-9)  # mirror images of each other
+
+
+def test_scripted_avoidance_by_name():
+    assert isinstance(scripted_avoidance("corridor"), CorridorAvoidance)
+    assert isinstance(make_policy("hnrn-scripted", avoidance="corridor").avoidance, CorridorAvoidance)
+    with pytest.raises(UserError, match="unknown scripted avoidance 'nope'"):
+        scripted_avoidance("nope")
 
 
 def test_scripted_hierarchy_solves_a_head_on_circle():
