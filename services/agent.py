@@ -26,7 +26,7 @@ import numpy as np
 
 from hnrn_core.config import WorldConfig
 from hnrn_core.errors import UserError
-from hnrn_core.policies.base import Observation, to_cmd_vel
+from hnrn_core.policies.base import Observation
 from hnrn_core.policies.registry import make_policy
 from services import messages as msg
 from services.input_guard import InputGuard
@@ -81,6 +81,17 @@ def zenoh_thread_cpu_ns() -> dict[str, int]:
     return out
 
 
+def command(action: np.ndarray, v_max_mps: float, w_max_rps: float) -> tuple[float, float]:
+    """One robot's `to_cmd_vel(action, config)[0]` as two floats, without its three numpy calls
+    (an agent pays each call on cold caches): np.clip's result (the value itself unless beyond
+    a bound, NaN kept) times the same limits, so the world gets what an in-process roll-out
+    would hand it (tests/services/test_agent_command.py)."""
+    (v, w), = np.asarray(action, np.float64).tolist()
+    v = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+    w = -1.0 if w < -1.0 else (1.0 if w > 1.0 else w)
+    return v * v_max_mps, w * w_max_rps
+
+
 def robot_seed(seed: int, index: int) -> int:
     """Each robot's generator comes from the run seed and its index (STYLE 6)."""
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
@@ -112,6 +123,9 @@ class Agent:
         self.stop = stop
         self.index = msg.robot_index(config.robot)
         self.world_config = WorldConfig()
+        self._v_max, self._w_max = float(self.world_config.v_max_mps), float(self.world_config.w_max_rps)
+        self._robot_ids = np.array([self.index])
+        self._robot_ids.setflags(write=False)  # the same every step: made once
         self.policy = policy
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._lock = threading.Lock()
@@ -239,7 +253,7 @@ class Agent:
             scan=state.ranges[None, :], pose=np.array([[state.x, state.y, state.yaw]]),
             velocity=np.array([[state.v_mps, state.w_rps]]), goal=np.array([[state.goal_x, state.goal_y]]),
             radius=np.array([state.radius_m]), active=np.array([state.active]), range_max_m=state.range_max_m,
-            robot_ids=np.array([self.index]),
+            robot_ids=self._robot_ids,
         )
         if self.cfg.learn:
             self._record(state, obs)
@@ -248,12 +262,10 @@ class Agent:
             return
         t0 = time.perf_counter_ns()
         action = self.policy.act(obs)
-        cmd = to_cmd_vel(action, self.world_config)[0]
-        if not state.active:
-            cmd = np.zeros(2)
+        v_mps, w_rps = command(action, self._v_max, self._w_max) if state.active else (0.0, 0.0)
         compute_us = (time.perf_counter_ns() - t0) // 1000
         self.cmd_pub.put(msg.encode_cmd_vel(msg.CmdVel(state.stamp_ns, state.step, state.episode, self.cfg.robot,
-                                                       float(cmd[0]), float(cmd[1]), self.weight_version, compute_us)),
+                                                       v_mps, w_rps, self.weight_version, compute_us)),
                          attachment=msg.encode_attachment(state.stamp_ns, state.step, state.episode))
         self.steps_answered += 1
         if self.cfg.learn and state.active:
