@@ -64,6 +64,9 @@ def add_arguments(p) -> None:
     p.add_argument("--hidden", default=",".join(map(str, d.ddpg.hidden)), help="hidden layer sizes (default: %(default)s)")
     p.add_argument("--eval-every", type=int, default=d.eval_every, help="updates between HNRN evaluations on random-20")
     p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="episodes per periodic evaluation")
+    p.add_argument("--eval-additions", action="store_true",
+                   help="evaluate (and choose the best actor) with the deployed policy's additions: stall recovery, speed guard, "
+                        "lambda_s cap (default: the paper's bare hierarchy)")
     p.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, help="updates between checkpoints")
     p.add_argument("--select", choices=["best", "final"], default="best",
                    help="which actor to export: best periodic evaluation (default) or the last")
@@ -122,7 +125,8 @@ def run(args) -> int:
                       ddpg=DDPGConfig(actor_lr=args.actor_lr, critic_lr=args.critic_lr, tau=args.tau, gamma=args.gamma, hidden=hidden,
                                       action_l2=args.action_l2, anchor_weight=args.prior_weight))
     run_dir = Path(args.run_dir)
-    eval_fn = make_eval_fn(hazard, cfg.eval_scenario, cfg.eval_episodes, variant=cfg.variant) if args.eval_every else None
+    eval_fn = (make_eval_fn(hazard, cfg.eval_scenario, cfg.eval_episodes, variant=cfg.variant, with_additions=args.eval_additions)
+               if args.eval_every else None)
     log = CsvLog(run_dir / "train.csv", resume=args.resume)
     trainer = Trainer(cfg, hazard, run_dir, log, eval_fn)
     if args.resume:

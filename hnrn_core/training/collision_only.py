@@ -30,7 +30,7 @@ from hnrn_core.errors import UserError
 from hnrn_core.metrics import aggregate
 from hnrn_core.policies.base import to_cmd_vel
 from hnrn_core.policies.hazard import HazardModel
-from hnrn_core.policies.hnrn import (PLUS_EXTRA, ActorOnlyPolicy, HNRNPlusPolicy, HNRNPolicy, command_and_velocity,
+from hnrn_core.policies.hnrn import (PLUS_EXTRA, ActorOnlyPolicy, HNRNPlusPolicy, HNRNPolicy, additions, command_and_velocity,
                                     residual_input)
 from hnrn_core.policies.target import target_velocity
 from hnrn_core.training.hybrid_reward import HybridReward
@@ -419,11 +419,15 @@ def evaluation_summary(policy, scenario: str, episodes: int, seed: int = 10_000)
 
 
 def make_eval_fn(hazard: HazardModel | None, scenario: str, episodes: int, seed: int = 10_000,
-                 lambda_mode: str = "rank", variant: str = "hnrn") -> Callable[[NumpyActor], dict]:
-    """The full HNRN policy with a given actor, through `evaluation_summary`."""
+                 lambda_mode: str = "rank", variant: str = "hnrn", with_additions: bool = False) -> Callable[[NumpyActor], dict]:
+    """The full HNRN policy with a given actor, through `evaluation_summary`: the paper's
+    hierarchy, or with `with_additions` the deployed one (`hnrn_core.policies.hnrn.additions`:
+    stall recovery, speed guard, lambda_s cap; hnrn-plus also with the guard's side limit), so
+    that the best-actor choice is made on the policy that will run it."""
 
     def fn(actor: NumpyActor) -> dict:
-        pol = (HNRNPlusPolicy if variant == "plus" else HNRNPolicy)(actor, hazard, lambda_mode=lambda_mode)
+        extra = additions(side_guard=variant == "plus") if with_additions else {}
+        pol = (HNRNPlusPolicy if variant == "plus" else HNRNPolicy)(actor, hazard, lambda_mode=lambda_mode, **extra)
         return evaluation_summary(pol, scenario, episodes, seed)
 
     return fn

@@ -146,3 +146,23 @@ def test_eval_scenarios_are_checked_up_front():
         parse_eval_scenarios("circle-8,bogus-3")
     with pytest.raises(UserError, match="empty"):
         parse_eval_scenarios(" , ")
+
+
+def test_eval_fn_runs_the_paper_hierarchy_or_the_deployed_policy(monkeypatch):
+    """--eval-additions: the periodic evaluation (and so the best-actor choice) runs the policy
+    that will be deployed, with the stall recovery, speed guard and lambda_s cap."""
+    import hnrn_core.training.collision_only as co
+    from hnrn_core.policies.hazard import HazardModel
+    from hnrn_core.policies.hnrn import LAMBDA_MAX, WEIGHTS_DIR
+    from hnrn_core.policies.numpy_actor import NumpyActor
+
+    seen = []
+    monkeypatch.setattr(co, "evaluation_summary", lambda pol, *a: seen.append(pol) or {})
+    hmm = HazardModel.load(WEIGHTS_DIR / "hmm.npz")
+    actor = NumpyActor.from_npz(WEIGHTS_DIR / "actor.npz")
+    co.make_eval_fn(hmm, "circle-2", 1)(actor)
+    co.make_eval_fn(hmm, "circle-2", 1, with_additions=True)(actor)
+    bare, deployed = seen
+    assert bare.recovery is None and bare.guard is None and bare.lambda_max is None
+    assert deployed.recovery is not None and deployed.guard is not None and not deployed.guard.side
+    assert deployed.lambda_max == LAMBDA_MAX
