@@ -35,7 +35,9 @@ def _sector_beams(beams: int, sectors: tuple[tuple[float, float], ...]) -> np.nd
     index each call cost more than the guard itself."""
     step = 360.0 / beams
     idx = [np.round(np.arange(lo, hi + 1e-9, step) / step).astype(int) % beams for lo, hi in sectors]
-    out = np.unique(np.concatenate(idx))
+    # sorted(set()) rather than np.unique: numpy 2's unique imports numpy.ma on first use (9 ms
+    # of CPU and a round of garbage collections in an agent's first step)
+    out = np.array(sorted(set(np.concatenate(idx).tolist())), dtype=np.int64)
     out.setflags(write=False)
     return out
 
