@@ -15,6 +15,8 @@ Three measurements in one invocation, all through `deploy.launch` (real processe
    the load-independent side of the latency: 32 agents woken at once on 2 cores answer after
    about the sum of their steps' CPU / 2.
 Goals (issue 5): >= 50 lockstep steps/s with 32 agents, p99 < 20 ms, live < 10 s, < 80 MB/agent.
+Every figure but the agents' CPU depends on what else runs: `load_average_1min_at_start` is the
+load before the bench starts anything, `load_average_1min` the load at its end (its own included).
 """
 
 from __future__ import annotations
@@ -160,21 +162,29 @@ def scale_out(worlds_list: list[int], agents: int, duration_s: float, seed: int)
     return {"scale_out": rows, "agents_per_world": agents, "duration_s": duration_s}
 
 
+def load_average_1min() -> float | None:
+    """The 1-minute load average (None where /proc/loadavg is missing). At the start of a run it
+    says what else the machine was running; at the end it includes our own 32 agents."""
+    try:
+        with open("/proc/loadavg") as f:
+            return float(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def run(args) -> int:
     from deploy.launch import LaunchConfig, launch, resolve_policy
     from hnrn_core.errors import UserError
 
     if args.scale_out:
         out = scale_out([int(x) for x in args.scale_out.split(",")], args.scale_agents, args.scale_duration, args.seed)
-        try:
-            out["load_average_1min"] = float(open("/proc/loadavg").read().split()[0])
-        except OSError:
-            pass
+        out["load_average_1min"] = load_average_1min()
         print(json.dumps(out) if args.json else "\n".join(json.dumps(r) for r in out["scale_out"]))
         return 0
 
     if args.agents < 1 or args.steps < 1:
         raise UserError("--agents and --steps must be >= 1")
+    load_at_start = load_average_1min()  # before our own processes: what else the machine runs
     scenario = args.scenario or f"random-{args.agents}"
     policy, options, warning = resolve_policy(args.policy, {"weights_dir": args.weights_dir} if args.weights_dir else {})
     out: dict = {"agents": args.agents, "scenario": scenario, "policy": policy, "steps": args.steps,
@@ -218,10 +228,8 @@ def run(args) -> int:
         "startup<10s": bool(out["startup_s"] is not None and out["startup_s"] < 10),
         "agent_rss<80MB": bool(out["agent_rss_mb"] is not None and out["agent_rss_mb"] < 80),
     }
-    try:
-        out["load_average_1min"] = float(open("/proc/loadavg").read().split()[0])
-    except OSError:
-        pass
+    out["load_average_1min_at_start"] = load_at_start
+    out["load_average_1min"] = load_average_1min()
     if args.json:
         print(json.dumps(out))
     else:
