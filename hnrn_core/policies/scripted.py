@@ -91,9 +91,11 @@ class CorridorAvoidance:
       20 episodes: 0.75/0.05 against 0.75/0.20), nor did turning right whenever both sides are
       blocked (v_z - min(left, right); circle-16 / random-20 / random-32, 50 episodes:
       0.84/0.56/0.04 against 0.92/0.82/0.14). A nearly centred robot ahead is thus answered by
-      a weak turn and the brake.
-    - Brake: back off as the free gap ahead shrinks below `brake_range_m`; push forward for
-      something close behind.
+      a weak turn and the brake, unless `decisive`.
+    - Brake: back off as the free gap ahead shrinks below `brake_range_m`, over the same faded
+      corridor; push forward for something close behind. A brake corridor only the robot's own
+      width (decisive, seeds 1000-1029) passed more robots at random-32 (0.43 against 0.13) but
+      sideswiped on circle-16 (20 % of robots collided), also with the guard's side limit.
     """
 
     radius_m: float = 0.225
@@ -106,6 +108,17 @@ class CorridorAvoidance:
     brake_ramp_m: float = 0.25
     behind_range_m: float = 0.5
     behind_ramp_m: float = 0.25
+    decisive: bool = False
+    """Turn only for the side whose closeness is larger (-left if left >= right, else right)
+    instead of their difference. Why: for a robot centred ahead both sides are near and the
+    difference is a weak turn, so two robots meeting head-on brake and stand still facing each
+    other until the stall recovery moves them (circle-4 seeds 1000-1029, scripted: 0.33
+    success without, 1.00 with, bias 0.05 m). Turning away from the nearer side is
+    self-reinforcing (the turn moves the obstacle further to that side), so the jump at
+    left == right does not chatter."""
+    bias_m: float = 0.0
+    """Returns up to this far right of the centre line count as left (a keep-right rule for
+    ties: two robots exactly head-on both turn right)."""
 
     def __call__(self, scan_m: np.ndarray) -> np.ndarray:
         """(N, beams) scans in metres (beam 0 ahead, counter-clockwise) -> (N, 2) (v_x, v_z),
@@ -120,15 +133,17 @@ class CorridorAvoidance:
         weight = np.clip((half + self.edge_m - np.abs(y)) / self.edge_m, 0.0, 1.0) * (x > 0)
         gap = x - self.radius_m
         close = weight * np.clip((self.turn_range_m - gap) / self.turn_ramp_m, 0.0, 1.0)
-        left = y > 0
-        v_z = -(close * left).max(axis=1) + (close * ~left).max(axis=1)
+        left = y > -self.bias_m
+        lt, rt = (close * left).max(axis=1), (close * ~left).max(axis=1)
+        v_z = np.where(lt >= rt, -lt, rt) if self.decisive else rt - lt
         brake = (weight * np.clip((self.brake_range_m - gap) / self.brake_ramp_m, 0.0, 1.0)).max(axis=1)
         behind = np.clip((self.behind_range_m - (scan - self.radius_m)) / self.behind_ramp_m, 0.0, 1.0)
         v_x = -brake + (behind * np.clip(-cos, 0.0, None)).max(axis=1)
         return np.stack([v_x, v_z], axis=1)
 
 
-AVOIDANCES = {"turn-and-drive": TurnAndDrive, "corridor": CorridorAvoidance}
+AVOIDANCES = {"turn-and-drive": TurnAndDrive, "corridor": CorridorAvoidance,
+              "corridor-decisive": lambda: CorridorAvoidance(decisive=True, bias_m=0.05)}
 """The scripted avoidances by name: `hnrn train ddpg --prior NAME` and `hnrn-scripted`'s
 `avoidance` option."""
 

@@ -10,7 +10,7 @@ from hnrn_core.policies.base import Observation
 from hnrn_core.policies.recovery import RecoveryConfig, StallRecovery, sector_clearance
 from hnrn_core.policies.registry import make_policy
 from hnrn_core.rollout import run_episode
-from hnrn_core.scenarios.base import Obstacles, Scenario
+from hnrn_core.scenarios import make_scenario
 from hnrn_core.world import World, WorldConfig
 
 OPEN = 3.5
@@ -100,16 +100,16 @@ def test_a_batch_decides_as_its_robots_alone(poses, seed):
     assert batch.detours.sum() >= n
 
 
-@pytest.mark.parametrize("method, arrives", [("hnrn-paper", False), ("hnrn", True)])
-def test_the_wall_stall_is_what_recovery_breaks(method, arrives):
-    """Shipped weights, a layout from random-20 seed 0: robot facing the south wall, its target
-    1 m to its left along the wall. The memoryless hierarchy stands still (the actor's right turn
-    cancels the target's left turn); with recovery it detours once and arrives."""
-    sc = Scenario(name="wall-stall", seed=0, starts=np.array([[1.42, -5.33]]), yaws=np.array([-1.29]),
-                  goals=np.array([[2.41, -5.32]]), radii=np.array([0.225]), obstacles=Obstacles())
-    policy = make_policy(method)
-    res = run_episode(World(sc, WorldConfig()), policy, seed=0)
-    assert bool(res.world.state.arrived[0]) is arrives
-    assert not res.world.state.collided[0]
-    if arrives:
-        assert policy.recovery.detours[0] >= 1
+@pytest.mark.parametrize("recovery", [False, True])
+def test_the_head_on_standoff_is_what_recovery_breaks(recovery):
+    """circle-2 seed 0 with the corridor avoidance (hnrn-scripted): the two robots meet head-on,
+    each brakes for the other, and the memoryless eq 9 holds both still (target forward, avoidance
+    back, cancelling) for the whole minute. With the recovery each detours once and both arrive."""
+    policy = make_policy("hnrn-scripted", avoidance="corridor", recovery=recovery)
+    res = run_episode(World(make_scenario("circle-2", 0), WorldConfig()), policy, seed=0)
+    st = res.world.state
+    assert not st.collided.any()
+    if recovery:
+        assert st.arrived.all() and policy.recovery.detours.tolist() == [1, 1]
+    else:
+        assert not st.arrived.any() and res.metrics.steps == 600
