@@ -143,12 +143,14 @@ class HazardFilter:
         self._c = -0.5 * (model.n_features * np.log(2 * np.pi) + np.log(v).sum(1) + (m ** 2 / v).sum(1))
         self._w = np.ascontiguousarray(np.concatenate([(m / v).T, (-0.5 / v).T], axis=0))  # (2F, K)
         self._rank = model.rank.astype(float)
+        self._rank_list = self._rank.tolist()
         self.reset()
 
     def reset(self) -> None:
         self._post = np.full((self.n_robots, self.model.n_states), 1.0 / self.model.n_states)
         self.started = np.zeros(self.n_robots, bool)
         self.hazard = np.ones(self.n_robots)
+        self._started_one = False  # started[0] as a Python bool, for `_update_one`
 
     @property
     def posterior(self) -> np.ndarray:
@@ -161,6 +163,12 @@ class HazardFilter:
         Every agent runs this each step for one robot, so the common cases skip work without
         changing a value: all robots active (no masking), all or none started (no np.where:
         the same rows are picked), the ranks as floats made once."""
+        if self.n_robots == 1:
+            return self._update_one(obs_features, active)
+        return self._update_rows(obs_features, active)
+
+    def _update_rows(self, obs_features: np.ndarray, active: np.ndarray | None = None) -> np.ndarray:
+        """`update` for any number of robots (the general form; `_update_one` is its N = 1 case)."""
         x = np.asarray(obs_features, float)
         if x.shape[0] != self.n_robots:
             raise ValueError(f"hazard filter has {self.n_robots} robots, got features for {x.shape[0]}")
@@ -206,4 +214,42 @@ class HazardFilter:
             self.hazard[:] = h
         else:
             self.hazard[act] = h
+        return self.hazard.copy()
+
+    def _update_one(self, obs_features: np.ndarray, active: np.ndarray | None) -> np.ndarray:
+        """`update` for one robot (an agent process), bit for bit the general code at N = 1.
+
+        Why a second form: an agent runs this every step on cold caches, where each numpy call
+        costs several microseconds. The same numpy operations on the same (1, .) shapes (so the
+        same BLAS calls: a (1, .) product rounds differently from a row of an (N, .) one, in
+        this form as in the general one), with the bookkeeping in Python: the row maximum and
+        the sum as whole-array reductions (one row: the same elements in the same order), the
+        exp, product and division in place, the rank looked up in a list, the started flag a
+        bool. tests/core/test_hazard_one_robot.py compares both forms over random sequences."""
+        if active is not None and not np.asarray(active, bool).reshape(-1)[0]:
+            return self.hazard.copy()
+        x = np.asarray(obs_features, float)
+        if x.shape != (1, self.model.n_features):
+            raise ValueError(f"hazard filter has 1 robot with {self.model.n_features} features, got shape {x.shape}")
+        le = self._c + np.concatenate([x, x * x], axis=1) @ self._w
+        if self._started_one:
+            pred = self._post @ self.model.transmat
+        else:
+            pred = self.model.startprob[None, :]
+        alpha = np.subtract(le, le.max(), out=le)
+        np.exp(alpha, out=alpha)
+        alpha *= pred
+        total = alpha.sum()
+        if not total > 0:  # every state underflowed: the log-space form, as `update` does
+            la = np.log(np.maximum(pred, 1e-300)) + (self._c + np.concatenate([x, x * x], axis=1) @ self._w)
+            la -= _logsumexp(la, axis=1)[:, None]
+            alpha = np.exp(la)
+            total = 1.0
+        post = np.divide(alpha, total, out=alpha)
+        self._post = post
+        if not self._started_one:
+            self.started[0] = True
+            self._started_one = True
+        h = self._rank_list[int(post.argmax())] if self.mode == "rank" else float((post @ self._rank)[0])
+        self.hazard[0] = h
         return self.hazard.copy()

@@ -56,7 +56,8 @@ def actor_input(scan_m: np.ndarray, range_max_m: float, beams: int = ACTOR_BEAMS
         raise ValueError(f"scan has {n_in} beams, which is not a multiple of the actor's {beams} sectors")
     np.maximum(0.0, pooled, out=pooled)
     np.minimum(range_max_m, pooled, out=pooled)
-    np.divide(pooled, range_max_m, out=pooled)
+    if range_max_m != 1.0:  # x / 1.0 is x (IEEE): the hazard's 1 m features skip a call
+        np.divide(pooled, range_max_m, out=pooled)
     return pooled.astype(np.float32)
 
 
@@ -109,6 +110,8 @@ class NumpyActor:
             raise ValueError(f"actor input must have {self.input_dim} columns, got {h.shape[1]}")
         layers = self._layers
         last = len(layers) - 1
+        if h.shape[0] == 1:
+            return self._one_row(h)
         for i, (wt, b) in enumerate(layers):
             h = h @ wt  # a new array: bias and activation go in place
             h += b
@@ -117,3 +120,20 @@ class NumpyActor:
             else:
                 np.maximum(h, 0.0, out=h)
         return h
+
+    def _one_row(self, h: np.ndarray) -> np.ndarray:
+        """`__call__` for one (1, in) row (an agent process, every step), through 1-D vectors:
+        `vector @ wt` is the same BLAS matrix-vector product as `(1, in) @ wt` (the same values
+        bit for bit, tests/core/test_actor_one_row.py), with less of matmul's 2-D machinery:
+        cold, as an agent runs it, ~155 -> ~130 us."""
+        h = h.reshape(-1)
+        layers = self._layers
+        last = len(layers) - 1
+        for i, (wt, b) in enumerate(layers):
+            h = h @ wt
+            h += b
+            if i == last:
+                np.tanh(h, out=h)
+            else:
+                np.maximum(h, 0.0, out=h)
+        return h.reshape(1, -1)
