@@ -41,17 +41,41 @@ def test_one_row_equals_the_matrix_form_bit_for_bit_and_batch_rows_to_1e12(seed,
     assert x.dtype == np.float32 and act(x.astype(np.float64)[:1]).tobytes() == rows[0].tobytes()
 
 
-@settings(max_examples=200, deadline=None)
-@given(seed=st.integers(0, 10_000), r=st.sampled_from([1.0, 3.5, 0.5]), beams=st.sampled_from([60, 36]),
-       special=st.booleans())
-def test_pooling_is_clip_then_divide(seed, r, beams, special):
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 10_000), r=st.sampled_from([1.0, 3.5, 0.5, 0.12]), beams=st.sampled_from([60, 36, 120, 360]),
+       special=st.sampled_from(["none", "ties", "nonfinite"]))
+def test_pooling_is_clip_then_divide_for_batches_and_single_rows(seed, r, beams, special):
+    """Batches and single rows against np.clip(min-pool) / r, bit for bit (the division by 1.0
+    skipped): negatives, beyond-range values, signed zeros, ties at 0 and r, NaN and inf."""
     rng = np.random.default_rng(seed)
-    scan = rng.uniform(-0.5, 4.0, (3, 360))
-    if special:
-        scan[0, rng.integers(0, 360, 20)] = rng.choice([0.0, -0.0, np.inf, r, 1.0], 20)
+    scan = rng.uniform(-0.5, 4.0, (4, 360))
+    scan[2:] = rng.uniform(1e-3, 4.0, (2, 360))  # positive rows
+    if special == "ties":
+        scan[:2, rng.integers(0, 360, 200)] = rng.choice([0.0, -0.0, r, 1.0, 3.5, np.nextafter(r, 0)], (2, 200))
+        scan[1] = rng.choice([0.0, -0.0], 360)
+        scan[2:, rng.integers(0, 360, 200)] = rng.choice([r, 1.0, 3.5, np.nextafter(r, 0), np.nextafter(r, 9)], (2, 200))
+    elif special == "nonfinite":
+        scan[:, rng.integers(0, 360, 5)] = rng.choice([np.inf, -np.inf, np.nan], (4, 5))
+        scan[3, :] = 1.0
+        scan[3, 7] = 1e308
+        scan[3, 8] = 1e308  # a finite scan whose sum overflows
     k = 360 // beams
-    pooled = np.roll(scan, k // 2, axis=1).reshape(3, beams, k).min(axis=2)
+    pooled = np.roll(scan, k // 2, axis=1).reshape(4, beams, k).min(axis=2)
     want = (np.clip(pooled, 0.0, r) / r).astype(np.float32)
-    got = actor_input(scan, r, beams)
-    assert got.tobytes() == want.tobytes()
-    assert actor_input(scan[1], r, beams).tobytes() == want[1:2].tobytes()
+    assert actor_input(scan, r, beams).tobytes() == want.tobytes()
+    for i in range(4):
+        got = actor_input(scan[i:i + 1], r, beams)
+        assert got.shape == (1, beams) and got.dtype == np.float32
+        assert got.tobytes() == want[i:i + 1].tobytes(), i
+        assert actor_input(scan[i], r, beams).tobytes() == want[i:i + 1].tobytes()
+
+
+def test_one_row_pooling_of_an_agent_scan():
+    """A real layout: 360 beams in [0.12, 3.5] m, the actor's 60 sectors and the hazard's 36."""
+    from hnrn_core.policies.hazard import hazard_features
+    scan = np.random.default_rng(1).uniform(0.12, 3.5, (1, 360))
+    scan[0, 100:110] = 0.3
+    x = actor_input(scan, 3.5)
+    assert x.tobytes() == (np.clip(np.roll(scan, 3, 1).reshape(60, 6).min(1), 0, 3.5) / 3.5).astype(np.float32)[None].tobytes()
+    f = hazard_features(scan, 3.5, 36, 1.0)
+    assert f.dtype == np.float64 and f.tobytes() == np.clip(np.roll(scan, 5, 1).reshape(36, 10).min(1), 0, 1.0).astype(np.float32).astype(np.float64)[None].tobytes()
