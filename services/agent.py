@@ -264,8 +264,8 @@ class Agent:
         action = self.policy.act(obs)
         v_mps, w_rps = command(action, self._v_max, self._w_max) if state.active else (0.0, 0.0)
         compute_us = (time.perf_counter_ns() - t0) // 1000
-        self.cmd_pub.put(msg.encode_cmd_vel(msg.CmdVel(state.stamp_ns, state.step, state.episode, self.cfg.robot,
-                                                       v_mps, w_rps, self.weight_version, compute_us)),
+        self.cmd_pub.put(msg.encode_cmd_vel_values(state.stamp_ns, state.step, state.episode, self.cfg.robot,
+                                                   v_mps, w_rps, self.weight_version, compute_us),
                          attachment=msg.encode_attachment(state.stamp_ns, state.step, state.episode))
         self.steps_answered += 1
         if self.cfg.learn and state.active:

@@ -553,9 +553,54 @@ CMD_BOUND = 100.0
 
 
 def encode_cmd_vel(c: CmdVel) -> bytes:
-    return CmdVelPb(stamp_ns=c.stamp_ns, step=c.step, episode=c.episode, robot=c.robot, v_mps=c.v_mps,
-                    w_rps=c.w_rps, weight_version=c.weight_version, compute_us=min(int(c.compute_us), 2**32 - 1),
-                    schema_version=SCHEMA_VERSION).SerializeToString()
+    return encode_cmd_vel_values(c.stamp_ns, c.step, c.episode, c.robot, c.v_mps, c.w_rps, c.weight_version,
+                                 c.compute_us)
+
+
+_U32, _U64 = 2 ** 32, 2 ** 64
+_PACK_VW = struct.Struct("<Bd")
+_ZERO_DOUBLE = bytes(8)
+_CMD_ROBOT: dict[str, bytes] = {}
+"""robot id -> its CmdVel field 4 as protobuf writes it (tag, length, UTF-8), made once; bounded."""
+_CMD_TAIL = CmdVelPb(schema_version=SCHEMA_VERSION).SerializeToString()  # field 9, the last
+
+
+def encode_cmd_vel_values(stamp_ns: int, step: int, episode: int, robot: str, v_mps: float, w_rps: float,
+                          weight_version: int = 0, compute_us: int = 0) -> bytes:
+    """`encode_cmd_vel` from the values, byte for byte what protobuf writes: the fields in number
+    order, each omitted when zero (proto3; a double when all its bits are zero, so -0.0 is
+    written), varints for the integers, little-endian doubles.
+
+    Why by hand: an agent encodes one command per step on cold caches, where building the upb
+    message and serializing it costs ~40 us more than joining a few bytes
+    (tests/services/test_cmd_vel_encoding.py compares with protobuf). Anything unusual (a
+    non-int or out-of-range integer, a non-float speed) goes through protobuf, with its errors."""
+    compute_us = min(int(compute_us), _U32 - 1)
+    if not (type(stamp_ns) is int and type(step) is int and type(episode) is int and type(weight_version) is int
+            and type(v_mps) is float and type(w_rps) is float and 0 <= stamp_ns < _U64 and 0 <= step < _U32
+            and 0 <= episode < _U32 and 0 <= weight_version < _U64 and 0 <= compute_us):
+        return CmdVelPb(stamp_ns=stamp_ns, step=step, episode=episode, robot=robot, v_mps=v_mps, w_rps=w_rps,
+                        weight_version=weight_version, compute_us=compute_us,
+                        schema_version=SCHEMA_VERSION).SerializeToString()
+    rb = _CMD_ROBOT.get(robot)
+    if rb is None:
+        rb = CmdVelPb(robot=robot).SerializeToString()
+        if len(_CMD_ROBOT) < 4096:
+            _CMD_ROBOT[robot] = rb
+    out = [b"\x08" + _varint(stamp_ns) if stamp_ns else b"", b"\x10" + _varint(step) if step else b"",
+           b"\x18" + _varint(episode) if episode else b"", rb]
+    v = _PACK_VW.pack(0x29, v_mps)
+    if v[1:] != _ZERO_DOUBLE:
+        out.append(v)
+    w = _PACK_VW.pack(0x31, w_rps)
+    if w[1:] != _ZERO_DOUBLE:
+        out.append(w)
+    if weight_version:
+        out.append(b"\x38" + _varint(weight_version))
+    if compute_us:
+        out.append(b"\x40" + _varint(compute_us))
+    out.append(_CMD_TAIL)
+    return b"".join(out)
 
 
 def decode_cmd_vel(payload, key: str = "", robot: str | None = None) -> CmdVel:
