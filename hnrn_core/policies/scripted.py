@@ -176,6 +176,6 @@ def scripted_avoidance(name: str):
 
 
 def make_hnrn_scripted(weights_dir=None, lambda_mode: str = "rank", fixed_lambda: float | None = None,
-                       seed: int = 0, avoidance: str = "turn-and-drive", **kw) -> ScriptedHNRNPolicy:
+                       seed: int = 0, avoidance: str = "corridor", **kw) -> ScriptedHNRNPolicy:
     return ScriptedHNRNPolicy(load_hazard(weights_dir, lambda_mode), scripted_avoidance(avoidance), lambda_mode=lambda_mode,
                               fixed_lambda=fixed_lambda, seed=seed, **pop_additions(kw), **kw)

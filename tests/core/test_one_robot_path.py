@@ -160,8 +160,8 @@ class Recording:
 
 
 @pytest.mark.parametrize("method, scenario, seed, steps, detours, guarded", [
-    ("hnrn", "random-5", 7, 150, True, False),  # robot 0 stalls and detours (as in tests/e2e)
-    ("hnrn", "circle-8", 0, 120, False, True),  # the rear limit engages
+    ("hnrn", "circle-4", 0, 150, True, False),  # the four meet in the centre, stand off and detour (as in tests/e2e)
+    ("hnrn", "random-20", 0, 150, True, True),  # the rear limit engages, and robots detour
     ("hnrn-plus", "random-8", 3, 150, True, True),  # the side limit too, and a detour
 ])
 def test_policy_batch_equals_one_policy_per_robot(method, scenario, seed, steps, detours, guarded):
