@@ -4,8 +4,10 @@ Why it exists. Eq 9 is memoryless: the fused command is a function of the curren
 target bearing only, and such a field has fixed points and limit cycles. A robot facing a wall
 with its target to the left stands still when the avoidance's right turn cancels the target's
 left turn; a robot whose target lies 1 m from a robot that has already arrived circles that robot
-until the time cap (random-20, shipped actor, 20 episodes: every failure was one of the two).
-Nothing in the scan tells the actor it has been there for ten seconds.
+until the time cap (random-20, session 4's actor, 20 episodes: every failure was one of the two).
+With session 5's corridor-prior actor, two robots meeting exactly head-on brake for each other
+and stand still the same way. Nothing in the scan tells the actor it has been there for ten
+seconds.
 
 What it does (our addition to the paper's hierarchy, measured by `hnrn evaluate --no-recovery`;
 the ablation `hnrn-paper` has none of the additions).
