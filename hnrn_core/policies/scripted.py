@@ -29,6 +29,15 @@ from hnrn_core.policies.hazard import HazardModel
 from hnrn_core.policies.hnrn import HNRNPolicy, load_hazard, pop_additions
 
 
+def _scans_and_bearings(scan_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, beams) float scans (one scan becomes a batch of one) and each beam's bearing in
+    radians, 0 ahead, counter-clockwise over [0, 2 pi)."""
+    scan = np.asarray(scan_m, float)
+    if scan.ndim == 1:
+        scan = scan[None, :]
+    return scan, 2 * np.pi * np.arange(scan.shape[1]) / scan.shape[1]
+
+
 @dataclass(frozen=True)
 class TurnAndDrive:
     turn_range_m: float = 1.3
@@ -49,10 +58,7 @@ class TurnAndDrive:
     def __call__(self, scan_m: np.ndarray) -> np.ndarray:
         """(N, beams) scans in metres (beam 0 ahead, counter-clockwise) -> (N, 2) (v_x, v_z),
         unclipped (eq 9 clips after fusing)."""
-        scan = np.asarray(scan_m, float)
-        if scan.ndim == 1:
-            scan = scan[None, :]
-        ang = 2 * np.pi * np.arange(scan.shape[1]) / scan.shape[1]
+        scan, ang = _scans_and_bearings(scan_m)
         ang = np.where(ang > np.pi, ang - 2 * np.pi, ang)
         turn = np.clip((self.turn_range_m - scan) / self.turn_ramp_m, 0.0, 1.0)
         front_left = (ang > -np.pi / 9) & (ang < np.pi / 2)
@@ -123,10 +129,7 @@ class CorridorAvoidance:
     def __call__(self, scan_m: np.ndarray) -> np.ndarray:
         """(N, beams) scans in metres (beam 0 ahead, counter-clockwise) -> (N, 2) (v_x, v_z),
         unclipped (eq 9 clips after fusing)."""
-        scan = np.asarray(scan_m, float)
-        if scan.ndim == 1:
-            scan = scan[None, :]
-        ang = 2 * np.pi * np.arange(scan.shape[1]) / scan.shape[1]
+        scan, ang = _scans_and_bearings(scan_m)
         cos, sin = np.cos(ang), np.sin(ang)
         x, y = scan * cos, scan * sin
         half = self.radius_m + self.margin_m
