@@ -11,6 +11,7 @@ from pathlib import Path
 
 
 def add_arguments(p) -> None:
+    from hnrn_core.policies.scripted import AVOIDANCES
     from hnrn_core.training.collision_only import TrainConfig
 
     d = TrainConfig()
@@ -42,7 +43,7 @@ def add_arguments(p) -> None:
                    help="periodic evaluation (and best-actor choice): comma-separated scenarios, --eval-episodes of each (default: %(default)s)")
     p.add_argument("--scan-only-critic", action="store_true",
                    help="variant hnrn: the critic sees the scan only, like the actor (default: it also sees the target command and velocity)")
-    p.add_argument("--prior", choices=["none", "turn-and-drive", "corridor", "corridor-decisive"], default=d.prior or "none",
+    p.add_argument("--prior", choices=["none", *AVOIDANCES], default=d.prior or "none",
                    help="start the actor by imitating a scripted avoidance (hnrn_core/policies/scripted.py) before DDPG (default: none, a random actor)")
     p.add_argument("--prior-episodes", type=int, default=d.prior_episodes, help="roll-outs the imitation learns from (default: %(default)s)")
     p.add_argument("--prior-updates", type=int, default=d.prior_updates, help="regression steps of the imitation (default: %(default)s)")

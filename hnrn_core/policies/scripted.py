@@ -152,14 +152,14 @@ AVOIDANCES = {"turn-and-drive": TurnAndDrive, "corridor": CorridorAvoidance,
 
 
 class ScriptedHNRNPolicy(HNRNPolicy):
-    """Ablation `hnrn-scripted`: target controller + HMM lambda_s + eq 9, with TurnAndDrive as
-    the avoidance instead of the DDPG actor."""
+    """Ablation `hnrn-scripted`: target controller + HMM lambda_s + eq 9, with a scripted
+    avoidance (one of AVOIDANCES) instead of the DDPG actor."""
 
     name = "hnrn-scripted"
 
-    def __init__(self, hazard_model: HazardModel | None, avoidance=None, **kw):
+    def __init__(self, hazard_model: HazardModel | None, avoidance, **kw):
         super().__init__(actor=None, hazard_model=hazard_model, **kw)
-        self.avoidance = avoidance or TurnAndDrive()
+        self.avoidance = avoidance
         self.last_avoidance: np.ndarray | None = None
         """The avoidance of the last act() before exploration noise: what an imitation learns."""
 

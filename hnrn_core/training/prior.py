@@ -1,9 +1,10 @@
-"""Start the DDPG actor from a scripted avoidance (`hnrn train ddpg --prior turn-and-drive`).
+"""Start the DDPG actor from a scripted avoidance (`hnrn train ddpg --prior corridor|turn-and-drive`).
 
 Why: trained from a random actor with the collision-only reward, DDPG first learns to brake
 (always safe), and eq 9 then makes robots stall face to face; in every such run the robot
 arrival rate peaked early and drifted down. Starting the actor from an avoidance with a sense of
-rotation (`hnrn_core.policies.scripted.TurnAndDrive`) puts DDPG where eq 9 works, and the
+rotation (`hnrn_core.policies.scripted.AVOIDANCES`: the shipped actor started from
+`CorridorAvoidance`, sessions 3-4's from `TurnAndDrive`) puts DDPG where eq 9 works, and the
 paper's reward then tunes it (less caution where there is room, more where there is not).
 
 The imitation is plain regression: roll out the scripted HNRN policy (with correlated noise, so
@@ -19,15 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from hnrn_core.errors import UserError
 from hnrn_core.policies.hazard import HazardModel
 from hnrn_core.policies.numpy_actor import actor_input
-from hnrn_core.policies.scripted import AVOIDANCES, ScriptedHNRNPolicy
+from hnrn_core.policies.scripted import ScriptedHNRNPolicy, scripted_avoidance
 from hnrn_core.rollout import run_episode
 from hnrn_core.training.collision_only import training_scenario
 from hnrn_core.world import World
-
-PRIORS = AVOIDANCES
 
 
 @dataclass
@@ -42,9 +40,7 @@ def collect_prior_rows(prior: str, hazard: HazardModel, scenario_mix, episodes: 
                        noise: float = 0.3, noise_correlation: float = 0.9,
                        max_steps: int = 300) -> tuple[np.ndarray, np.ndarray]:
     """(actor inputs (R, 60) float32, scripted actions clipped to [-1, 1] (R, 2) float32)."""
-    if prior not in PRIORS:
-        raise UserError(f"unknown prior {prior!r}: use one of {', '.join(PRIORS)}")
-    policy = ScriptedHNRNPolicy(hazard, PRIORS[prior](), exploration_noise=noise, noise_correlation=noise_correlation)
+    policy = ScriptedHNRNPolicy(hazard, scripted_avoidance(prior), exploration_noise=noise, noise_correlation=noise_correlation)
     xs, ys = [], []
 
     def grab(world, obs, cmd):  # after policy.act(obs): its noiseless avoidance is the label
