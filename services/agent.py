@@ -27,6 +27,7 @@ import numpy as np
 from hnrn_core.config import WorldConfig
 from hnrn_core.errors import UserError
 from hnrn_core.policies.base import Observation
+from hnrn_core.policies.one_robot import clip_unit
 from hnrn_core.policies.registry import make_policy
 from services import messages as msg
 from services.input_guard import InputGuard
@@ -87,9 +88,7 @@ def command(action: np.ndarray, v_max_mps: float, w_max_rps: float) -> tuple[flo
     a bound, NaN kept) times the same limits, so the world gets what an in-process roll-out
     would hand it (tests/services/test_agent_command.py)."""
     (v, w), = np.asarray(action, np.float64).tolist()
-    v = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
-    w = -1.0 if w < -1.0 else (1.0 if w > 1.0 else w)
-    return v * v_max_mps, w * w_max_rps
+    return clip_unit(v) * v_max_mps, clip_unit(w) * w_max_rps
 
 
 def robot_seed(seed: int, index: int) -> int:

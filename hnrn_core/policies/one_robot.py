@@ -28,7 +28,7 @@ def target_velocity_one(pose: np.ndarray, goal: np.ndarray) -> np.ndarray:
     return np.array([[float(np.cos(angle)), float(np.sin(angle))]])
 
 
-def _clip1(x: float) -> float:
+def clip_unit(x: float) -> float:
     """np.clip(x, -1, 1) for a float: x itself unless beyond a bound (NaN and -0.0 kept)."""
     return -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
 
@@ -41,4 +41,4 @@ def fuse_one(v_target: np.ndarray, v_collision: np.ndarray, hazard: np.ndarray, 
     (c0, c1), = np.asarray(v_collision, float).tolist()
     (h,) = np.asarray(hazard, float).reshape(1).tolist()
     k = lambda2 * h
-    return np.array([[_clip1(lambda1 * t0 + k * c0), _clip1(lambda1 * t1 + k * c1)]])
+    return np.array([[clip_unit(lambda1 * t0 + k * c0), clip_unit(lambda1 * t1 + k * c1)]])
