@@ -7,7 +7,7 @@ rank and posterior to 1e-12 (a (1, .) BLAS product rounds differently from a row
 import numpy as np
 import pytest
 from hmmlearn.hmm import GaussianHMM  # noqa: F401  (to_gaussian_hmm builds one)
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hnrn_core.policies.hazard import HazardFilter, HazardModel
@@ -79,6 +79,7 @@ def test_the_log_space_fallback_runs_and_agrees():
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 10_000), steps=st.integers(1, 25), mode=st.sampled_from(["rank", "expected"]),
        n=st.integers(2, 8))
+@example(seed=1224, steps=21, mode="expected", n=6)  # expected ranks 1.35e-12 apart (a fresh clone's CI run)
 def test_one_filter_per_robot_equals_a_batch_filter(seed, steps, mode, n):
     hm = model(seed)
     x, active = sequence(seed + 1, steps, n, far=False)
@@ -93,7 +94,10 @@ def test_one_filter_per_robot_equals_a_batch_filter(seed, steps, mode, n):
             if mode == "rank":
                 assert h[0] == hb[i]
             else:
-                assert abs(h[0] - hb[i]) <= 1e-12
+                # The expected rank is posterior @ rank: posteriors within 1e-12 per state (checked
+                # above) bound it by 1e-12 * sum(rank), not 1e-12 (one row and a batch row of BLAS
+                # products round apart, and the filter carries that from step to step).
+                assert abs(h[0] - hb[i]) <= 1e-12 * hm.rank.sum()
 
 
 def test_one_robot_filter_equals_hmmlearn():
