@@ -283,7 +283,10 @@ def republish(rec: Recording, speed: float, endpoint: list[str], listen: list[st
             pub = pubs.get(topic)
             if pub is None:
                 enc = f"application/protobuf;{schema}" if schema else "application/octet-stream"
-                pub = pubs[topic] = session.declare_publisher(topic, encoding=zenoh.Encoding(enc))
+                # BLOCK, as the live services' recorded streams: a replay at --speed 20 sends in
+                # bursts, and the default (drop when the queue is full) lost messages in them.
+                pub = pubs[topic] = session.declare_publisher(topic, encoding=zenoh.Encoding(enc),
+                                                              congestion_control=zenoh.CongestionControl.BLOCK)
             pub.put(data, attachment=msg.encode_attachment(publish_time, sequence, episode))
             sent += 1
     return sent
