@@ -143,7 +143,9 @@ class HNRNPolicy:
         self.last_collision_action = a_col
         self.last_hazard = hazard
         v = (fuse_one if one else fuse)(v_target, a_col, hazard, self.lambda1, self.lambda2)
-        return v if self.guard is None else self.guard(v, obs.scan, obs.radius)
+        if self.guard is not None:
+            v = self.guard(v, obs.scan, obs.radius)
+        return v if self.recovery is None else self.recovery.turn_in_place(v)
 
 
 PLUS_EXTRA = 4

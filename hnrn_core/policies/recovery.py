@@ -12,10 +12,13 @@ seconds.
 What it does (our addition to the paper's hierarchy, measured by `hnrn evaluate --no-recovery`;
 the ablation `hnrn-paper` has none of the additions).
 Each robot remembers the best distance to its target so far. When that has not improved by
-`min_progress_m` for `window_s`, the target controller is handed a sub-goal instead of the
-target for `detour_s` (or until the robot is within `reach_m` of it): a point `detour_m` away,
-perpendicular to the target bearing, on the side whose laser sector is more open. The avoidance
-and eq 9 stay as they are: the detour is only another target, so it is avoided around like one.
+`min_progress_m` for `window_s` (or sooner: when the robot has not moved `still_m` for
+`still_s`), the target controller is handed a sub-goal instead of the target for `detour_s`
+(or until the robot is within `reach_m` of it): a point `detour_m` away, perpendicular to the
+target bearing, on the side whose laser sector is more open. The detour starts with a turn in
+place until the robot faces the sub-goal (`turn_first_deg`, `turn_in_place`); then the
+avoidance and eq 9 drive as they always do: the detour is only another target, so it is
+avoided around like one.
 The memory is per robot and depends only on that robot's own pose, target and scan, so an agent
 process running one robot decides exactly as the in-process batch does.
 """
@@ -36,12 +39,19 @@ class RecoveryConfig:
     waiting for a neighbour to pass (random-20, 20 episodes: 0.45 and 0.75 success vs 0.80)."""
     min_progress_m: float = 0.5
     """What counts as progress: the best distance to the target shrinking by this much."""
+    still_s: float | None = 3.0
+    """A robot that has not moved `still_m` from where it stood for this long counts as stalled
+    at once, without waiting out `window_s` (None: only the window). See `targets`."""
+    still_m: float = 0.1
     detour_s: float = 3.0
     detour_m: float = 1.5
     reach_m: float = 0.3
     """A detour ends early when the robot is this close to its sub-goal (the arrival radius)."""
     side_sector_rad: float = np.pi / 6
     """The openness of a side is the nearest return within +-this of the sub-goal's bearing."""
+    turn_first_deg: float | None = 20.0
+    """A detour starts with a turn in place towards the sub-goal, until it lies within +-this
+    of the heading (None: drive off at once). See `turn_in_place`."""
     dt_s: float = 0.1
 
 
@@ -61,6 +71,7 @@ class StallRecovery:
         self.config = config or RecoveryConfig()
         self._window_steps = round(self.config.window_s / self.config.dt_s)
         self._detour_steps = round(self.config.detour_s / self.config.dt_s)
+        self._still_steps = None if self.config.still_s is None else round(self.config.still_s / self.config.dt_s)
         self.reset(0)
 
     def reset(self, n_robots: int) -> None:
@@ -75,6 +86,9 @@ class StallRecovery:
         self._left = np.zeros(n, int)
         self._subgoal = np.zeros((n, 2))
         self._detours = np.zeros(n, int)
+        self._turn = np.zeros(n)
+        self._anchor = None  # where each robot stood when it last moved still_m (set at the first step)
+        self._still = np.zeros(n, int)
 
     # The memory as arrays, whichever path keeps it (copies for one robot: read them, do not write).
     @property
@@ -85,6 +99,11 @@ class StallRecovery:
     @property
     def steps_without_progress(self) -> np.ndarray:
         return np.array([self._one.idle]) if self._one is not None else self._idle
+
+    @property
+    def steps_standing_still(self) -> np.ndarray:
+        """(N,) steps since the robot last moved `still_m` (reset when that starts a detour)."""
+        return np.array([self._one.still]) if self._one is not None else self._still.copy()
 
     @property
     def detour_steps_left(self) -> np.ndarray:
@@ -104,6 +123,41 @@ class StallRecovery:
     def detouring(self) -> np.ndarray:
         return self.detour_steps_left > 0
 
+    @property
+    def turning(self) -> np.ndarray:
+        """(N,) the turn in place a robot is making towards its sub-goal: +1 (left), -1, 0 (none)."""
+        return np.array([self._one.turn]) if self._one is not None else self._turn.copy()
+
+    def turn_in_place(self, action: np.ndarray) -> np.ndarray:
+        """(N, 2) normalized actions -> the same, with a turning robot's replaced by a turn in
+        place at full rate. Call after `targets` in the same step.
+
+        Why: a stalled robot is stalled because eq 9's two terms cancel, and they still cancel
+        when the detour hands the target controller a sub-goal 90 degrees off: at lambda_s 6
+        the avoidance's turn (0.4 x 6 x its output) matches the target's (random-32 seed 1012:
+        a robot stood 40 s between three arrived ones, through five detours, its command
+        (0.0, 0.0) each time). A turn in place cannot touch anything (the robot is round) and
+        leaves the robot facing the open side, where eq 9 then drives it."""
+        if self._one is not None:
+            turn = self._one.turn
+            return action if turn == 0.0 else np.array([[0.0, turn]])
+        if not self._turn.any():
+            return action
+        out = np.array(action, dtype=float)
+        turning = self._turn != 0.0
+        out[turning, 0] = 0.0
+        out[turning, 1] = self._turn[turning]
+        return out
+
+    def _turn_towards(self, px: float, py: float, yaw: float, sx: float, sy: float) -> float:
+        """+1 / -1: the way to turn to face the sub-goal (sx, sy); 0.0 once it is within
+        `turn_first_deg` of the heading. Both paths call this with Python floats."""
+        tol = self.config.turn_first_deg
+        if tol is None:
+            return 0.0
+        off = (float(np.arctan2(sy - py, sx - px)) - yaw + np.pi) % (2 * np.pi) - np.pi
+        return 0.0 if abs(off) <= np.radians(tol) else (1.0 if off > 0 else -1.0)
+
     def targets(self, obs: Observation) -> np.ndarray:
         """(N, 2) what the target controller should steer to this step: the target, or the
         sub-goal of a robot on a detour. Call once per control step."""
@@ -119,9 +173,26 @@ class StallRecovery:
         np.copyto(self._best_m, dist, where=progressed)
         self._idle += 1
         self._idle[progressed] = 0
+        if self._still_steps is not None:
+            if self._anchor is None:  # the first step anchors; standing still counts from the next
+                self._anchor = pos.copy()
+            else:
+                moved = np.hypot(pos[:, 0] - self._anchor[:, 0], pos[:, 1] - self._anchor[:, 1]) > cfg.still_m
+                self._anchor[moved] = pos[moved]
+                self._still += 1
+                self._still[moved] = 0
+            # Standing still this long is a stall already: a robot that merely waits for a
+            # neighbour to pass keeps moving a little, one whose eq 9 cancels does not.
+            still = (self._still >= self._still_steps) & (self._left == 0)
+            self._idle[still] = np.maximum(self._idle[still], self._window_steps)
+            self._still[still] = 0
         if self._left.any():
             reached = (self._left > 0) & (np.hypot(*(self._subgoal - pos).T) < cfg.reach_m)
             self._left[reached] = 0
+            self._turn[self._left == 0] = 0.0
+            for i in np.flatnonzero(self._turn):
+                self._turn[i] = self._turn_towards(pos[i, 0], pos[i, 1], float(obs.pose[i, 2]), *self._subgoal[i].tolist())
+            self._left[self._turn != 0.0] += 1  # the turn does not use up the detour
             np.maximum(self._left - 1, 0, out=self._left)
         if self._idle.max() >= self._window_steps:
             stalled = self._idle >= self._window_steps
@@ -130,6 +201,7 @@ class StallRecovery:
                 self._subgoal[i] = sub
                 self._left[i] = self._detour_steps
                 self._detours[i] += 1
+                self._turn[i] = self._turn_towards(pos[i, 0], pos[i, 1], float(obs.pose[i, 2]), *sub.tolist())
                 # The detour moves the robot away from the target: measure progress afresh after it.
                 self._idle[i] = 0
                 self._best_m[i] = np.inf
@@ -151,13 +223,29 @@ class StallRecovery:
             m.idle = 0
         else:
             m.idle += 1
+        if self._still_steps is not None:
+            if m.anchor is None:
+                m.anchor = (px, py)
+            elif np.hypot(px - m.anchor[0], py - m.anchor[1]) > cfg.still_m:
+                m.anchor, m.still = (px, py), 0
+            else:
+                m.still += 1
+            if m.still >= self._still_steps and m.left == 0:
+                m.idle, m.still = max(m.idle, self._window_steps), 0
         if m.left > 0:
             sx, sy = m.subgoal
-            m.left = 0 if np.hypot(sx - px, sy - py) < cfg.reach_m else m.left - 1
+            if np.hypot(sx - px, sy - py) < cfg.reach_m:
+                m.left, m.turn = 0, 0.0
+            else:
+                if m.turn != 0.0:
+                    m.turn = self._turn_towards(px, py, yaw, sx, sy)
+                if m.turn == 0.0:  # the turn does not use up the detour
+                    m.left -= 1
         if m.idle >= self._window_steps and m.left == 0 and bool(obs.active[0]):
             m.subgoal = tuple(self._subgoal_for(px, py, gx, gy, yaw, obs.scan[0]).tolist())
             m.left = self._detour_steps
             m.detours += 1
+            m.turn = self._turn_towards(px, py, yaw, *m.subgoal)
             m.idle = 0
             m.best_m = np.inf
         if m.left == 0:
@@ -179,7 +267,7 @@ class StallRecovery:
 class _OneRobot:
     """One robot's stall memory as Python numbers (see `StallRecovery`)."""
 
-    __slots__ = ("best_m", "idle", "left", "subgoal", "detours")
+    __slots__ = ("best_m", "idle", "left", "subgoal", "detours", "turn", "anchor", "still")
 
     def __init__(self):
         self.best_m = np.inf
@@ -187,6 +275,9 @@ class _OneRobot:
         self.left = 0
         self.subgoal = (0.0, 0.0)
         self.detours = 0
+        self.turn = 0.0
+        self.anchor = None
+        self.still = 0
 
 
 def sector_clearance(scan_m: np.ndarray, bearing_rad: float, half_width_rad: float) -> float:

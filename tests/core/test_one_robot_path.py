@@ -41,7 +41,8 @@ def row(o: Observation, i: int) -> Observation:
 def memory(rec: StallRecovery, i: int | None = None) -> tuple:
     sel = slice(None) if i is None else slice(i, i + 1)
     return (bits(rec.best_m[sel]).tolist(), rec.steps_without_progress[sel].tolist(),
-            rec.detour_steps_left[sel].tolist(), bits(rec.subgoal[sel]).tolist(), rec.detours[sel].tolist())
+            rec.detour_steps_left[sel].tolist(), bits(rec.subgoal[sel]).tolist(), rec.detours[sel].tolist(),
+            bits(rec.turning[sel]).tolist(), rec.steps_standing_still[sel].tolist())
 
 
 @settings(max_examples=30, deadline=None)
@@ -61,6 +62,7 @@ def test_recovery_one_robot_path_equals_the_batch(n, seed, window_s, detour_s, s
     goal = rng.uniform(-5, 5, (n, 2))
     active = np.ones(n, bool)
     steps = 3 * round(window_s / 0.1) + 2 * round(detour_s / 0.1) + 20
+    turned = 0
     for _ in range(steps):
         scan = rng.uniform(0.12, OPEN, (n, 360))
         scan[rng.random((n, 360)) < 0.3] = OPEN
@@ -72,6 +74,10 @@ def test_recovery_one_robot_path_equals_the_batch(n, seed, window_s, detour_s, s
             assert mine.shape == (1, 2)
             assert bits(mine[0]).tolist() == bits(out[i]).tolist()
             assert memory(r) == memory(batch, i)
+        action = rng.uniform(-1, 1, (n, 2))
+        mine = [r.turn_in_place(action[i:i + 1]) for i, r in enumerate(alone)]
+        assert bits(np.concatenate(mine)).tolist() == bits(batch.turn_in_place(action)).tolist()
+        turned += int((batch.turning != 0).sum())
         detouring = batch.detouring
         step = out - pose[:, :2]
         norm = np.maximum(np.hypot(step[:, 0], step[:, 1]), 1e-12)
@@ -80,7 +86,7 @@ def test_recovery_one_robot_path_equals_the_batch(n, seed, window_s, detour_s, s
         flip = rng.random(n) < 0.02
         flip[0] = False  # robot 0 stays active: it detours in every example
         active[flip] = ~active[flip]
-    assert batch.detours.sum() >= 1
+    assert batch.detours.sum() >= 1 and turned >= 1  # random headings: most detours start with a turn
 
 
 def test_recovery_one_robot_memory_reads_as_arrays_and_resets():
@@ -93,7 +99,7 @@ def test_recovery_one_robot_memory_reads_as_arrays_and_resets():
     assert rec.detours.tolist() == [1] and rec.detouring.tolist() == [True]
     assert rec.detour_steps_left.tolist() == [3] and rec.best_m.tolist() == [np.inf]
     rec.reset(1)
-    assert memory(rec) == (bits([np.inf]).tolist(), [0], [0], bits([[0.0, 0.0]]).tolist(), [0])
+    assert memory(rec) == (bits([np.inf]).tolist(), [0], [0], bits([[0.0, 0.0]]).tolist(), [0], bits([0.0]).tolist(), [0])
     rec.reset(3)  # back to the batch path
     assert rec.detours.tolist() == [0, 0, 0]
 
@@ -160,7 +166,7 @@ class Recording:
 
 
 @pytest.mark.parametrize("method, scenario, seed, steps, detours, guarded", [
-    ("hnrn", "circle-4", 0, 150, True, False),  # the four meet in the centre, stand off and detour (as in tests/e2e)
+    ("hnrn", "circle-4", 0, 150, True, True),  # the four meet in the centre, stand off, turn in place and detour
     ("hnrn", "random-20", 0, 150, True, True),  # the rear limit engages, and robots detour
     ("hnrn-plus", "random-8", 3, 150, True, True),  # the side limit too, and a detour
 ])

@@ -16,6 +16,8 @@ from hnrn_core.world import World, WorldConfig
 OPEN = 3.5
 WINDOW = round(RecoveryConfig().window_s / RecoveryConfig().dt_s)  # 80 steps
 DETOUR = round(RecoveryConfig().detour_s / RecoveryConfig().dt_s)  # 30 steps
+STILL = round(RecoveryConfig().still_s / RecoveryConfig().dt_s)  # 30 steps
+WINDOW_ONLY = RecoveryConfig(turn_first_deg=None, still_s=None)
 
 
 def obs_of(pose, goal, scan=None, active=None) -> Observation:
@@ -37,7 +39,7 @@ def test_sector_clearance_reads_the_sector_around_a_bearing():
 
 
 def test_a_robot_standing_still_detours_after_the_window_to_the_open_side():
-    rec = StallRecovery()
+    rec = StallRecovery(WINDOW_ONLY)  # the turn in place and the standstill trigger: next tests
     rec.reset(1)
     scan = np.full((1, 360), OPEN)
     scan[0, 80:100] = 0.6  # something on its left
@@ -52,8 +54,61 @@ def test_a_robot_standing_still_detours_after_the_window_to_the_open_side():
     np.testing.assert_array_equal(rec.targets(o), [[3.0, 0.0]])  # detour over after detour_s
 
 
+@pytest.mark.parametrize("n", [1, 2])
+def test_a_detour_starts_with_a_turn_in_place_that_does_not_use_up_the_detour(n):
+    """The sub-goal is 90 degrees right of the heading: the robot turns right in place (v = 0,
+    full rate) until it faces the sub-goal within 20 degrees; the 3 s of the detour start then."""
+    rec = StallRecovery(RecoveryConfig(still_s=None))
+    rec.reset(n)
+    scan = np.full((n, 360), OPEN)
+    scan[:, 80:100] = 0.6  # something on its left: the detour goes right, to (0, -1.5)
+    pose = np.zeros((n, 3))
+    goal = np.tile([3.0, 0.0], (n, 1))
+    action = np.full((n, 2), 0.5)
+    for _ in range(WINDOW):
+        rec.targets(obs_of(pose, goal, scan))
+        assert rec.turning.tolist() == [0.0] * n
+        np.testing.assert_array_equal(rec.turn_in_place(action), action)
+    turns = 0
+    while True:
+        sub = rec.targets(obs_of(pose, goal, scan))
+        if rec.turning[0] == 0.0:
+            break
+        np.testing.assert_allclose(sub[0], [0.0, -1.5], atol=1e-12)
+        assert rec.turning.tolist() == [-1.0] * n and rec.detour_steps_left.tolist() == [DETOUR] * n
+        np.testing.assert_array_equal(rec.turn_in_place(action), np.tile([0.0, -1.0], (n, 1)))
+        pose[:, 2] -= 0.1  # 1 rad/s for 0.1 s
+        turns += 1
+    # 90 degrees - 20 at 5.7 degrees a step: 13 steps of turning, then the detour counts down
+    assert turns == 13 and abs(np.degrees(pose[0, 2]) + 90) <= 20
+    assert rec.detour_steps_left.tolist() == [DETOUR - 1] * n
+    np.testing.assert_array_equal(rec.turn_in_place(action), action)
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_standing_still_is_a_stall_before_the_window_but_moving_without_progress_is_not(n):
+    """Robot 0 stands still (jitter under 0.1 m): stalled after 3 s. Robot 1 circles its start
+    at 0.5 m radius, never getting closer to its target: it waits out the 8 s window."""
+    rec = StallRecovery(RecoveryConfig(turn_first_deg=None))
+    rec.reset(n)
+    goal = np.tile([3.0, 0.0], (n, 1))
+    started = {}
+    for k in range(WINDOW + 5):
+        pose = np.zeros((n, 3))
+        pose[0, :2] = 0.04 * np.cos(k), 0.04 * np.sin(k)
+        if n > 1:
+            pose[1:, :2] = -1.0 + 0.5 * np.cos(0.3 * k), 0.5 * np.sin(0.3 * k)
+        rec.targets(obs_of(pose, goal))
+        for i in np.flatnonzero(rec.detours):
+            started.setdefault(int(i), k)
+    # call 1 anchors the robot, calls 2..31 count 30 steps standing still (as the window counts)
+    assert started[0] == STILL
+    if n > 1:
+        assert started[1] == WINDOW and started[2] == WINDOW
+
+
 def test_the_detour_ends_when_the_subgoal_is_reached_and_progress_restarts():
-    rec = StallRecovery()
+    rec = StallRecovery(WINDOW_ONLY)
     rec.reset(1)
     o = obs_of([0.0, 0.0, 0.0], [3.0, 0.0])
     for _ in range(WINDOW + 1):
