@@ -17,7 +17,7 @@ from hnrn_core.policies.base import Observation
 from hnrn_core.policies.hazard import HazardFilter, HazardModel
 from hnrn_core.policies.numpy_actor import NumpyActor, actor_input
 from hnrn_core.policies.one_robot import fuse_one, target_velocity_one
-from hnrn_core.policies.recovery import StallRecovery
+from hnrn_core.policies.recovery import RecoveryConfig, StallRecovery
 from hnrn_core.policies.safety import SpeedGuard
 from hnrn_core.policies.target import target_velocity
 
@@ -207,19 +207,29 @@ def load_hazard(weights_dir, lambda_mode: str) -> HazardModel | None:
     return None if lambda_mode == "fixed" else HazardModel.load(_dir(weights_dir) / "hmm.npz")
 
 
+RECOVERY_MODES = {
+    "full": RecoveryConfig(),
+    "window": RecoveryConfig(still_s=None, turn_first_deg=None),
+}
+"""The stall recovery's variants: `full` (shipped) stalls a robot standing still for 3 s and
+turns it in place before a detour; `window` is session 5's, the 8 s window only (ablation)."""
+
+
 def additions(recovery: bool = True, guard: bool = True, lambda_max: float | None = LAMBDA_MAX,
-              side_guard: bool = False) -> dict:
+              side_guard: bool = False, recovery_mode: str = "full") -> dict:
     """The factories' options for our additions to the paper's hierarchy, as constructor
-    arguments: stall recovery, speed guard (its side limit only with `side_guard`), the cap on
-    lambda_s (None: no cap)."""
-    return {"recovery": StallRecovery() if recovery else None,
+    arguments: stall recovery (`recovery_mode`, see RECOVERY_MODES), speed guard (its side limit
+    only with `side_guard`), the cap on lambda_s (None: no cap)."""
+    if recovery_mode not in RECOVERY_MODES:
+        raise UserError(f"unknown recovery mode {recovery_mode!r}: use one of {', '.join(RECOVERY_MODES)}")
+    return {"recovery": StallRecovery(RECOVERY_MODES[recovery_mode]) if recovery else None,
             "guard": SpeedGuard(side=side_guard) if guard else None, "lambda_max": lambda_max}
 
 
 def pop_additions(options: dict) -> dict:
     """Take `additions`' options out of a factory's keyword options (defaults for the missing
     ones) and return the constructor arguments they make."""
-    names = ("recovery", "guard", "lambda_max", "side_guard")
+    names = ("recovery", "guard", "lambda_max", "side_guard", "recovery_mode")
     return additions(**{k: options.pop(k) for k in names if k in options})
 
 

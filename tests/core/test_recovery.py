@@ -168,3 +168,13 @@ def test_the_head_on_standoff_is_what_recovery_breaks(recovery):
         assert st.arrived.all() and policy.recovery.detours.tolist() == [1, 1]
     else:
         assert not st.arrived.any() and res.metrics.steps == 600
+
+
+def test_recovery_modes_select_the_shipped_and_the_window_only_recovery():
+    from hnrn_core.errors import UserError
+
+    full, window = make_policy("hnrn").recovery.config, make_policy("hnrn", recovery_mode="window").recovery.config
+    assert (full.still_s, full.turn_first_deg) == (3.0, 20.0)
+    assert (window.still_s, window.turn_first_deg) == (None, None) and window.window_s == full.window_s
+    with pytest.raises(UserError, match="unknown recovery mode 'fast'"):
+        make_policy("hnrn", recovery_mode="fast")
