@@ -6,7 +6,6 @@ to the comparison regimes of SPEC 3 (hnrn_core.training.regimes)."""
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 
