@@ -65,7 +65,7 @@ def add_arguments(p) -> None:
     p.add_argument("--side-guard", action=argparse.BooleanOptionalAction, default=None,
                    help="HNRN speed guard's side limit (ours; default on for hnrn-plus, off for hnrn)")
     p.add_argument("--lambda-max", type=float, default=None,
-                   help="HNRN cap on the HMM's lambda_s (ours; default 6, 10 = the paper's full range)")
+                   help="HNRN cap on the HMM's lambda_s (ours; default 5 for hnrn, 6 for hnrn-plus; 10 = the paper's full range)")
     p.add_argument("--max-steps", type=int, default=None, help="step cap (default: 60 s = 600 steps, SPEC 5)")
     p.add_argument("--table", action="store_true", help="run the whole Table 2 sweep instead (tools.table)")
     from tools.table import add_table_arguments  # --methods, --scenarios, --beyond, --out-dir, ... (D1)

@@ -25,10 +25,20 @@ WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 LAMBDA1 = 1.0
 LAMBDA2 = 0.4
 LAMBDA_MODES = ("rank", "expected", "fixed")
-LAMBDA_MAX = 6.0
-"""The shipped `hnrn`'s cap on lambda_s. Chosen on seeds 1000+ (random-20 50 episodes,
-random-32 30; success / robots arrived): no cap 0.68/0.982 and 0.17/0.923, cap 5 0.74/0.984 and
-0.20/0.947, cap 6 0.72/0.986 and 0.27/0.950, fixed lambda_s 5 0.70/0.980 and 0.10/0.943."""
+LAMBDA_MAX = 5.0
+"""The shipped `hnrn`'s cap on lambda_s (`hnrn-scripted` has the same additions).
+Session 4 (its actor and recovery; seeds 1000+, random-20 50 episodes, random-32 30; success /
+robots arrived): no cap 0.68/0.982 and 0.17/0.923, cap 5 0.74/0.984 and 0.20/0.947, cap 6
+0.72/0.986 and 0.27/0.950, fixed lambda_s 5 0.70/0.980 and 0.10/0.943; 6 was shipped.
+Session 6 (session 5's actor, session 6's recovery; random-32 / random-20 / circle-16 success):
+seeds 1000-1049 cap 4 0.54/0.92/0.76 (3.9 % of robots collide on circle-16), cap 5
+0.44/0.96/1.00, cap 6 0.42/0.96/1.00, cap 7 0.30/0.92/1.00; seeds 1100-1199 cap 5
+0.52/0.91/1.00 against cap 6 0.43/0.88/1.00, and faster (random-32 42 against 45 s). At 6 a
+moderate brake of the actor (-0.32) times 0.4 x 6 cancels a target pull of cos 40 degrees:
+robots stood between two parked ones 1.3 m apart. Not for `hnrn-plus` (PLUS_LAMBDA_MAX)."""
+PLUS_LAMBDA_MAX = 6.0
+"""`hnrn-plus`' cap: at 5 its circle-16 fell from 0.96 to 0.82 with 2.5 % of robots colliding
+(seeds 1000-1049, session 6), though random-32 rose from 0.88 to 0.94."""
 
 
 def fuse(v_target: np.ndarray, v_collision: np.ndarray, hazard: np.ndarray,
@@ -253,13 +263,14 @@ def make_hnrn_paper(**kw) -> HNRNPolicy:
 
 
 def make_hnrn_plus(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
-                   fixed_lambda: float | None = None, side_guard: bool = True, **kw) -> HNRNPlusPolicy:
+                   fixed_lambda: float | None = None, side_guard: bool = True, lambda_max: float | None = PLUS_LAMBDA_MAX,
+                   **kw) -> HNRNPlusPolicy:
     """hnrn-plus with the speed guard's side limit on: it removes the residual actor's sideswipes
     (table seeds 0-99, circle-16 0.25 -> 0.93). For `hnrn` the side limit is off: there it
     changed circle-16 / random-20 / random-32 by -0.03 / +0.04 / -0.04, and it doubled the
     scripted avoidance's collisions on circle-16."""
     return _make_fused(HNRNPlusPolicy, "actor_plus.npz", weights_dir, lambda_mode, exploration_noise, seed,
-                       fixed_lambda, side_guard=side_guard, **kw)
+                       fixed_lambda, side_guard=side_guard, lambda_max=lambda_max, **kw)
 
 
 def make_ddpg_only(weights_dir=None, exploration_noise: float = 0.0, seed: int = 0, **_ignored) -> ActorOnlyPolicy:

@@ -30,8 +30,8 @@ from hnrn_core.errors import UserError
 from hnrn_core.metrics import aggregate
 from hnrn_core.policies.base import to_cmd_vel
 from hnrn_core.policies.hazard import HazardModel
-from hnrn_core.policies.hnrn import (PLUS_EXTRA, ActorOnlyPolicy, HNRNPlusPolicy, HNRNPolicy, additions, command_and_velocity,
-                                    residual_input)
+from hnrn_core.policies.hnrn import (LAMBDA_MAX, PLUS_EXTRA, PLUS_LAMBDA_MAX, ActorOnlyPolicy, HNRNPlusPolicy, HNRNPolicy,
+                                    additions, command_and_velocity, residual_input)
 from hnrn_core.policies.target import target_velocity
 from hnrn_core.training.hybrid_reward import HybridReward
 from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, NumpyActor, actor_input
@@ -426,7 +426,8 @@ def make_eval_fn(hazard: HazardModel | None, scenario: str, episodes: int, seed:
     that the best-actor choice is made on the policy that will run it."""
 
     def fn(actor: NumpyActor) -> dict:
-        extra = additions(side_guard=variant == "plus") if with_additions else {}
+        plus = variant == "plus"
+        extra = additions(side_guard=plus, lambda_max=PLUS_LAMBDA_MAX if plus else LAMBDA_MAX) if with_additions else {}
         pol = (HNRNPlusPolicy if variant == "plus" else HNRNPolicy)(actor, hazard, lambda_mode=lambda_mode, **extra)
         return evaluation_summary(pol, scenario, episodes, seed)
 

@@ -153,7 +153,7 @@ def test_eval_fn_runs_the_paper_hierarchy_or_the_deployed_policy(monkeypatch):
     that will be deployed, with the stall recovery, speed guard and lambda_s cap."""
     import hnrn_core.training.collision_only as co
     from hnrn_core.policies.hazard import HazardModel
-    from hnrn_core.policies.hnrn import LAMBDA_MAX, WEIGHTS_DIR
+    from hnrn_core.policies.hnrn import LAMBDA_MAX, PLUS_LAMBDA_MAX, WEIGHTS_DIR
     from hnrn_core.policies.numpy_actor import NumpyActor
 
     seen = []
@@ -166,3 +166,6 @@ def test_eval_fn_runs_the_paper_hierarchy_or_the_deployed_policy(monkeypatch):
     assert bare.recovery is None and bare.guard is None and bare.lambda_max is None
     assert deployed.recovery is not None and deployed.guard is not None and not deployed.guard.side
     assert deployed.lambda_max == LAMBDA_MAX
+    plus = NumpyActor.from_npz(WEIGHTS_DIR / "actor_plus.npz")
+    co.make_eval_fn(hmm, "circle-2", 1, variant="plus", with_additions=True)(plus)
+    assert seen[-1].lambda_max == PLUS_LAMBDA_MAX and seen[-1].guard.side

@@ -17,6 +17,7 @@ def test_the_cap_clips_the_hmm_lambda_and_nothing_else():
     raw_seen = []
     for _ in range(40):  # from open to cluttered scans, so the filter visits high ranks
         scan = rng.uniform(0.15, 3.5, (8, 360)) * rng.uniform(0.05, 1.0, (8, 1))
+        scan[rng.random(8) < 0.3] = 3.5  # open space too: the low ranks under the cap
         obs = Observation(scan=scan, pose=rng.uniform(-5, 5, (8, 3)), velocity=np.zeros((8, 2)),
                           goal=rng.uniform(-5, 5, (8, 2)), radius=np.full(8, 0.225), active=np.ones(8, bool))
         raw = paper._hazard(obs)
@@ -24,6 +25,16 @@ def test_the_cap_clips_the_hmm_lambda_and_nothing_else():
         raw_seen.append(raw)
     raw_seen = np.concatenate(raw_seen)
     assert raw_seen.max() > LAMBDA_MAX and raw_seen.min() < LAMBDA_MAX  # the cap was exercised both ways
+
+
+def test_hnrn_and_hnrn_plus_have_their_own_caps():
+    from hnrn_core.policies.hnrn import PLUS_LAMBDA_MAX
+
+    assert make_policy("hnrn").lambda_max == LAMBDA_MAX == 5.0
+    assert make_policy("hnrn-scripted").lambda_max == LAMBDA_MAX
+    assert make_policy("hnrn-plus").lambda_max == PLUS_LAMBDA_MAX == 6.0
+    assert make_policy("hnrn-plus", lambda_max=8.0).lambda_max == 8.0
+    assert make_policy("hnrn-paper").lambda_max is None
 
 
 @pytest.mark.parametrize("bad", [0.5, -1.0, float("nan")])
