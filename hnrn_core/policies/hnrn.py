@@ -35,10 +35,12 @@ seeds 1000-1049 cap 4 0.54/0.92/0.76 (3.9 % of robots collide on circle-16), cap
 0.44/0.96/1.00, cap 6 0.42/0.96/1.00, cap 7 0.30/0.92/1.00; seeds 1100-1199 cap 5
 0.52/0.91/1.00 against cap 6 0.43/0.88/1.00, and faster (random-32 42 against 45 s). At 6 a
 moderate brake of the actor (-0.32) times 0.4 x 6 cancels a target pull of cos 40 degrees:
-robots stood between two parked ones 1.3 m apart. Not for `hnrn-plus` (PLUS_LAMBDA_MAX)."""
+robots stood between two parked ones 1.3 m apart. Not for `hnrn-plus` and `hnrn-scripted`
+(PLUS_LAMBDA_MAX): each avoidance has the cap it was measured best with."""
 PLUS_LAMBDA_MAX = 6.0
-"""`hnrn-plus`' cap: at 5 its circle-16 fell from 0.96 to 0.82 with 2.5 % of robots colliding
-(seeds 1000-1049, session 6), though random-32 rose from 0.88 to 0.94."""
+"""The cap of `hnrn-plus` and `hnrn-scripted` (sessions 4-5's). At 5, seeds 1000-1049 (session 6):
+`hnrn-plus` circle-16 0.96 -> 0.82 with 2.5 % of robots colliding (random-32 0.88 -> 0.94);
+`hnrn-scripted` circle-16 0.86 -> 0.54 with 7 % colliding (random-32 0.34 both)."""
 
 
 def fuse(v_target: np.ndarray, v_collision: np.ndarray, hazard: np.ndarray,

@@ -26,7 +26,7 @@ import numpy as np
 from hnrn_core.errors import UserError
 from hnrn_core.policies.base import Observation
 from hnrn_core.policies.hazard import HazardModel
-from hnrn_core.policies.hnrn import HNRNPolicy, load_hazard, pop_additions
+from hnrn_core.policies.hnrn import PLUS_LAMBDA_MAX, HNRNPolicy, load_hazard, pop_additions
 
 
 def _scans_and_bearings(scan_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -179,6 +179,8 @@ def scripted_avoidance(name: str):
 
 
 def make_hnrn_scripted(weights_dir=None, lambda_mode: str = "rank", fixed_lambda: float | None = None,
-                       seed: int = 0, avoidance: str = "corridor", **kw) -> ScriptedHNRNPolicy:
+                       seed: int = 0, avoidance: str = "corridor", lambda_max: float | None = PLUS_LAMBDA_MAX,
+                       **kw) -> ScriptedHNRNPolicy:
+    kw["lambda_max"] = lambda_max
     return ScriptedHNRNPolicy(load_hazard(weights_dir, lambda_mode), scripted_avoidance(avoidance), lambda_mode=lambda_mode,
                               fixed_lambda=fixed_lambda, seed=seed, **pop_additions(kw), **kw)

@@ -31,7 +31,8 @@ def test_hnrn_and_hnrn_plus_have_their_own_caps():
     from hnrn_core.policies.hnrn import PLUS_LAMBDA_MAX
 
     assert make_policy("hnrn").lambda_max == LAMBDA_MAX == 5.0
-    assert make_policy("hnrn-scripted").lambda_max == LAMBDA_MAX
+    assert make_policy("hnrn-scripted").lambda_max == PLUS_LAMBDA_MAX
+    assert make_policy("hnrn-scripted", lambda_max=10.0, guard=False).guard is None
     assert make_policy("hnrn-plus").lambda_max == PLUS_LAMBDA_MAX == 6.0
     assert make_policy("hnrn-plus", lambda_max=8.0).lambda_max == 8.0
     assert make_policy("hnrn-paper").lambda_max is None
