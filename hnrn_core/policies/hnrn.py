@@ -33,7 +33,8 @@ robots arrived): no cap 0.68/0.982 and 0.17/0.923, cap 5 0.74/0.984 and 0.20/0.9
 Session 6 (session 5's actor, session 6's recovery; random-32 / random-20 / circle-16 success):
 seeds 1000-1049 cap 4 0.54/0.92/0.76 (3.9 % of robots collide on circle-16), cap 5
 0.44/0.96/1.00, cap 6 0.42/0.96/1.00, cap 7 0.30/0.92/1.00; seeds 1100-1199 cap 5
-0.52/0.91/1.00 against cap 6 0.43/0.88/1.00, and faster (random-32 42 against 45 s). At 6 a
+0.52/0.91/1.00 against cap 6 0.43/0.88/1.00, and faster (random-32 42 against 45 s), and
+cap 4.5 0.47/0.93/0.96 (0.5 % of robots collide on circle-16). At 6 a
 moderate brake of the actor (-0.32) times 0.4 x 6 cancels a target pull of cos 40 degrees:
 robots stood between two parked ones 1.3 m apart. Not for `hnrn-plus` and `hnrn-scripted`
 (PLUS_LAMBDA_MAX): each avoidance has the cap it was measured best with."""
