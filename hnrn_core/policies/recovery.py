@@ -41,7 +41,9 @@ class RecoveryConfig:
     """What counts as progress: the best distance to the target shrinking by this much."""
     still_s: float | None = 3.0
     """A robot that has not moved `still_m` from where it stood for this long counts as stalled
-    at once, without waiting out `window_s` (None: only the window). See `targets`."""
+    at once, without waiting out `window_s` (None: only the window). See `targets`. With the
+    turn in place (session 6, seeds 1000-1049, random-20 / random-32, cap 6): 2, 3 and 4 s all
+    0.96/0.42 against 0.94/0.34 without either; without the turn it was no better (session 5)."""
     still_m: float = 0.1
     detour_s: float = 3.0
     detour_m: float = 1.5
@@ -51,7 +53,9 @@ class RecoveryConfig:
     """The openness of a side is the nearest return within +-this of the sub-goal's bearing."""
     turn_first_deg: float | None = 20.0
     """A detour starts with a turn in place towards the sub-goal, until it lies within +-this
-    of the heading (None: drive off at once). See `turn_in_place`."""
+    of the heading (None: drive off at once). See `turn_in_place`. 10 degrees did the same;
+    the turn without the standstill trigger did nothing (seeds 1000-1029: 0.93/0.23 against
+    0.90/0.30 at random-20 / random-32)."""
     dt_s: float = 0.1
 
 
