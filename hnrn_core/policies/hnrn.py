@@ -26,7 +26,7 @@ LAMBDA1 = 1.0
 LAMBDA2 = 0.4
 LAMBDA_MODES = ("rank", "expected", "fixed")
 LAMBDA_MAX = 5.0
-"""The shipped `hnrn`'s cap on lambda_s (`hnrn-scripted` has the same additions).
+"""The shipped `hnrn`'s cap on lambda_s.
 Session 4 (its actor and recovery; seeds 1000+, random-20 50 episodes, random-32 30; success /
 robots arrived): no cap 0.68/0.982 and 0.17/0.923, cap 5 0.74/0.984 and 0.20/0.947, cap 6
 0.72/0.986 and 0.27/0.950, fixed lambda_s 5 0.70/0.980 and 0.10/0.943; 6 was shipped.
