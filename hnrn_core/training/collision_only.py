@@ -428,7 +428,7 @@ def make_eval_fn(hazard: HazardModel | None, scenario: str, episodes: int, seed:
     def fn(actor: NumpyActor) -> dict:
         plus = variant == "plus"
         extra = additions(side_guard=plus, lambda_max=PLUS_LAMBDA_MAX if plus else LAMBDA_MAX) if with_additions else {}
-        pol = (HNRNPlusPolicy if variant == "plus" else HNRNPolicy)(actor, hazard, lambda_mode=lambda_mode, **extra)
+        pol = (HNRNPlusPolicy if plus else HNRNPolicy)(actor, hazard, lambda_mode=lambda_mode, **extra)
         return evaluation_summary(pol, scenario, episodes, seed)
 
     return fn
