@@ -9,7 +9,9 @@ file (`--zenoh-config`), then `--mode/--connect/--listen`.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
+import signal
 import sys
 
 from hnrn_core.errors import UserError
@@ -159,6 +161,9 @@ def cli(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m services.main", description=__doc__.splitlines()[0])
     add_arguments(parser)
     args = parser.parse_args(argv)
+    # A service that does not stop on SIGTERM gets SIGUSR1 from its launcher before the SIGKILL:
+    # its log then shows where every thread was stuck.
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         return int(run(args) or 0)
     except UserError as exc:

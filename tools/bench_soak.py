@@ -384,8 +384,10 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
                 time.sleep(0.2)
             sample_rss(cluster, t0)
             t_stop = time.monotonic()
-            world_exit = {"code": cluster.stop("world", timeout_s=30), "stop_s": round(time.monotonic() - t_stop, 1),
-                          "log_tail": cluster.log("world", 5)}
+            code = cluster.stop("world", timeout_s=30)
+            # A world that had to be killed wrote its threads' stacks (SIGUSR1) last: keep them all.
+            world_exit = {"code": code, "stop_s": round(time.monotonic() - t_stop, 1),
+                          "log_tail": cluster.log("world", 5 if code == 0 else 80)}
             world_stopped = time.monotonic()
             time.sleep(0.5)
             for r in robots:
