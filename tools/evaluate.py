@@ -57,9 +57,13 @@ def add_arguments(p) -> None:
     p.add_argument("--weights-dir", default=None, help="weights directory (default: the shipped hnrn_core/weights)")
     p.add_argument("--no-recovery", dest="recovery", action="store_false", default=None,
                    help="HNRN without the stall recovery (ours; hnrn_core/policies/recovery.py)")
-    p.add_argument("--recovery-mode", choices=["full", "window"], default=None,
-                   help="HNRN stall recovery: full (default: a robot standing still 3 s is stalled, and turns in "
-                        "place before its detour) or window (session 5's: 8 s without progress only)")
+    p.add_argument("--recovery-mode", choices=["full", "side", "window"], default=None,
+                   help="HNRN stall recovery: full (default: a robot standing still 3 s is stalled, turns in place "
+                        "and detours along the free corridor nearest its target), side (session 6's: the detour "
+                        "perpendicular to the target bearing) or window (session 5's: 8 s without progress only)")
+    p.add_argument("--no-approach", dest="approach", action="store_false", default=None,
+                   help="HNRN without the clear approach (ours; hnrn_core/policies/approach.py: lambda_s 1 where "
+                        "the straight way to a target under 3 m is free)")
     p.add_argument("--no-guard", dest="guard", action="store_false", default=None,
                    help="HNRN without the speed guard (ours; hnrn_core/policies/safety.py: reverse and side limits)")
     p.add_argument("--side-guard", action=argparse.BooleanOptionalAction, default=None,
@@ -87,7 +91,8 @@ def run(args) -> int:
     res = evaluate_method(args.method, args.scenario, args.episodes, args.seed, progress=not args.json,
                           max_steps=args.max_steps, lambda_mode=args.lambda_mode, fixed_lambda=args.fixed_lambda,
                           weights_dir=args.weights_dir, recovery=args.recovery, guard=args.guard,
-                          lambda_max=args.lambda_max, side_guard=args.side_guard, recovery_mode=args.recovery_mode)
+                          lambda_max=args.lambda_max, side_guard=args.side_guard, recovery_mode=args.recovery_mode,
+                          approach=args.approach)
     if args.json:
         # strict JSON: undefined means (e.g. time of failed episodes) become null, not NaN
         clean = {k: (None if isinstance(v, float) and v != v else v) for k, v in res.items()}

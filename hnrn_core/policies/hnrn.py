@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from hnrn_core.errors import UserError
+from hnrn_core.policies.approach import ClearApproach
 from hnrn_core.policies.base import Observation
 from hnrn_core.policies.hazard import HazardFilter, HazardModel
 from hnrn_core.policies.numpy_actor import NumpyActor, actor_input
@@ -60,7 +61,8 @@ class HNRNPolicy:
                  fixed_lambda: float | None = None, exploration_noise: float = 0.0, seed: int = 0,
                  lambda1: float = LAMBDA1, lambda2: float = LAMBDA2, actor_version: int = 0,
                  noise_correlation: float = 0.0, recovery: StallRecovery | None = None,
-                 guard: SpeedGuard | None = None, lambda_max: float | None = None):
+                 guard: SpeedGuard | None = None, lambda_max: float | None = None,
+                 approach: ClearApproach | None = None):
         if lambda_mode not in LAMBDA_MODES:
             raise UserError(f"unknown lambda mode {lambda_mode!r}: use one of {', '.join(LAMBDA_MODES)}")
         if lambda_mode == "fixed" and fixed_lambda is None:
@@ -89,6 +91,9 @@ class HNRNPolicy:
         (LAMBDA_MAX): above it the avoidance outweighs the target so far that a robot in a crowd
         drives wherever the avoidance pushes it (random-20 seed 1001: 4 m away from its target at
         lambda_s 7-10)."""
+        self.approach = approach
+        """Clear approach (hnrn_core/policies/approach.py): lambda_s lowered where the straight way
+        to the steering point is free; on and off like `recovery`."""
         self._seed = seed
         self.reset(1, seed)
 
@@ -153,6 +158,10 @@ class HNRNPolicy:
         v_target = target_velocity_one(obs.pose, goal) if one else target_velocity(obs.pose, goal)
         a_col = self.collision_action(obs, v_target)
         hazard = self._hazard(obs)
+        if self.approach is not None:
+            pose = obs.pose
+            distance = np.hypot(goal[:, 0] - pose[:, 0], goal[:, 1] - pose[:, 1])
+            hazard = self.approach(hazard, obs.scan, v_target, distance, obs.radius, obs.range_max_m)
         self.last_collision_action = a_col
         self.last_hazard = hazard
         v = (fuse_one if one else fuse)(v_target, a_col, hazard, self.lambda1, self.lambda2)
@@ -221,28 +230,32 @@ def load_hazard(weights_dir, lambda_mode: str) -> HazardModel | None:
 
 
 RECOVERY_MODES = {
-    "full": RecoveryConfig(),
+    "full": RecoveryConfig(gap_step_deg=5.0),
+    "side": RecoveryConfig(),
     "window": RecoveryConfig(still_s=None, turn_first_deg=None),
 }
-"""The stall recovery's variants: `full` (shipped) stalls a robot standing still for 3 s and
-turns it in place before a detour; `window` is session 5's, the 8 s window only (ablation)."""
+"""The stall recovery's variants: `full` (shipped) stalls a robot standing still for 3 s, turns
+it in place before a detour, and detours along the free corridor nearest the target bearing;
+`side` is session 6's, the detour perpendicular to the target bearing; `window` is session 5's,
+the 8 s window only (ablations)."""
 
 
 def additions(recovery: bool = True, guard: bool = True, lambda_max: float | None = LAMBDA_MAX,
-              side_guard: bool = False, recovery_mode: str = "full") -> dict:
+              side_guard: bool = False, recovery_mode: str = "full", approach: bool = True) -> dict:
     """The factories' options for our additions to the paper's hierarchy, as constructor
     arguments: stall recovery (`recovery_mode`, see RECOVERY_MODES), speed guard (its side limit
-    only with `side_guard`), the cap on lambda_s (None: no cap)."""
+    only with `side_guard`), the cap on lambda_s (None: no cap), the clear approach."""
     if recovery_mode not in RECOVERY_MODES:
         raise UserError(f"unknown recovery mode {recovery_mode!r}: use one of {', '.join(RECOVERY_MODES)}")
     return {"recovery": StallRecovery(RECOVERY_MODES[recovery_mode]) if recovery else None,
-            "guard": SpeedGuard(side=side_guard) if guard else None, "lambda_max": lambda_max}
+            "guard": SpeedGuard(side=side_guard) if guard else None, "lambda_max": lambda_max,
+            "approach": ClearApproach() if approach else None}
 
 
 def pop_additions(options: dict) -> dict:
     """Take `additions`' options out of a factory's keyword options (defaults for the missing
     ones) and return the constructor arguments they make."""
-    names = ("recovery", "guard", "lambda_max", "side_guard", "recovery_mode")
+    names = ("recovery", "guard", "lambda_max", "side_guard", "recovery_mode", "approach")
     return additions(**{k: options.pop(k) for k in names if k in options})
 
 
@@ -262,7 +275,7 @@ def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: fl
 def make_hnrn_paper(**kw) -> HNRNPolicy:
     """Ablation `hnrn-paper`: the paper's hierarchy exactly (memoryless eq 9, lambda_s over the
     full 1..10, no stall recovery, no speed guard), with the shipped weights."""
-    return make_hnrn(recovery=False, guard=False, lambda_max=None, **kw)
+    return make_hnrn(recovery=False, guard=False, lambda_max=None, approach=False, **kw)
 
 
 def make_hnrn_plus(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hnrn_core.policies.approach import CORRIDOR_MARGIN_M, corridor_clear
 from hnrn_core.policies.base import Observation
 
 
@@ -56,6 +57,14 @@ class RecoveryConfig:
     of the heading (None: drive off at once). See `turn_in_place`. 10 degrees did the same;
     the turn without the standstill trigger did nothing (seeds 1000-1029: 0.93/0.23 against
     0.90/0.30 at random-20 / random-32)."""
+    gap_step_deg: float | None = None
+    """Gap-seeking sub-goals: the detour heads `detour_m` along the direction nearest the
+    target bearing (tried every this many degrees, out to +-`gap_max_deg`) whose corridor, as
+    wide as the robot plus `gap_margin_m` a side, is free for `detour_m` (None: always the
+    perpendicular rule above; it is also the fallback when no direction is free). See
+    `_subgoal_for`."""
+    gap_max_deg: float = 120.0
+    gap_margin_m: float = CORRIDOR_MARGIN_M
     dt_s: float = 0.1
 
 
@@ -76,6 +85,14 @@ class StallRecovery:
         self._window_steps = round(self.config.window_s / self.config.dt_s)
         self._detour_steps = round(self.config.detour_s / self.config.dt_s)
         self._still_steps = None if self.config.still_s is None else round(self.config.still_s / self.config.dt_s)
+        self._gap_offsets = None
+        if self.config.gap_step_deg is not None:
+            # nearest the target bearing first; at equal offset the right one first (keep right,
+            # as traffic does: two robots that meet head-on pass each other on the same side)
+            steps = np.arange(0.0, self.config.gap_max_deg + 1e-9, self.config.gap_step_deg)
+            offsets = np.radians(np.concatenate([[0.0], np.ravel(np.column_stack([-steps[1:], steps[1:]]))]))
+            offsets.setflags(write=False)
+            self._gap_offsets = offsets
         self.reset(0)
 
     def reset(self, n_robots: int) -> None:
@@ -201,7 +218,8 @@ class StallRecovery:
         if self._idle.max() >= self._window_steps:
             stalled = self._idle >= self._window_steps
             for i in np.flatnonzero(stalled & (self._left == 0) & np.asarray(obs.active, bool)):
-                sub = self._subgoal_for(pos[i, 0], pos[i, 1], goal[i, 0], goal[i, 1], float(obs.pose[i, 2]), obs.scan[i])
+                sub = self._subgoal_for(pos[i, 0], pos[i, 1], goal[i, 0], goal[i, 1], float(obs.pose[i, 2]), obs.scan[i],
+                                        float(obs.radius[i]), obs.range_max_m)
                 self._subgoal[i] = sub
                 self._left[i] = self._detour_steps
                 self._detours[i] += 1
@@ -246,7 +264,8 @@ class StallRecovery:
                 if m.turn == 0.0:  # the turn does not use up the detour
                     m.left -= 1
         if m.idle >= self._window_steps and m.left == 0 and bool(obs.active[0]):
-            m.subgoal = tuple(self._subgoal_for(px, py, gx, gy, yaw, obs.scan[0]).tolist())
+            m.subgoal = tuple(self._subgoal_for(px, py, gx, gy, yaw, obs.scan[0], float(obs.radius[0]),
+                                                obs.range_max_m).tolist())
             m.left = self._detour_steps
             m.detours += 1
             m.turn = self._turn_towards(px, py, yaw, *m.subgoal)
@@ -256,12 +275,25 @@ class StallRecovery:
             return np.asarray(obs.goal, float)  # read only, as in the batch path
         return np.array([m.subgoal])
 
-    def _subgoal_for(self, px: float, py: float, gx: float, gy: float, yaw: float, scan: np.ndarray) -> np.ndarray:
-        """(2,) a robot's detour sub-goal: `detour_m` from it, perpendicular to the target
-        bearing, on the side whose laser sector is more open. Both paths call this."""
+    def _subgoal_for(self, px: float, py: float, gx: float, gy: float, yaw: float, scan: np.ndarray,
+                     radius: float = 0.225, range_max_m: float = 3.5) -> np.ndarray:
+        """(2,) a robot's detour sub-goal, `detour_m` from it. With gap seeking on, along the
+        free corridor nearest the target bearing (why: a robot stalled in front of robots that
+        have arrived faces a fence of them with gaps it fits through; the side rule sent it 90
+        degrees off, back into the same stall, random-32 seed 1003). Otherwise, or when no
+        corridor is free: perpendicular to the target bearing, on the side whose laser sector is
+        more open. Both paths call this with the same floats and scan row."""
         cfg = self.config
         bearing = float(np.arctan2(gy - py, gx - px))
         scan = np.asarray(scan, float)
+        if self._gap_offsets is not None:
+            rel = (bearing - yaw) + self._gap_offsets
+            k = rel.shape[0]
+            free = corridor_clear(np.broadcast_to(scan, (k, scan.shape[0])), np.column_stack([np.cos(rel), np.sin(rel)]),
+                                  np.full(k, cfg.detour_m), np.full(k, radius), cfg.gap_margin_m, range_max_m)
+            if free.any():
+                way = bearing + float(self._gap_offsets[int(np.argmax(free))])
+                return np.array([px, py]) + cfg.detour_m * np.array([np.cos(way), np.sin(way)])
         left, right = bearing + np.pi / 2, bearing - np.pi / 2
         side = left if sector_clearance(scan, left - yaw, cfg.side_sector_rad) >= \
             sector_clearance(scan, right - yaw, cfg.side_sector_rad) else right

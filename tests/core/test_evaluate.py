@@ -46,13 +46,14 @@ def _cli_json(capsys, *argv) -> dict:
 
 
 def test_cli_switches_each_hnrn_addition_off(capsys):
-    """--no-recovery --no-guard --lambda-max 10 is the paper's hierarchy (hnrn-paper); random-5
-    seed 7 has a stall, so the recovery alone changes the episode."""
+    """--no-recovery --no-guard --lambda-max 10 --no-approach is the paper's hierarchy
+    (hnrn-paper); random-5 seed 7 has a stall, so the recovery alone changes the episode."""
     common = ["--scenario", "random-5", "--episodes", "1", "--seed", "7"]
     paper = _cli_json(capsys, "--method", "hnrn-paper", *common)
-    off = _cli_json(capsys, "--method", "hnrn", "--no-recovery", "--no-guard", "--lambda-max", "10", *common)
+    off = _cli_json(capsys, "--method", "hnrn", "--no-recovery", "--no-guard", "--lambda-max", "10", "--no-approach",
+                    *common)
     shipped = _cli_json(capsys, "--method", "hnrn", *common)
-    assert off["options"] == {"recovery": False, "guard": False, "lambda_max": 10.0}
+    assert off["options"] == {"recovery": False, "guard": False, "lambda_max": 10.0, "approach": False}
     keys = ("success_rate", "robot_success_rate", "collision_rate", "path_length_m", "time_spent_s")
     assert [off[k] for k in keys] == [paper[k] for k in keys]
     assert [shipped[k] for k in keys] != [paper[k] for k in keys]

@@ -154,14 +154,15 @@ def test_guard_one_robot_path_engages_both_limits_exactly():
 
 
 class Recording:
-    """Wraps a policy's speed guard and counts the calls in which it changed an action."""
+    """Wraps a policy's speed guard or clear approach and counts the calls in which it changed
+    its first argument (an action, lambda_s)."""
 
-    def __init__(self, guard):
-        self.guard, self.engaged = guard, 0
+    def __init__(self, inner):
+        self.inner, self.engaged = inner, 0
 
-    def __call__(self, action, scan, radius):
-        out = self.guard(action, scan, radius)
-        self.engaged += int(np.any(out != action))
+    def __call__(self, first, *rest):
+        out = self.inner(first, *rest)
+        self.engaged += int(np.any(out != first))
         return out
 
 
@@ -173,12 +174,13 @@ class Recording:
 def test_policy_batch_equals_one_policy_per_robot(method, scenario, seed, steps, detours, guarded):
     """Shipped weights, in-process world: each step the batch policy's actions are compared
     with those of one policy object per robot acting on its own row, through a stall recovery
-    detour and with the speed guard engaged."""
+    detour, with the speed guard engaged and clear approaches lowering lambda_s."""
     world = World(make_scenario(scenario, seed))
     n = world.n_robots
     batch = make_policy(method)
     batch.reset(n, seed)
     batch.guard = Recording(batch.guard)
+    batch.approach = Recording(batch.approach)
     alone = [make_policy(method) for _ in range(n)]
     for p in alone:
         p.reset(1, seed)
@@ -197,6 +199,7 @@ def test_policy_batch_equals_one_policy_per_robot(method, scenario, seed, steps,
         world.step(cmd)
     assert bool(batch.recovery.detours.sum() >= 1) is detours
     assert bool(batch.guard.engaged >= 1) is guarded
+    assert batch.approach.engaged >= 1
     assert sum(int(p.recovery.detours[0]) for p in alone) == int(batch.recovery.detours.sum())
 
 

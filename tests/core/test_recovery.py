@@ -133,15 +133,16 @@ def test_progress_and_inactivity_prevent_detours():
     assert rec.detours.tolist() == [0, 0]
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-3, 3)), min_size=2, max_size=4),
-       st.integers(0, 2**31 - 1))
-def test_a_batch_decides_as_its_robots_alone(poses, seed):
+       st.integers(0, 2**31 - 1), st.booleans())
+def test_a_batch_decides_as_its_robots_alone(poses, seed, gap):
     """The distributed invariant: an agent process (N = 1) sees what its row of the batch sees."""
     rng = np.random.default_rng(seed)
     n = len(poses)
     goals = rng.uniform(-5, 5, (n, 2))
-    batch, alone = StallRecovery(), [StallRecovery() for _ in range(n)]
+    config = RecoveryConfig(gap_step_deg=5.0 if gap else None)
+    batch, alone = StallRecovery(config), [StallRecovery(config) for _ in range(n)]
     batch.reset(n)
     for r in alone:
         r.reset(1)
@@ -149,6 +150,7 @@ def test_a_batch_decides_as_its_robots_alone(poses, seed):
     for _ in range(WINDOW + 40):
         pose[:, :2] += rng.normal(0, 0.004, (n, 2))  # jitter, no progress: everybody stalls
         scans = rng.uniform(0.3, OPEN, (n, 360))
+        scans[:, rng.integers(0, 360):][:, :60] = OPEN  # an opening somewhere, so gaps are found too
         out = batch.targets(obs_of(pose, goals, scans))
         for i, r in enumerate(alone):
             np.testing.assert_array_equal(out[i], r.targets(obs_of(pose[i], goals[i], scans[i:i + 1]))[0])
@@ -170,11 +172,59 @@ def test_the_head_on_standoff_is_what_recovery_breaks(recovery):
         assert not st.arrived.any() and res.metrics.steps == 600
 
 
-def test_recovery_modes_select_the_shipped_and_the_window_only_recovery():
+def test_recovery_modes_select_the_shipped_and_the_earlier_recoveries():
     from hnrn_core.errors import UserError
 
-    full, window = make_policy("hnrn").recovery.config, make_policy("hnrn", recovery_mode="window").recovery.config
-    assert (full.still_s, full.turn_first_deg) == (3.0, 20.0)
-    assert (window.still_s, window.turn_first_deg) == (None, None) and window.window_s == full.window_s
+    full, side, window = (make_policy("hnrn", recovery_mode=m).recovery.config for m in ("full", "side", "window"))
+    assert make_policy("hnrn").recovery.config == full
+    assert (full.still_s, full.turn_first_deg, full.gap_step_deg) == (3.0, 20.0, 5.0)
+    assert (side.still_s, side.turn_first_deg, side.gap_step_deg) == (3.0, 20.0, None)
+    assert (window.still_s, window.turn_first_deg, window.gap_step_deg) == (None, None, None)
+    assert window.window_s == side.window_s == full.window_s
     with pytest.raises(UserError, match="unknown recovery mode 'fast'"):
         make_policy("hnrn", recovery_mode="fast")
+
+
+GAP = RecoveryConfig(turn_first_deg=None, still_s=None, gap_step_deg=5.0)
+
+
+def ring(*gaps, at_m=1.0):
+    """A scan of robots all around at `at_m`, open over the given (from, to) bearing ranges
+    (degrees, inclusive). A corridor 0.225 + 0.1 m a side clears the ring's returns along a
+    heading iff every beam within asin(0.325) = 19 degrees of it is open."""
+    scan = np.full((1, 360), at_m)
+    for lo, hi in gaps:
+        scan[0, [d % 360 for d in range(lo, hi + 1)]] = OPEN
+    return scan
+
+
+def stalled_subgoal(config, scan, goal=(3.0, 0.0)):
+    rec = StallRecovery(config)
+    rec.reset(1)
+    o = obs_of([0.0, 0.0, 0.0], list(goal), scan)
+    for _ in range(WINDOW):
+        rec.targets(o)
+    return rec.targets(o)[0]
+
+
+def bearing_deg(sub):
+    assert np.hypot(*sub) == pytest.approx(1.5)
+    return float(np.degrees(np.arctan2(sub[1], sub[0])))
+
+
+def test_a_gap_seeking_detour_heads_through_the_free_corridor_nearest_the_target():
+    # open from -50 to -10 degrees: only headings -32..-28 clear it; in 5-degree steps, -30
+    assert bearing_deg(stalled_subgoal(GAP, ring((-50, -10)))) == pytest.approx(-30.0)
+    assert bearing_deg(stalled_subgoal(GAP, ring((10, 50)))) == pytest.approx(30.0)
+    # a wide opening straight ahead: the target bearing itself
+    assert bearing_deg(stalled_subgoal(GAP, ring((-60, 60)))) == pytest.approx(0.0)
+
+
+def test_a_gap_too_narrow_for_the_robot_is_not_taken_and_no_gap_falls_back_to_the_side_rule():
+    for scan in (ring((-40, -10)), ring()):  # 31 degrees open: the corridor needs 37
+        np.testing.assert_allclose(stalled_subgoal(GAP, scan), stalled_subgoal(WINDOW_ONLY, scan))
+    np.testing.assert_allclose(stalled_subgoal(GAP, ring()), [0.0, 1.5], atol=1e-12)  # both sides shut: left
+
+
+def test_equal_gaps_on_both_sides_keep_right():
+    assert bearing_deg(stalled_subgoal(GAP, ring((-50, -10), (10, 50)))) == pytest.approx(-30.0)
