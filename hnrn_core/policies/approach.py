@@ -86,7 +86,8 @@ class ClearApproach:
                  radius_m: np.ndarray, range_max_m: float) -> np.ndarray:
         """(N,) lambda_s with a clear approach's lowered to `lambda_s`."""
         near = np.asarray(distance_m, float) < self.within_m
-        if not near.any():  # the usual case, far from the target: skip the corridor
+        # the usual cases, far from the target or in open space already: skip the corridor
+        if not (near & (np.asarray(hazard) > self.lambda_s)).any():
             return hazard
         clear = self.clear(scan_m, heading, distance_m, radius_m, range_max_m)
         return np.where(clear, np.minimum(hazard, self.lambda_s), hazard)

@@ -78,6 +78,8 @@ def test_lambda_s_is_lowered_only_where_clear_and_never_raised():
     np.testing.assert_array_equal(out, [1.0, 5.0, 5.0, 0.5])
     far = approach(hazard, scans, headings, np.full(4, 4.0), np.full(4, RADIUS), RMAX)
     assert far is hazard  # nobody near its point: the corridor is not even computed
+    open_space = np.ones(4)
+    assert approach(open_space, scans, headings, dist, np.full(4, RADIUS), RMAX) is open_space  # nothing to lower
 
 
 def brute_force(scan_row, deg, dist, radius, margin, within):
