@@ -16,9 +16,11 @@ from deploy.launch import LaunchConfig, launch
 
 pytestmark = pytest.mark.slow
 
-SCENARIO, SEED, STEPS = "random-5", 7, 150
-"""Seed 7: robot 0 stalls and detours (stall recovery) within the 150 steps, so the lockstep check
-covers the policy's per-robot memory too."""
+SCENARIO, SEED, STEPS = "random-5", 14, 150
+"""Seed 14 (with the test's random actor): robots 1 and 2 stall and detour (stall recovery) within
+the 150 steps, and clear approaches lower lambda_s, so the lockstep check covers the policy's
+per-robot memory and every addition. (Seed 7, used until session 6, no longer stalls: session 7's
+gap-seeking detours and clear approach changed its episode.)"""
 
 
 @pytest.fixture(scope="module")
@@ -79,6 +81,7 @@ def test_lockstep_equals_in_process(run, hnrn_weights):
     policy = make_policy("hnrn", weights_dir=str(hnrn_weights))
     ref = run_episode(World(make_scenario(SCENARIO, SEED)), policy, seed=SEED, max_steps=STEPS, record=True)
     assert policy.recovery.detours.sum() >= 1  # the agents' stall memory is part of what must agree
+    assert policy.approach is not None
     poses, commands = ref.trajectory.arrays()
     topics = read_mcap(run.record)
     dist = np.zeros_like(poses)
