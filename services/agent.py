@@ -260,8 +260,15 @@ class Agent:
             self._flush_experience(state)
             return
         t0 = time.perf_counter_ns()
-        action = self.policy.act(obs)
-        v_mps, w_rps = command(action, self._v_max, self._w_max) if state.active else (0.0, 0.0)
+        if state.active:
+            action = self.policy.act(obs)
+            v_mps, w_rps = command(action, self._v_max, self._w_max)
+        else:
+            # A robot that arrived or collided stays where it is (the world ignores its command):
+            # the answer is (0, 0) without running the policy, whose memory of a finished robot
+            # nothing reads. Why: in a 32-robot run most robots finish early and keep answering
+            # every step, and the policy is most of an agent's CPU per step on 2 cores.
+            action, v_mps, w_rps = None, 0.0, 0.0
         compute_us = (time.perf_counter_ns() - t0) // 1000
         self.cmd_pub.put(msg.encode_cmd_vel_values(state.stamp_ns, state.step, state.episode, self.cfg.robot,
                                                    v_mps, w_rps, self.weight_version, compute_us),
