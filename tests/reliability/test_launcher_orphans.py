@@ -18,8 +18,11 @@ pytestmark = pytest.mark.slow
 
 
 def _start_launch(tmp_path, tag):
+    # Episodes until a 120 s duration: the signal must come while the run is still going (one
+    # random-4 episode of the target controller ends after 9 s, which a loaded host could reach
+    # before the recording is under way: the launcher then exited 0 on its own).
     argv = [sys.executable, "-m", "tools.cli", "launch", "--scenario", "random-4", "--policy", "target", "--mode",
-            "realtime", "--max-steps", "600", "--record", str(tmp_path / "run.mcap"), "--no-progress",
+            "realtime", "--episodes", "0", "--duration", "120", "--record", str(tmp_path / "run.mcap"), "--no-progress",
             "--log-dir", str(tmp_path / "logs")]
     return subprocess.Popen(argv, env=tagged_env(tag), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             start_new_session=True)
