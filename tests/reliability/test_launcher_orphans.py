@@ -24,8 +24,10 @@ def _start_launch(tmp_path, tag):
     argv = [sys.executable, "-m", "tools.cli", "launch", "--scenario", "random-4", "--policy", "target", "--mode",
             "realtime", "--episodes", "0", "--duration", "120", "--record", str(tmp_path / "run.mcap"), "--no-progress",
             "--log-dir", str(tmp_path / "logs")]
+    # SIGINT back to its default in the child: a test run from a background job inherits it
+    # ignored, and Python then leaves it ignored (the launcher would never see the Ctrl-C).
     return subprocess.Popen(argv, env=tagged_env(tag), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def _wait_running(proc, tag, record, timeout: float = 90.0) -> None:
