@@ -276,7 +276,7 @@ class StallRecovery:
         return np.array([m.subgoal])
 
     def _subgoal_for(self, px: float, py: float, gx: float, gy: float, yaw: float, scan: np.ndarray,
-                     radius: float = 0.225, range_max_m: float = 3.5) -> np.ndarray:
+                     radius: float, range_max_m: float) -> np.ndarray:
         """(2,) a robot's detour sub-goal, `detour_m` from it. With gap seeking on, along the
         free corridor nearest the target bearing (why: a robot stalled in front of robots that
         have arrived faces a fence of them with gaps it fits through; the side rule sent it 90
