@@ -47,7 +47,7 @@ def _cli_json(capsys, *argv) -> dict:
 
 def test_cli_switches_each_hnrn_addition_off(capsys):
     """--no-recovery --no-guard --lambda-max 10 --no-approach is the paper's hierarchy
-    (hnrn-paper); random-5 seed 7 has a stall, so the recovery alone changes the episode."""
+    (hnrn-paper); on random-5 seed 7 the shipped additions change the episode."""
     common = ["--scenario", "random-5", "--episodes", "1", "--seed", "7"]
     paper = _cli_json(capsys, "--method", "hnrn-paper", *common)
     off = _cli_json(capsys, "--method", "hnrn", "--no-recovery", "--no-guard", "--lambda-max", "10", "--no-approach",
