@@ -475,25 +475,127 @@ def _ranges_tail(n_beams: int) -> bytes:
     return tail
 
 
-def _parse_state(data: bytes, key: str, n_beams: int | None):
-    """(message, ranges or None): with `n_beams` known and the payload ending in exactly that
-    many packed ranges, the head alone goes through protobuf and the ranges are a numpy view;
-    anything else (another layout, ranges in the head too) takes the plain parse."""
+_STATE_HEAD = tuple(f for f in RobotStatePb.DESCRIPTOR.fields if f.number != _RANGES_FIELD)
+"""RobotState's fields but the ranges, in number order: what `_parse_state` returns the values of."""
+_STATE_SLOT = {f.name: i for i, f in enumerate(_STATE_HEAD)}
+_DOUBLE = struct.Struct("<d")
+_KIND_DOUBLE, _KIND_STRING, _KIND_BOOL = "double", "string", "bool"
+_VARINT_LIMITS = {_D.TYPE_UINT32: 2 ** 32, _D.TYPE_UINT64: 2 ** 64}
+
+
+def _head_tags() -> dict[int, tuple[int, object]]:
+    """tag (field number << 3 | wire type) -> (slot in `_STATE_HEAD`, kind): a double, a string,
+    a bool, or the bound an unsigned varint must stay under."""
+    tags = {}
+    for slot, f in enumerate(_STATE_HEAD):
+        if f.type == _D.TYPE_DOUBLE:
+            tags[f.number << 3 | 1] = (slot, _KIND_DOUBLE)
+        elif f.type == _D.TYPE_STRING:
+            tags[f.number << 3 | 2] = (slot, _KIND_STRING)
+        elif f.type == _D.TYPE_BOOL:
+            tags[f.number << 3] = (slot, _KIND_BOOL)
+        else:
+            tags[f.number << 3] = (slot, _VARINT_LIMITS[f.type])  # KeyError: a new field type needs a kind here
+    assert max(tags) < 1 << 14  # every tag fits in two bytes (the loop below reads no more)
+    return tags
+
+
+_HEAD_TAGS = _head_tags()
+_HEAD_DEFAULTS = tuple(0.0 if f.type == _D.TYPE_DOUBLE else "" if f.type == _D.TYPE_STRING
+                       else False if f.type == _D.TYPE_BOOL else 0 for f in _STATE_HEAD)
+
+
+def _state_head_values(data: bytes, end: int) -> list | None:
+    """The values of `data[:end]`, a RobotState without ranges, as protobuf would parse them,
+    or None for anything this reader does not take: then protobuf parses it (with its errors).
+
+    What it takes is what `encode_state` writes: our fields with their own wire types (each
+    omitted when zero, the last of a repeated one wins), unsigned varints within their type's
+    range, bools 0 or 1, UTF-8 strings, and the current schema version. Why by hand: an agent
+    decodes one state per step on cold caches, where protobuf's parse plus reading 19 fields off
+    the message cost ~150 us of its ~900 us per step (this: a few tens). tests/services/
+    test_state_decoding.py compares it with protobuf on random and corrupted payloads."""
+    values = list(_HEAD_DEFAULTS)
+    tags, unpack = _HEAD_TAGS, _DOUBLE.unpack_from
+    pos = 0
+    while pos < end:
+        tag = data[pos]
+        pos += 1
+        if tag & 0x80:
+            if pos >= end or data[pos] & 0x80:
+                return None
+            tag = (tag & 0x7F) | data[pos] << 7
+            pos += 1
+        spec = tags.get(tag)
+        if spec is None:  # another field, or one of ours with another wire type
+            return None
+        slot, kind = spec
+        if kind is _KIND_DOUBLE:
+            if pos + 8 > end:
+                return None
+            values[slot] = unpack(data, pos)[0]
+            pos += 8
+            continue
+        value, shift = 0, 0
+        while True:
+            if pos >= end or shift > 63:
+                return None
+            b = data[pos]
+            pos += 1
+            value |= (b & 0x7F) << shift
+            if not b & 0x80:
+                break
+            shift += 7
+        if kind is _KIND_STRING:
+            stop = pos + value
+            if stop > end:
+                return None
+            try:
+                values[slot] = data[pos:stop].decode("utf-8")
+            except UnicodeDecodeError:
+                return None
+            pos = stop
+        elif kind is _KIND_BOOL:
+            if value > 1:
+                return None
+            values[slot] = value == 1
+        elif value < kind:
+            values[slot] = value
+        else:
+            return None
+    if values[_SCHEMA_SLOT] != SCHEMA_VERSION:
+        return None
+    return values
+
+
+_SCHEMA_SLOT = _STATE_SLOT["schema_version"]
+
+
+def _parse_state(data: bytes, key: str, n_beams: int | None) -> tuple[list, np.ndarray | None]:
+    """(the head's values in `_STATE_HEAD` order, ranges or None). With `n_beams` known and the
+    payload ending in exactly that many packed ranges, the head goes through
+    `_state_head_values` (protobuf where that declines) and the ranges are one copy viewed as
+    float64; anything else (another layout, ranges in the head too) takes the plain parse."""
     if n_beams is not None and n_beams > 0 and len(data) <= MAX_PAYLOAD_BYTES:
         size = 8 * n_beams
         tail = _ranges_tail(n_beams)
         start = len(data) - size - len(tail)
         if start >= 0 and data.startswith(tail, start):
-            try:
-                m = _parse(RobotStatePb, data[:start], key)
-            except DecodeError:
-                m = None
-            if m is not None and not len(m.ranges):
+            values = _state_head_values(data, start)
+            if values is None:
+                try:
+                    m = _parse(RobotStatePb, data[:start], key)
+                except DecodeError:
+                    m = None
+                if m is not None and not len(m.ranges):
+                    values = [getattr(m, f.name) for f in _STATE_HEAD]
+            if values is not None:
                 # one copy into a writable buffer, viewed as float64 (not a read-only view + astype)
                 raw = bytearray(memoryview(data)[start + len(tail):])
-                return m, np.frombuffer(raw, dtype=np.float64) if _LITTLE_ENDIAN else np.frombuffer(raw, "<f8").astype(np.float64)
+                return values, np.frombuffer(raw, dtype=np.float64) if _LITTLE_ENDIAN else np.frombuffer(raw, "<f8").astype(np.float64)
     m = _parse(RobotStatePb, data, key)
-    return m, None
+    ranges = np.array(m.ranges, dtype=np.float64) if len(m.ranges) or n_beams is not None else None
+    return [getattr(m, f.name) for f in _STATE_HEAD], ranges
 
 
 def _check_ranges(ranges: np.ndarray, key: str, n_beams: int | None, range_max_m: float | None) -> None:
@@ -511,26 +613,19 @@ def _check_ranges(ranges: np.ndarray, key: str, n_beams: int | None, range_max_m
 
 
 def decode_state(payload, key: str = "", robot: str | None = None, n_beams: int | None = None) -> RobotState:
-    """`n_beams` given: the state must carry a scan of that many beams (what an agent needs).
-    Every field is read off the protobuf message once (an agent decodes one state per step)."""
-    m, ranges = _parse_state(bytes(payload), key, n_beams)
-    name = m.robot
+    """`n_beams` given: the state must carry a scan of that many beams (what an agent needs)."""
+    (stamp, step, episode, name, x, y, yaw, v, w, goal_x, goal_y, radius, status, range_max, final, seed, _schema,
+     applied_v, applied_w), ranges = _parse_state(bytes(payload), key, n_beams)
     _check_robot(name, robot, key)
-    floats = (m.x, m.y, m.yaw, m.v_mps, m.w_rps, m.goal_x, m.goal_y, m.radius_m, m.range_max_m,
-              m.applied_v_mps, m.applied_w_rps)
-    _finite_scalars("state", floats, key)
-    x, y, yaw, v, w, goal_x, goal_y, radius, range_max, applied_v, applied_w = floats
-    status = m.status
+    _finite_scalars("state", (x, y, yaw, v, w, goal_x, goal_y, radius, range_max, applied_v, applied_w), key)
     if status >= len(STATUS_NAMES):
         raise DecodeError("range", f"status {status}", key)
     if not (radius > 0 and range_max > 0):
         raise DecodeError("range", "radius and range_max must be positive", key)
-    if ranges is None and (len(m.ranges) or n_beams is not None):
-        ranges = np.array(m.ranges, dtype=np.float64)
     if ranges is not None:
         _check_ranges(ranges, key, n_beams, range_max)
-    return RobotState(m.stamp_ns, m.step, m.episode, name, x, y, yaw, v, w, goal_x, goal_y, radius, status, range_max,
-                      m.final, m.seed, applied_v, applied_w, ranges)
+    return RobotState(stamp, step, episode, name, x, y, yaw, v, w, goal_x, goal_y, radius, status, range_max,
+                      final, seed, applied_v, applied_w, ranges)
 
 
 # --------------------------------------------------------------------------------------------
