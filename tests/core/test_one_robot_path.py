@@ -154,16 +154,19 @@ def test_guard_one_robot_path_engages_both_limits_exactly():
 
 
 class Recording:
-    """Wraps a policy's speed guard or clear approach and counts the calls in which it changed
-    its first argument (an action, lambda_s)."""
+    """Wraps a policy's speed guard or clear approach and counts the entries of its first
+    argument (an action, lambda_s) that it changed."""
 
     def __init__(self, inner):
         self.inner, self.engaged = inner, 0
 
     def __call__(self, first, *rest):
         out = self.inner(first, *rest)
-        self.engaged += int(np.any(out != first))
+        self.engaged += int(np.sum(out != first))
         return out
+
+    def may_lower(self, *args):  # the clear approach's test on one robot's floats
+        return self.inner.may_lower(*args)
 
 
 @pytest.mark.parametrize("method, scenario, seed, steps, detours, guarded", [
@@ -184,6 +187,7 @@ def test_policy_batch_equals_one_policy_per_robot(method, scenario, seed, steps,
     alone = [make_policy(method) for _ in range(n)]
     for p in alone:
         p.reset(1, seed)
+        p.approach = Recording(p.approach)
     from hnrn_core.policies.base import to_cmd_vel
 
     for _ in range(steps):
@@ -200,6 +204,8 @@ def test_policy_batch_equals_one_policy_per_robot(method, scenario, seed, steps,
     assert bool(batch.recovery.detours.sum() >= 1) is detours
     assert bool(batch.guard.engaged >= 1) is guarded
     assert batch.approach.engaged >= 1
+    # as many lowered lambda_s on the one-robot path (its test on floats) as in the batch
+    assert sum(p.approach.engaged for p in alone) == batch.approach.engaged
     assert sum(int(p.recovery.detours[0]) for p in alone) == int(batch.recovery.detours.sum())
 
 
