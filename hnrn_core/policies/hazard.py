@@ -236,10 +236,12 @@ class HazardFilter:
             pred = self._post @ self.model.transmat
         else:
             pred = self.model.startprob[None, :]
-        alpha = np.subtract(le, le.max(), out=le)
+        # np.maximum.reduce / np.add.reduce over all axes are what .max() / .sum() call, without
+        # their Python wrappers (the same values)
+        alpha = np.subtract(le, np.maximum.reduce(le, axis=None), out=le)
         np.exp(alpha, out=alpha)
         alpha *= pred
-        total = alpha.sum()
+        total = np.add.reduce(alpha, axis=None)
         if not total > 0:  # every state underflowed: the log-space form, as `update` does
             la = np.log(np.maximum(pred, 1e-300)) + (self._c + np.concatenate([x, x * x], axis=1) @ self._w)
             la -= _logsumexp(la, axis=1)[:, None]
