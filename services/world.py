@@ -353,11 +353,16 @@ class WorldService:
                     break
                 self._drain(world, episode, step, pending, min(left, 0.5))
         else:
-            while not self.stop.is_set():
-                left = tick_deadline - time.monotonic()
-                if left <= 0:
-                    break
-                self._drain(world, episode, step, pending, left)
+            # Realtime: nothing is decided before the tick, so sleep to it (waking on a stop only)
+            # and handle the tick's inbox in one go. Why: waking for each of 32 commands in a row
+            # cost ~0.3 ms of this process's CPU per tick (its Python threads, 32 agents: 3.36 ->
+            # 3.08 ms), inside the window the agents answer in, and took the GIL from the
+            # callback that stamps their arrival.
+            left = tick_deadline - time.monotonic()
+            if left > 0:
+                self.stop.wait(left)
+            for _ in range(self.inbox.qsize()):  # what came by the tick (a flood cannot hold it up)
+                self._drain(world, episode, step, pending, None)
             self._last.update({i: v for i, v in pending.items()})
         cmd = np.zeros((self.n, 2))
         now = time.time_ns()
