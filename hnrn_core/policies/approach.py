@@ -82,16 +82,11 @@ class ClearApproach:
         free = corridor_clear(scan_m, heading, dist, radius_m, self.margin_m, range_max_m)
         return (dist < self.within_m) & free
 
-    def may_lower(self, distance_m: float, hazard: float) -> bool:
-        """Whether one robot's lambda_s could be lowered at all: its steering point is near and
-        lambda_s above `lambda_s` (the usual cases, far away or in open space, skip the corridor)."""
-        return distance_m < self.within_m and hazard > self.lambda_s
-
     def __call__(self, hazard: np.ndarray, scan_m: np.ndarray, heading: np.ndarray, distance_m: np.ndarray,
                  radius_m: np.ndarray, range_max_m: float) -> np.ndarray:
         """(N,) lambda_s with a clear approach's lowered to `lambda_s`."""
         near = np.asarray(distance_m, float) < self.within_m
-        # `may_lower` for every robot at once
+        # the usual cases, far from the target or in open space already: skip the corridor
         if not (near & (np.asarray(hazard) > self.lambda_s)).any():
             return hazard
         clear = self.clear(scan_m, heading, distance_m, radius_m, range_max_m)

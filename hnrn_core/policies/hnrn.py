@@ -152,23 +152,6 @@ class HNRNPolicy:
             self._noise = rho * self._noise + np.sqrt(1.0 - rho * rho) * e
         return self._noise
 
-    def _approach(self, obs: Observation, goal: np.ndarray, v_target: np.ndarray, hazard: np.ndarray,
-                  one: bool) -> np.ndarray:
-        """lambda_s after the clear approach. One robot (an agent, every step): the distance and
-        the test for the usual case (far, or lambda_s low already: nothing to do) on floats, the
-        same IEEE operations as the batch path's arrays, so the same values bit for bit. Why:
-        that test alone was a dozen numpy calls, ~70 us on an agent's cold caches."""
-        if one:
-            (gx, gy), = goal.tolist()
-            (px, py, _), = obs.pose.tolist()
-            distance = float(np.hypot(gx - px, gy - py))
-            if not self.approach.may_lower(distance, float(hazard[0])):
-                return hazard
-            return self.approach(hazard, obs.scan, v_target, np.array([distance]), obs.radius, obs.range_max_m)
-        pose = obs.pose
-        distance = np.hypot(goal[:, 0] - pose[:, 0], goal[:, 1] - pose[:, 1])
-        return self.approach(hazard, obs.scan, v_target, distance, obs.radius, obs.range_max_m)
-
     def act(self, obs: Observation) -> np.ndarray:
         one = obs.n_robots == 1  # an agent process: eqs 6-9 on floats, the same values (one_robot.py)
         goal = obs.goal if self.recovery is None else self.recovery.targets(obs)
@@ -176,7 +159,9 @@ class HNRNPolicy:
         a_col = self.collision_action(obs, v_target)
         hazard = self._hazard(obs)
         if self.approach is not None:
-            hazard = self._approach(obs, goal, v_target, hazard, one)
+            pose = obs.pose
+            distance = np.hypot(goal[:, 0] - pose[:, 0], goal[:, 1] - pose[:, 1])
+            hazard = self.approach(hazard, obs.scan, v_target, distance, obs.radius, obs.range_max_m)
         self.last_collision_action = a_col
         self.last_hazard = hazard
         v = (fuse_one if one else fuse)(v_target, a_col, hazard, self.lambda1, self.lambda2)

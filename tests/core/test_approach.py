@@ -82,18 +82,6 @@ def test_lambda_s_is_lowered_only_where_clear_and_never_raised():
     assert approach(open_space, scans, headings, dist, np.full(4, RADIUS), RMAX) is open_space  # nothing to lower
 
 
-def test_may_lower_is_the_skip_test_of_one_robot():
-    approach = ClearApproach(within_m=3.0, lambda_s=1.0)
-    assert approach.may_lower(2.9, 5.0)
-    assert not approach.may_lower(3.0, 5.0)  # not nearer than within_m
-    assert not approach.may_lower(2.0, 1.0)  # lambda_s is at the open-space rank already
-    assert not approach.may_lower(float("nan"), 5.0)
-    for dist, lam in ((2.9, 5.0), (3.0, 5.0), (2.0, 1.0)):
-        h = np.array([lam])
-        skipped = approach(h, scan_with(), heading(0), np.array([dist]), np.array([RADIUS]), RMAX) is h
-        assert skipped is not approach.may_lower(dist, lam)
-
-
 def brute_force(scan_row, deg, dist, radius, margin, within):
     if not dist < within:
         return False

@@ -165,9 +165,6 @@ class Recording:
         self.engaged += int(np.sum(out != first))
         return out
 
-    def may_lower(self, *args):  # the clear approach's test on one robot's floats
-        return self.inner.may_lower(*args)
-
 
 @pytest.mark.parametrize("method, scenario, seed, steps, detours, guarded", [
     ("hnrn", "circle-4", 0, 150, True, False),  # the four meet in the centre, stand off, turn in place and detour
@@ -204,7 +201,7 @@ def test_policy_batch_equals_one_policy_per_robot(method, scenario, seed, steps,
     assert bool(batch.recovery.detours.sum() >= 1) is detours
     assert bool(batch.guard.engaged >= 1) is guarded
     assert batch.approach.engaged >= 1
-    # as many lowered lambda_s on the one-robot path (its test on floats) as in the batch
+    # as many lowered lambda_s on the one-robot path as in the batch
     assert sum(p.approach.engaged for p in alone) == batch.approach.engaged
     assert sum(int(p.recovery.detours[0]) for p in alone) == int(batch.recovery.detours.sum())
 
