@@ -477,7 +477,7 @@ def _ranges_tail(n_beams: int) -> bytes:
 
 _STATE_HEAD = tuple(f for f in RobotStatePb.DESCRIPTOR.fields if f.number != _RANGES_FIELD)
 """RobotState's fields but the ranges, in number order: what `_parse_state` returns the values of."""
-_STATE_SLOT = {f.name: i for i, f in enumerate(_STATE_HEAD)}
+_SCHEMA_SLOT = [f.name for f in _STATE_HEAD].index("schema_version")
 _DOUBLE = struct.Struct("<d")
 _KIND_DOUBLE, _KIND_STRING, _KIND_BOOL = "double", "string", "bool"
 _VARINT_LIMITS = {_D.TYPE_UINT32: 2 ** 32, _D.TYPE_UINT64: 2 ** 64}
@@ -512,9 +512,10 @@ def _state_head_values(data: bytes, end: int) -> list | None:
     What it takes is what `encode_state` writes: our fields with their own wire types (each
     omitted when zero, the last of a repeated one wins), unsigned varints within their type's
     range, bools 0 or 1, UTF-8 strings, and the current schema version. Why by hand: an agent
-    decodes one state per step on cold caches, where protobuf's parse plus reading 19 fields off
-    the message cost ~150 us of its ~900 us per step (this: a few tens). tests/services/
-    test_state_decoding.py compares it with protobuf on random and corrupted payloads."""
+    decodes one state per step on cold caches, where each protobuf call and field read costs
+    ~15-25 us (the whole state parse, one process after a 100 ms gap: 193 us with protobuf's head,
+    150 us with this). tests/services/test_state_decoding.py compares it with protobuf on random
+    and corrupted payloads."""
     values = list(_HEAD_DEFAULTS)
     tags, unpack = _HEAD_TAGS, _DOUBLE.unpack_from
     pos = 0
@@ -567,8 +568,6 @@ def _state_head_values(data: bytes, end: int) -> list | None:
         return None
     return values
 
-
-_SCHEMA_SLOT = _STATE_SLOT["schema_version"]
 
 
 def _parse_state(data: bytes, key: str, n_beams: int | None) -> tuple[list, np.ndarray | None]:
