@@ -78,10 +78,13 @@ def test_lockstep_equals_in_process(run, hnrn_weights):
     from hnrn_core.scenarios import make_scenario
     from hnrn_core.world import World
 
+    from tests.core.test_one_robot_path import Recording
+
     policy = make_policy("hnrn", weights_dir=str(hnrn_weights))
+    policy.approach = Recording(policy.approach)
     ref = run_episode(World(make_scenario(SCENARIO, SEED)), policy, seed=SEED, max_steps=STEPS, record=True)
     assert policy.recovery.detours.sum() >= 1  # the agents' stall memory is part of what must agree
-    assert policy.approach is not None
+    assert policy.approach.engaged >= 1  # and so are the clear approaches the docstring above counts on
     poses, commands = ref.trajectory.arrays()
     topics = read_mcap(run.record)
     dist = np.zeros_like(poses)
