@@ -129,6 +129,26 @@ def rss_mb(pid: int) -> float | None:
     return None
 
 
+class AgentRss:
+    """The largest RSS seen over the agents, read `per_call` agents per call, in turn (32 agents,
+    4 per 0.1 s pass of the supervision loop: each every 0.8 s). Why not all at once: reading
+    32 /proc files is ~1 ms of CPU, and once a second that landed inside the window in which
+    the agents answer a realtime tick."""
+
+    def __init__(self, per_call: int = 4):
+        self.per_call = per_call
+        self.turn = 0
+        self.max_mb: float | None = None
+
+    def sample(self, pids: list[int]) -> None:
+        chunk = pids[self.turn:self.turn + self.per_call]
+        self.turn = self.turn + self.per_call if self.turn + self.per_call < len(pids) else 0
+        for pid in chunk:
+            r = rss_mb(pid)
+            if r is not None:
+                self.max_mb = r if self.max_mb is None else max(self.max_mb, r)
+
+
 def agent_cpus(n_agents: int) -> list[int | None]:
     """The CPU each agent is pinned to: round robin over the CPUs this process may use.
 
@@ -241,7 +261,10 @@ class Supervisor:
 class Monitor:
     """The launcher's own Zenoh client: clock for progress, liveliness for the startup time."""
 
-    def __init__(self, session, worlds: list[str], n_agents: int):
+    def __init__(self, session, worlds: list[str], n_agents: int, clock: bool = True):
+        """`clock` False: no clock subscription (nothing shows progress). Why: the clock comes
+        every tick, inside the window in which the agents answer; each sample is a cold wake-up
+        of this process (Zenoh's threads, then a Python callback) on the same 2 cores."""
         import zenoh
 
         from services import messages as msg
@@ -254,7 +277,7 @@ class Monitor:
         self.lock = threading.Lock()
         self._zenoh = zenoh
         self.subs = [session.liveliness().declare_subscriber("hnrn/*/*/alive", self._on_alive, history=True)]
-        for w in worlds:
+        for w in worlds if clock else ():
             self.subs.append(session.declare_subscriber(msg.world_key(w, "clock"), self._on_clock))
 
     def _on_alive(self, sample) -> None:
@@ -336,7 +359,7 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
             raise UserError(f"the zenoh router did not come up on {endpoint}: see {log_dir}/router.log")
         zc = ZenohConfig(mode="client", connect=[endpoint])
         with open_session(zc) as session:
-            monitor = Monitor(session, worlds, n)
+            monitor = Monitor(session, worlds, n, clock=cfg.progress)
             if cfg.record:
                 Path(cfg.record).parent.mkdir(parents=True, exist_ok=True)
                 sup.spawn("recorder", "recorder", ["recorder", "--output", str(cfg.record), "--world", ",".join(worlds),
@@ -407,8 +430,7 @@ def _supervise(cfg: LaunchConfig, sup: Supervisor, monitor: Monitor, worlds, n, 
 
         total = None if cfg.episodes != 1 else (cfg.max_steps or 600)
         bar = tqdm(total=total, desc=f"{cfg.scenario} {cfg.mode}", unit="step", file=out, leave=False)
-    max_rss = None
-    last_rss = 0.0
+    rss = AgentRss()
     shown = 0
     try:
         while True:
@@ -416,19 +438,14 @@ def _supervise(cfg: LaunchConfig, sup: Supervisor, monitor: Monitor, worlds, n, 
             if failed:
                 name, code = failed
                 print(f"hnrn launch: {name} exited with code {code}; last lines of its log:\n{sup.log_tail(name)}", file=out)
-                return 1, max_rss
+                return 1, rss.max_mb
             if all(p.poll() is not None for _, _, p in sup.of_role("world")):
-                return 0, max_rss
+                return 0, rss.max_mb
             if cfg.duration_s is not None and time.monotonic() - t0 > cfg.duration_s:
                 sup.stop(("world",), 10.0)
-                return 0, max_rss
-            now = time.monotonic()
-            if now - last_rss > 1.0 and monitor.all_live_at is not None:
-                last_rss = now
-                for _, _, p in sup.of_role("agent"):
-                    r = rss_mb(p.pid)
-                    if r is not None:
-                        max_rss = r if max_rss is None else max(max_rss, r)
+                return 0, rss.max_mb
+            if monitor.all_live_at is not None:
+                rss.sample([p.pid for _, _, p in sup.of_role("agent")])
             if bar is not None:
                 with monitor.lock:
                     steps = sum(s for _, s, _ in monitor.clock.values()) // max(1, len(worlds))

@@ -305,9 +305,12 @@ class WorldService:
         pose = st.pose()
         sent = np.zeros(self.n, dtype=np.int64)
         # scan / pose / goal / scene are for the recorder and Foxglove: skipped when nobody listens.
+        # Both asked before the first state goes out: a matching query walks Zenoh's key tree
+        # (~0.1 ms), which after the states would take CPU from the agents answering them.
         viz = self._recording or self.viz_probe.matching_status.matching
         robot_topics, world_topics = tick_topics(self.cfg, step, final)
         goal_now = viz and "goal" in robot_topics
+        scene_now = "scene" in world_topics and (self._recording or self.scene_probe.matching_status.matching)
         # The agents' messages first, so that they compute while the rest goes out. Python floats
         # for the lot at once (tolist), not 11 numpy scalars per robot.
         poses, v, w, goal, radius = pose.tolist(), st.v.tolist(), st.w.tolist(), st.goal.tolist(), st.radius.tolist()
@@ -327,7 +330,7 @@ class WorldService:
                 p["pose"].put(msg.encode_pose(stamp, x, y, yaw), attachment=att)
                 if goal_now:
                     p["goal"].put(msg.encode_pose(stamp, float(st.goal[i, 0]), float(st.goal[i, 1])), attachment=att)
-        if "scene" in world_topics and (self._recording or self.scene_probe.matching_status.matching):
+        if scene_now:
             obs = world.scenario.obstacles
             static = step % 50 == 0 or final
             self.scene_pub.put(msg.encode_scene(stamp, pose, st.radius, st.goal, status, obs.circles, obs.boxes,
