@@ -158,6 +158,9 @@ class WorldService:
         self.live: set[str] = set()
         self.tick = 0
         self.latencies_ns = array("q")  # 8 bytes a sample: a long run must not grow by Python ints
+        self.tick_worst_ns = array("q")
+        """Per step, the longest of its latencies: robots answer a tick together on shared cores,
+        so a p99 over all samples is set by the few slowest ticks (this shows how few)."""
         self.latency_by_robot = [deque(maxlen=1000) for _ in range(self.n)]
         self.deadline_misses = 0
         self.step_wall_s: list[float] = []
@@ -375,10 +378,15 @@ class WorldService:
                 continue  # watchdog: a stale command stops the robot
             cmd[i] = (c.v_mps, c.w_rps)
         if step >= WARMUP_STEPS:
+            worst = None
             for i, (c, recv) in pending.items():
                 if c.step == step and c.episode == episode:
-                    self.latencies_ns.append(recv - int(sent_ns[i]))
-                    self.latency_by_robot[i].append(recv - int(sent_ns[i]))
+                    lat = recv - int(sent_ns[i])
+                    self.latencies_ns.append(lat)
+                    self.latency_by_robot[i].append(lat)
+                    worst = lat if worst is None or lat > worst else worst
+            if worst is not None:
+                self.tick_worst_ns.append(worst)
         if self.cfg.mode == "realtime":
             missed = [i for i in range(self.n) if self.names[i] in self.live and not world.state.done[i]
                       and not (i in pending and pending[i][0].step == step)]
@@ -461,11 +469,21 @@ class WorldService:
             "latency_ms_p99": float(np.percentile(lat, 99)) if lat.size else None,
             "latency_ms_p50_by_robot": [round(float(np.median(np.array(v))) / 1e6, 2) if v else None
                                         for v in self.latency_by_robot],  # over each robot's last 1000 steps
+            "latency_ms_worst_per_step": _quantiles_ms(self.tick_worst_ns),
             "deadline_misses": self.deadline_misses,
             "step_wall_ms_p50": float(np.median(steps) * 1e3) if steps.size else None,
             "rejected": self.guard.snapshot()["rejected"],
             "cpu_s": time.process_time(),
         }
+
+
+def _quantiles_ms(samples_ns) -> dict | None:
+    """p50 / p90 / max in ms of int ns samples (None without any)."""
+    if not samples_ns:
+        return None
+    ms = np.frombuffer(samples_ns, dtype=np.int64) / 1e6
+    return {"p50": float(np.percentile(ms, 50)), "p90": float(np.percentile(ms, 90)), "max": float(ms.max()),
+            "steps": int(ms.size)}
 
 
 def check_config(config: WorldServiceConfig) -> None:

@@ -217,6 +217,7 @@ def run(args) -> int:
     w = rt.worlds[0]
     out["latency_ms_p50"] = w["latency_ms_p50"]
     out["latency_ms_p99"] = w["latency_ms_p99"]
+    out["latency_ms_worst_per_step"] = w["latency_ms_worst_per_step"]  # a p99 is about the slowest few steps
     out["realtime_deadline_misses"] = w["deadline_misses"]
     out["realtime_steps"] = w["episodes"][0]["steps"]
     out["startup_s_realtime_run"] = rt.startup_s

@@ -64,3 +64,10 @@ def test_stale_commands_stop_the_robot(tmp_path):
     assert any(d.applied_v_mps != 0.0 for d in before)
     assert after and any(d.applied_v_mps != 0.0 for d in after)
     assert res.worlds[0]["deadline_misses"] > 0
+    # Each step's slowest answer bounds its latencies, so the largest of them is the largest
+    # latency of all: at least the p99.
+    w = res.worlds[0]
+    worst = w["latency_ms_worst_per_step"]
+    assert worst["steps"] >= 20, worst
+    assert 0 < worst["p50"] <= worst["p90"] <= worst["max"], worst
+    assert worst["max"] >= w["latency_ms_p99"] >= w["latency_ms_p50"] > 0, (worst, w["latency_ms_p99"])

@@ -43,3 +43,13 @@ def test_zenoh_thread_cpu_is_read_per_kind():
         t.join()
     assert set(kinds) == {"rx"} or set(kinds) - {"rx"} <= {"tx", "app", "net", "acc"}, kinds
     assert kinds["rx"] > 0
+
+
+def test_per_step_worst_latency_quantiles():
+    from array import array
+
+    from services.world import _quantiles_ms
+
+    out = _quantiles_ms(array("q", [k * 1_000_000 for k in range(10, 0, -1)]))  # 10 ms ... 1 ms
+    assert out == {"p50": 5.5, "p90": 9.1, "max": 10.0, "steps": 10}
+    assert _quantiles_ms(array("q")) is None
