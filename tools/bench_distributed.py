@@ -13,7 +13,10 @@ Three measurements in one invocation, all through `deploy.launch` (real processe
    `agent_zenoh_threads_cpu_us`: Zenoh's worker threads; the rest is the callback thread's own
    overhead, the main thread and the garbage collector),
    the load-independent side of the latency: 32 agents woken at once on 2 cores answer after
-   about the sum of their steps' CPU / 2.
+   about the sum of their steps' CPU / 2. `latency_ms_worst_per_step`: each step's slowest
+   answer, over the steps (a p99 over all samples is set by the few slowest steps).
+`--repeat N` runs all of it N times and adds a summary: how many runs met each goal, and the
+spread of the figures (one run's p99 rests on one or two steps, so judge it over several).
 Goals (issue 5): >= 50 lockstep steps/s with 32 agents, p99 < 20 ms, live < 10 s, < 80 MB/agent.
 Every figure but the agents' CPU depends on what else runs: `load_average_1min_at_start` is the
 load before the bench starts anything, `load_average_1min` the load at its end (its own included).
@@ -46,6 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="instead: learning runs with this many worlds feeding one learner; experience/s for each")
     parser.add_argument("--scale-agents", type=int, default=4, help="agents per world in --scale-out runs")
     parser.add_argument("--scale-duration", type=float, default=40.0, help="seconds per --scale-out run")
+    parser.add_argument("--repeat", type=int, default=1, metavar="N",
+                        help="run the whole bench N times and add a summary (median/min/max, how many runs met each "
+                             "goal): one run's p99 is set by its few slowest steps, so judge it over several")
+    parser.add_argument("--pause", type=float, default=20.0, metavar="S",
+                        help="seconds between repeated runs (the previous run's 32 agents weigh on the load average)")
     parser.add_argument("--json", action="store_true")
 
 
@@ -173,7 +181,6 @@ def load_average_1min() -> float | None:
 
 
 def run(args) -> int:
-    from deploy.launch import LaunchConfig, launch, resolve_policy
     from hnrn_core.errors import UserError
 
     if args.scale_out:
@@ -184,6 +191,60 @@ def run(args) -> int:
 
     if args.agents < 1 or args.steps < 1:
         raise UserError("--agents and --steps must be >= 1")
+    if args.repeat < 1 or args.pause < 0:
+        raise UserError("--repeat must be >= 1 and --pause >= 0")
+    if args.repeat == 1:
+        _print(one_run(args), args.json)
+        return 0
+    runs = []
+    for k in range(args.repeat):
+        if k:
+            time.sleep(args.pause)
+        runs.append(one_run(args))
+        r = runs[-1]
+        print(f"bench distributed: run {k + 1}/{args.repeat}: {r['steps_per_s']:.1f} steps/s, latency p50 "
+              f"{r['latency_ms_p50']:.1f} ms p99 {r['latency_ms_p99']:.1f} ms, agent CPU "
+              f"{r.get('agent_cpu_us_per_step', {}).get('median', float('nan')):.0f} us/step", file=sys.stderr)
+    out = {"runs": runs, "summary": repeat_summary(runs)}
+    _print(out if args.json else out["summary"], args.json)
+    return 0
+
+
+SUMMARY_FIGURES = ("steps_per_s", "latency_ms_p50", "latency_ms_p99", "startup_s", "agent_rss_mb", "zenoh_rtt_ms_p50")
+
+
+def repeat_summary(runs: list[dict]) -> dict:
+    """Over repeated runs: median / min / max of the headline figures (and of each run's median
+    agent CPU per step, which the latency follows), and in how many runs each goal held."""
+    def spread(values):
+        values = [v for v in values if v is not None]
+        if not values:
+            return None
+        return {"median": float(np.median(values)), "min": float(min(values)), "max": float(max(values))}
+
+    out: dict = {"runs": len(runs)}
+    for name in SUMMARY_FIGURES:
+        out[name] = spread([r.get(name) for r in runs])
+    out["agent_cpu_us_per_step"] = spread([r.get("agent_cpu_us_per_step", {}).get("median") for r in runs])
+    out["matches_in_process_all"] = all(r.get("matches_in_process") for r in runs)
+    goals = runs[0].get("goals_met", {})
+    out["goals_met_in_runs"] = {g: sum(bool(r.get("goals_met", {}).get(g)) for r in runs) for g in goals}
+    return out
+
+
+def _print(out: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k}: {v}")
+
+
+def one_run(args) -> dict:
+    """One whole bench (round trip, lockstep, realtime) with `args`' settings: its figures."""
+    from deploy.launch import LaunchConfig, launch, resolve_policy
+    from hnrn_core.errors import UserError
+
     load_at_start = load_average_1min()  # before our own processes: what else the machine runs
     scenario = args.scenario or f"random-{args.agents}"
     policy, options, warning = resolve_policy(args.policy, {"weights_dir": args.weights_dir} if args.weights_dir else {})
@@ -231,12 +292,7 @@ def run(args) -> int:
     }
     out["load_average_1min_at_start"] = load_at_start
     out["load_average_1min"] = load_average_1min()
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"{k}: {v}")
-    return 0
+    return out
 
 
 if __name__ == "__main__":

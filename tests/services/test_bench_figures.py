@@ -53,3 +53,57 @@ def test_per_step_worst_latency_quantiles():
     out = _quantiles_ms(array("q", [k * 1_000_000 for k in range(10, 0, -1)]))  # 10 ms ... 1 ms
     assert out == {"p50": 5.5, "p90": 9.1, "max": 10.0, "steps": 10}
     assert _quantiles_ms(array("q")) is None
+
+
+def _run(p99, cpu, matches=True, sps=100.0):
+    return {"steps_per_s": sps, "latency_ms_p50": 14.0, "latency_ms_p99": p99, "startup_s": 3.5, "agent_rss_mb": 52.0,
+            "zenoh_rtt_ms_p50": 0.45, "agent_cpu_us_per_step": {"median": cpu, "max": cpu + 50, "agents": 32},
+            "matches_in_process": matches,
+            "goals_met": {"steps_per_s>=50": sps >= 50, "latency_p99<20ms": p99 < 20, "startup<10s": True,
+                          "agent_rss<80MB": True}}
+
+
+def test_repeat_summary_counts_the_runs_that_met_each_goal():
+    from tools.bench_distributed import repeat_summary
+
+    out = repeat_summary([_run(18.0, 850), _run(21.0, 950, sps=40.0), _run(19.0, 870)])
+    assert out["runs"] == 3
+    assert out["latency_ms_p99"] == {"median": 19.0, "min": 18.0, "max": 21.0}
+    assert out["agent_cpu_us_per_step"] == {"median": 870.0, "min": 850.0, "max": 950.0}
+    assert out["goals_met_in_runs"] == {"steps_per_s>=50": 2, "latency_p99<20ms": 2, "startup<10s": 3,
+                                        "agent_rss<80MB": 3}
+    assert out["matches_in_process_all"] is True
+    assert repeat_summary([_run(18.0, 850), _run(18.0, 850, matches=False)])["matches_in_process_all"] is False
+
+
+def test_repeat_runs_the_bench_n_times_with_pauses(monkeypatch, capsys):
+    import argparse
+    import json
+
+    import tools.bench_distributed as bd
+
+    runs = iter([_run(18.0, 850), _run(21.0, 950)])
+    monkeypatch.setattr(bd, "one_run", lambda args: next(runs))
+    slept = []
+    monkeypatch.setattr(bd.time, "sleep", slept.append)
+    p = argparse.ArgumentParser()
+    bd.add_arguments(p)
+    assert bd.run(p.parse_args(["--repeat", "2", "--pause", "7", "--json"])) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [r["latency_ms_p99"] for r in out["runs"]] == [18.0, 21.0]
+    assert out["summary"]["goals_met_in_runs"]["latency_p99<20ms"] == 1
+    assert slept == [7.0]  # between the runs, not before the first or after the last
+
+
+def test_repeat_needs_at_least_one_run():
+    import argparse
+
+    import pytest
+
+    import tools.bench_distributed as bd
+    from hnrn_core.errors import UserError
+
+    p = argparse.ArgumentParser()
+    bd.add_arguments(p)
+    with pytest.raises(UserError, match="--repeat"):
+        bd.run(p.parse_args(["--repeat", "0"]))
