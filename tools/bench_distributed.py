@@ -196,18 +196,23 @@ def run(args) -> int:
     if args.repeat == 1:
         _print(one_run(args), args.json)
         return 0
-    runs = []
+    runs, failed = [], []
     for k in range(args.repeat):
         if k:
             time.sleep(args.pause)
-        runs.append(one_run(args))
-        r = runs[-1]
+        try:
+            r = one_run(args)
+        except UserError as exc:  # one failed run does not cost the others' figures
+            failed.append({"run": k + 1, "error": str(exc)})
+            print(f"bench distributed: run {k + 1}/{args.repeat} failed: {exc}", file=sys.stderr)
+            continue
+        runs.append(r)
         print(f"bench distributed: run {k + 1}/{args.repeat}: {r['steps_per_s']:.1f} steps/s, latency p50 "
               f"{r['latency_ms_p50']:.1f} ms p99 {r['latency_ms_p99']:.1f} ms, agent CPU "
               f"{r.get('agent_cpu_us_per_step', {}).get('median', float('nan')):.0f} us/step", file=sys.stderr)
-    out = {"runs": runs, "summary": repeat_summary(runs)}
-    _print(out if args.json else out["summary"], args.json)
-    return 0
+    out = {"runs": runs, "failed_runs": failed, "summary": repeat_summary(runs) if runs else None}
+    _print(out if args.json else {**(out["summary"] or {}), "failed_runs": failed}, args.json)
+    return 1 if failed else 0
 
 
 SUMMARY_FIGURES = ("steps_per_s", "latency_ms_p50", "latency_ms_p99", "startup_s", "agent_rss_mb", "zenoh_rtt_ms_p50")

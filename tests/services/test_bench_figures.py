@@ -107,3 +107,31 @@ def test_repeat_needs_at_least_one_run():
     bd.add_arguments(p)
     with pytest.raises(UserError, match="--repeat"):
         bd.run(p.parse_args(["--repeat", "0"]))
+
+
+def test_a_failed_repeated_run_keeps_the_others_figures(monkeypatch, capsys):
+    import argparse
+    import json
+
+    import tools.bench_distributed as bd
+    from hnrn_core.errors import UserError
+
+    calls = []
+
+    def one_run(args):
+        calls.append(1)
+        if len(calls) == 2:
+            raise UserError("the realtime run failed: see /tmp/x")
+        return _run(18.0 + len(calls), 850)
+
+    monkeypatch.setattr(bd, "one_run", one_run)
+    monkeypatch.setattr(bd.time, "sleep", lambda s: None)
+    p = argparse.ArgumentParser()
+    bd.add_arguments(p)
+    assert bd.run(p.parse_args(["--repeat", "3", "--json"])) == 1
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert [r["latency_ms_p99"] for r in out["runs"]] == [19.0, 21.0]
+    assert out["failed_runs"] == [{"run": 2, "error": "the realtime run failed: see /tmp/x"}]
+    assert out["summary"]["runs"] == 2
+    assert "run 2/3 failed: the realtime run failed" in captured.err
