@@ -14,6 +14,7 @@ No torch, no numba: this process imports numpy, zenoh, protobuf and the numpy po
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import os
 import queue
@@ -114,11 +115,15 @@ def check_config(config: AgentConfig):
 
 
 class Agent:
-    def __init__(self, config: AgentConfig, session, stop, policy, wake: threading.Event | None = None):
+    def __init__(self, config: AgentConfig, session, stop, policy, wake: threading.Event | None = None,
+                 bulk_session=None):
         """`config` as `check_config` passed it, `policy` the one it loaded; `wake` is set on a
-        stop as well (`stop_on_signals(also=wake)`): the main thread sleeps on it."""
+        stop as well (`stop_on_signals(also=wake)`): the main thread sleeps on it. `session`
+        carries each step (state in, command out: `main` opens it low-latency), `bulk_session`
+        the large messages (actor weights in, experience out; default `session`)."""
         self.cfg = config
         self.session = session
+        self.bulk_session = session if bulk_session is None else bulk_session
         self.stop = stop
         self.index = msg.robot_index(config.robot)
         self.world_config = WorldConfig()
@@ -164,7 +169,7 @@ class Agent:
         # Only a learning agent has experience to send (a recorded publisher costs a heartbeat
         # timer even when silent: two cold wake-ups a second).
         self.exp_pub = declare_recorded_publisher(
-            self.session, msg.robot_key(w, r, "experience"),
+            self.bulk_session, msg.robot_key(w, r, "experience"),
             zenoh.Encoding(msg.MESSAGE_TYPES["experience"].zenoh_encoding), block, cache_samples=4,
             heartbeat_s=AGENT_HEARTBEAT_S) \
             if self.cfg.learn else None
@@ -174,11 +179,12 @@ class Agent:
             zenoh.Encoding(msg.MESSAGE_TYPES["diagnostics"].zenoh_encoding), block, cache_samples=1,
             heartbeat_s=AGENT_HEARTBEAT_S)
         self._state_key = msg.robot_key(w, r, "state")
-        self.subs = [
-            self.session.declare_subscriber(self._state_key, self._on_state),
-            self.session.declare_subscriber(msg.actor_key(w), self._on_actor),
-        ]
-        # Declared last: once the world sees the token, our subscribers are already in place.
+        # The weights' subscriber first: it is on the other link, whose order Zenoh does not tie
+        # to this one's (a version missed at the very start is superseded by the learner's next).
+        actor_sub = self.bulk_session.declare_subscriber(msg.actor_key(w), self._on_actor)
+        self.subs = [self.session.declare_subscriber(self._state_key, self._on_state), actor_sub]
+        # Declared last, on the link the states come by: once the world sees the token, the state
+        # subscriber is in place.
         self.token = self.session.liveliness().declare_token(msg.alive_key(w, r))
 
     # The state callback decodes and acts at once (inline) or hands over to the main thread.
@@ -360,8 +366,12 @@ def main(config: AgentConfig) -> int:
     wake = threading.Event()
     stop = stop_on_signals(also=wake)
     use_agent_runtime()
-    with open_session(config.zenoh) as session:
-        agent = Agent(config, session, stop, policy, wake)
+    # Two sessions: each step's messages over a low-latency link (written by the thread that acts,
+    # no tx thread to wake: ~8 % of an agent's CPU per step with 32 agents on 2 cores), the actor
+    # weights and experience, too large for it, over an ordinary one.
+    hot = dataclasses.replace(config.zenoh, lowlatency=True)
+    with open_session(hot) as session, open_session(config.zenoh) as bulk_session:
+        agent = Agent(config, session, stop, policy, wake, bulk_session)
         # Everything loaded so far (numpy, protobuf, zenoh, the policy) lives to the end: move it
         # out of the collector's sight, so a step's garbage never triggers a full scan of it.
         gc.collect()

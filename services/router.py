@@ -7,6 +7,7 @@ clients reconnect.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from dataclasses import dataclass, field
 
@@ -21,7 +22,9 @@ class RouterConfig:
 def main(config: RouterConfig) -> int:
     check_zenoh_config(config.zenoh)
     stop = stop_on_signals()
-    with open_session(config.zenoh):
+    # Offer the low-latency transport: the agents' hot links take it, every other client
+    # (world, recorder, learner, the agents' bulk sessions) keeps the ordinary one.
+    with open_session(dataclasses.replace(config.zenoh, lowlatency=True)):
         print(f"router: listening on {', '.join(config.zenoh.listen)}", file=sys.stderr, flush=True)
         while not stop.wait(0.5):
             pass

@@ -26,6 +26,9 @@ from dataclasses import dataclass, field
 from hnrn_core.errors import UserError
 
 DEFAULT_PORT = 7447
+LOWLATENCY_STATE_LIMIT = 48_000
+"""Bytes: the largest state payload the router passes on (a 360-beam state is ~3 KB; this holds
+~5 900 beams). Below the low-latency batch of 49152 bytes, with room for Zenoh's headers."""
 TX_QUEUE_BATCHES = 16
 """Zenoh tx queue length (64 KB batches) of the data priority, see `zenoh_config`; 16 is zenoh's
 maximum (a larger value passes config validation but panics the transport: RBLEN)."""
@@ -50,6 +53,13 @@ class ZenohConfig:
     leaves its pool file behind; our messages are small enough for TCP."""
     connect_timeout_s: float = 10.0
     """Give up (with a clear error) when the router cannot be reached at start."""
+    lowlatency: bool = False
+    """Ask for Zenoh's low-latency transport: a message is written to the socket by the thread
+    that puts it, not handed to a tx thread (an agent's step: ~70 us less CPU, a cold thread
+    wake-up less). A link is low-latency only where both ends ask (the router offers it); it
+    carries no QoS priorities (so QoS is off in this session) and no message over 64 KB (no
+    fragmentation): an agent's actor weights (~100 KB) and experience go over a second,
+    ordinary session (`services/agent.py`)."""
 
 
 def zenoh_config(cfg: ZenohConfig):
@@ -75,6 +85,17 @@ def zenoh_config(cfg: ZenohConfig):
         # loaded host schedules late loses scans and states (seen at load 13 on 2 cores); 16
         # batches (allocated lazily) absorb that without delaying anyone.
         conf.insert_json5("transport/link/tx/queue/size/data", str(TX_QUEUE_BATCHES))
+    if cfg.lowlatency:
+        conf.insert_json5("transport/unicast/lowlatency", "true")
+        conf.insert_json5("transport/unicast/qos/enabled", "false")  # zenoh: lowlatency requires it
+        if cfg.mode == "router":
+            # A low-latency link cannot fragment: one message over its batch (49152 bytes here)
+            # and the receiving end closes the link ("Batch len is invalid"), losing what comes
+            # until the client reconnects (the live fuzz test's 8 MB state did that to an agent).
+            # So the router drops states that big before they reach an agent's link.
+            conf.insert_json5("low_pass_filter", json.dumps([{
+                "id": "low-latency-agents", "flows": ["egress"], "messages": ["put"],
+                "key_exprs": ["hnrn/*/*/state"], "size_limit": LOWLATENCY_STATE_LIMIT}]))
     if cfg.connect and cfg.mode != "router":
         conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
         conf.insert_json5("connect/timeout_ms", json.dumps(int(cfg.connect_timeout_s * 1000)))

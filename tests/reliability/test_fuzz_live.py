@@ -5,7 +5,8 @@ Hypothesis draws malformed messages for every key the world and the agents subsc
 robot ids, robot A's command on robot B's key, bad actor weights, floods); they are put on the
 wire while the run goes on. Lockstep makes the episode exact, so every completed episode must
 end with the same poses as the in-process run of the same seed; every message sent must be
-counted as rejected, by the world or by each agent; nothing crashes; each kind is logged once.
+counted as rejected, by the world or by each agent (but an oversize state, which the router drops
+before an agent's low-latency link); nothing crashes; each kind is logged once.
 """
 
 from __future__ import annotations
@@ -177,7 +178,9 @@ def test_fuzzing_a_live_lockstep_run_changes_no_motion(tmp_path):
         put(msg.robot_key(W, "robot0", "cmd_vel"), oversize)
         put(msg.robot_key(W, "robot1", "state"), oversize)
         sent_world += 1
-        sent_agents += 1
+        # The oversize state is not counted by robot1: the router drops states over
+        # LOWLATENCY_STATE_LIMIT before an agent's low-latency link, which cannot carry them (the
+        # motion check below fails if it reached the link: the agent loses the states that follow).
         # The router delivers in order on each link: once every agent has answered a step published
         # after the last bad message, every bad message has been handled.
         with obs.lock:
