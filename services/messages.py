@@ -569,6 +569,10 @@ def _state_head_values(data: bytes, end: int) -> list | None:
     return values
 
 
+def _head_of(m) -> list:
+    """A parsed RobotState's values in `_STATE_HEAD` order (what `_state_head_values` returns)."""
+    return [getattr(m, f.name) for f in _STATE_HEAD]
+
 
 def _parse_state(data: bytes, key: str, n_beams: int | None) -> tuple[list, np.ndarray | None]:
     """(the head's values in `_STATE_HEAD` order, ranges or None). With `n_beams` known and the
@@ -587,14 +591,14 @@ def _parse_state(data: bytes, key: str, n_beams: int | None) -> tuple[list, np.n
                 except DecodeError:
                     m = None
                 if m is not None and not len(m.ranges):
-                    values = [getattr(m, f.name) for f in _STATE_HEAD]
+                    values = _head_of(m)
             if values is not None:
                 # one copy into a writable buffer, viewed as float64 (not a read-only view + astype)
                 raw = bytearray(memoryview(data)[start + len(tail):])
                 return values, np.frombuffer(raw, dtype=np.float64) if _LITTLE_ENDIAN else np.frombuffer(raw, "<f8").astype(np.float64)
     m = _parse(RobotStatePb, data, key)
     ranges = np.array(m.ranges, dtype=np.float64) if len(m.ranges) or n_beams is not None else None
-    return [getattr(m, f.name) for f in _STATE_HEAD], ranges
+    return _head_of(m), ranges
 
 
 def _check_ranges(ranges: np.ndarray, key: str, n_beams: int | None, range_max_m: float | None) -> None:
