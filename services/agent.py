@@ -367,7 +367,7 @@ def main(config: AgentConfig) -> int:
     stop = stop_on_signals(also=wake)
     use_agent_runtime()
     # Two sessions: each step's messages over a low-latency link (written by the thread that acts,
-    # no tx thread to wake: ~8 % of an agent's CPU per step with 32 agents on 2 cores), the actor
+    # no tx thread to wake: 32 agents on 2 cores, Zenoh's threads 172-180 -> 124-135 us per step), the actor
     # weights and experience, too large for it, over an ordinary one.
     hot = dataclasses.replace(config.zenoh, lowlatency=True)
     with open_session(hot) as session, open_session(config.zenoh) as bulk_session:

@@ -55,11 +55,11 @@ class ZenohConfig:
     """Give up (with a clear error) when the router cannot be reached at start."""
     lowlatency: bool = False
     """Ask for Zenoh's low-latency transport: a message is written to the socket by the thread
-    that puts it, not handed to a tx thread (an agent's step: ~70 us less CPU, a cold thread
-    wake-up less). A link is low-latency only where both ends ask (the router offers it); it
-    carries no QoS priorities (so QoS is off in this session) and no message over 64 KB (no
-    fragmentation): an agent's actor weights (~100 KB) and experience go over a second,
-    ordinary session (`services/agent.py`)."""
+    that puts it, not handed to a tx thread (an agent's step: ~50 us less of Zenoh's thread CPU,
+    a cold thread wake-up less). A link is low-latency only where both ends ask (the router
+    offers it); it carries no QoS priorities (so QoS is off in this session) and no message over
+    its batch (49152 bytes, no fragmentation): an agent's actor weights (~100 KB) and experience
+    go over a second, ordinary session (`services/agent.py`)."""
 
 
 def zenoh_config(cfg: ZenohConfig):
