@@ -10,9 +10,10 @@ $(PY):
 	$(PY) -m pip install --quiet --upgrade pip
 
 # torch is installed first, by exact version, so no other requirement can pull a CUDA build.
+# The ros2 extra (ROS 2 Jazzy wheels, rosbags) is installed too, so the ROS 2 tests run.
 $(STAMP): $(PY) pyproject.toml
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[test,ros2]'
 	touch $(STAMP)
 
 install: $(STAMP)
