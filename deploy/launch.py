@@ -1,12 +1,19 @@
 """`hnrn launch`: router, world(s), one agent process per robot, recorder and learner on this host.
 
-Every child is a fresh interpreter (`subprocess`, never fork: a Zenoh session does not survive
-fork) started as `python -m services.main ROLE ...`, all in one process group of their own, each
-tied to the launcher with PR_SET_PDEATHSIG. Whatever ends the run (success, a child failing,
-Ctrl-C, SIGTERM) goes through `Supervisor.shutdown`: agents and learner first, then the world,
-then the recorder (so it records to the end and finishes its file), then the router, SIGKILL
-for anything still there after a grace period. If the launcher itself is SIGKILLed, the
-kernel SIGTERMs the children.
+The processes are children of `deploy.supervisor.Supervisor` (fresh interpreters, each in its
+own process group, each tied to the launcher with PR_SET_PDEATHSIG; stopped in order: agents and
+learner, worlds, recorder, router; SIGTERM, then SIGUSR1 for a stack dump, then SIGKILL).
+
+One robot's failure never stops the fleet. A dead agent: the world marks its robot lost and
+holds it still, the others drive on, the episode completes. A dead recorder, learner or
+Foxglove bridge: the run goes on without it. With `--respawn` each of these is started again
+with exponential back-off (0.5 s doubling to 8 s, at most 5 restarts a minute, then given up);
+a restarted agent rejoins and its robot drives again, a restarted recorder writes a new file
+(RUN.1.mcap, ...) that starts where its predecessor's last flushed chunk ended. Every death and
+restart is printed as it happens, published as an event on `hnrn/<world>/events` (so it is in
+the recording) and listed in the summary; the exit code is then `EXIT_COMPLETED_WITH_FAILURES`.
+A dead world or router ends the run (exit 1), with or without `--respawn`: the world holds the
+episode's state, and every session's link goes through the router.
 
 One Zenoh config for all: the router listens on tcp/127.0.0.1:<free port>, every service
 connects to it as a client, multicast and gossip scouting off.
@@ -18,15 +25,25 @@ import argparse
 import json
 import os
 import signal
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import psutil
+
+from deploy.supervisor import Death, RestartPolicy, Supervisor
 from hnrn_core.errors import UserError
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+"""A world or the router died, or a world failed: the run's result is incomplete."""
+EXIT_COMPLETED_WITH_FAILURES = 3
+"""Every world completed its episodes, but some other process died on the way (see the summary)."""
+EXIT_INTERRUPTED = 130
+RESPAWNED_ROLES = ("agent", "learner", "recorder", "foxglove")
+FATAL_ROLES = ("world", "router")
 
 WORLD_SEED_STRIDE = 10007
 """World j of a scale-out run uses seed + j * stride (episodes then add their index)."""
@@ -59,6 +76,11 @@ class LaunchConfig:
     extra_world_args: list[str] = field(default_factory=list)
     pin_agents: bool = True
     """Pin agent i to CPU i mod n (see `agent_cpus`)."""
+    respawn: bool = False
+    """Restart dead agents, learner, recorder and Foxglove bridge (`RestartPolicy`)."""
+    restart_policy: RestartPolicy = field(default_factory=RestartPolicy)
+    env: dict = field(default_factory=dict)
+    """Extra environment of every child."""
 
 
 @dataclass
@@ -77,6 +99,10 @@ class LaunchResult:
     """Every child's pid (all gone when `launch` returns)."""
     cpu_s_by_role: dict = field(default_factory=dict)
     """CPU seconds used by the live children of each role when the worlds finished."""
+    deaths: list[dict] = field(default_factory=list)
+    """Every process that died unexpectedly (`deploy.supervisor.Death.as_dict`), in order."""
+    recordings: list[str] = field(default_factory=list)
+    """The recorder's files: `record`, then one per restarted recorder."""
 
 
 def resolve_scenario(scenario: str, agents: int | None) -> tuple[str, int]:
@@ -108,32 +134,18 @@ def resolve_policy(policy: str, options: dict) -> tuple[str, dict, str | None]:
     return policy, options, None
 
 
-def cpu_s(pid: int) -> float | None:
-    """User + system CPU seconds of a live process."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
-        return None
-
-
 def rss_mb(pid: int) -> float | None:
     try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
+        return psutil.Process(pid).memory_info().rss / 2**20
+    except psutil.Error:
         return None
-    return None
 
 
 class AgentRss:
     """The largest RSS seen over the agents, read `per_call` agents per call, in turn (32 agents,
     4 per 0.1 s pass of the supervision loop: each every 0.8 s). Why not all at once: reading
-    32 /proc files is ~1 ms of CPU, and once a second that landed inside the window in which
-    the agents answer a realtime tick."""
+    32 processes' memory is ~1 ms of CPU, and once a second that landed inside the window in
+    which the agents answer a realtime tick."""
 
     def __init__(self, per_call: int = 4):
         self.per_call = per_call
@@ -167,139 +179,6 @@ def agent_cpus(n_agents: int) -> list[int | None]:
     return [cpus[i % len(cpus)] for i in range(n_agents)]
 
 
-def _pin(pid: int, cpu: int | None) -> None:
-    if cpu is None:
-        return
-    try:
-        os.sched_setaffinity(pid, {cpu})
-    except OSError:  # gone already, or the CPU taken away meanwhile: run unpinned
-        pass
-
-
-class Supervisor:
-    """Children in one process group; ordered, bounded shutdown."""
-
-    def __init__(self, log_dir: Path):
-        self.log_dir = log_dir
-        self.procs: list[tuple[str, str, subprocess.Popen]] = []  # (role, name, proc)
-        self.pgid: int | None = None
-        self._logs = []
-
-    def spawn(self, role: str, name: str, argv: list[str], cpu: int | None = None) -> subprocess.Popen:
-        env = dict(os.environ, HNRN_PARENT_PID=str(os.getpid()), PYTHONUNBUFFERED="1")
-        # One BLAS thread per process: dozens of processes share two cores, and idle BLAS
-        # threads spin (the learner sets torch's own thread count).
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            env.setdefault(var, "1")
-        log = open(self.log_dir / f"{name}.log", "wb")
-        self._logs.append(log)
-        cmd = [sys.executable, "-m", "services.main", *argv]
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                process_group=0 if self.pgid is None else self.pgid,
-                                cwd=str(Path(__file__).resolve().parent.parent))
-        # From here, not in the child (no preexec_fn: this process has Zenoh's threads): the new
-        # interpreter needs ~50 ms before it starts a thread, and its threads inherit this.
-        _pin(proc.pid, cpu)
-        if self.pgid is None:
-            self.pgid = proc.pid
-        self.procs.append((role, name, proc))
-        return proc
-
-    def of_role(self, *roles: str) -> list[tuple[str, str, subprocess.Popen]]:
-        return [p for p in self.procs if p[0] in roles]
-
-    def failed(self, roles: tuple[str, ...]) -> tuple[str, int] | None:
-        for role, name, p in self.of_role(*roles):
-            rc = p.poll()
-            if rc is not None and rc != 0:
-                return name, rc
-        return None
-
-    def log_tail(self, name: str, lines: int = 12) -> str:
-        try:
-            text = (self.log_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()
-        except OSError:
-            return ""
-        return "\n".join(text[-lines:])
-
-    def stop(self, roles: tuple[str, ...], timeout_s: float) -> None:
-        group = [p for r, _, p in self.procs if r in roles and p.poll() is None]
-        for p in group:
-            try:
-                p.send_signal(signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-        deadline = time.monotonic() + timeout_s
-        for p in group:
-            try:
-                p.wait(timeout=max(0.05, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-
-    def shutdown(self) -> None:
-        """Agents and learner, then worlds, then recorder, then router; SIGKILL leftovers."""
-        try:
-            self.stop(("agent", "learner"), 5.0)
-            self.stop(("world",), 5.0)
-            self.stop(("recorder", "foxglove"), 15.0)
-            self.stop(("router",), 5.0)
-        finally:
-            if self.pgid is not None:
-                try:
-                    os.killpg(self.pgid, signal.SIGKILL)
-                except (ProcessLookupError, PermissionError):
-                    pass
-            for _, _, p in self.procs:
-                if p.poll() is None:
-                    p.kill()
-                p.wait()
-            for log in self._logs:
-                log.close()
-
-
-class Monitor:
-    """The launcher's own Zenoh client: clock for progress, liveliness for the startup time."""
-
-    def __init__(self, session, worlds: list[str], n_agents: int, clock: bool = True):
-        """`clock` False: no clock subscription (nothing shows progress). Why: the clock comes
-        every tick, inside the window in which the agents answer; each sample is a cold wake-up
-        of this process (Zenoh's threads, then a Python callback) on the same 2 cores."""
-        import zenoh
-
-        from services import messages as msg
-
-        self.msg = msg
-        self.expected = {(w, msg.robot_name(i)) for w in worlds for i in range(n_agents)}
-        self.live: set[tuple[str, str]] = set()
-        self.all_live_at: float | None = None
-        self.clock: dict[str, tuple[int, int, bool]] = {}
-        self.lock = threading.Lock()
-        self._zenoh = zenoh
-        self.subs = [session.liveliness().declare_subscriber("hnrn/*/*/alive", self._on_alive, history=True)]
-        for w in worlds if clock else ():
-            self.subs.append(session.declare_subscriber(msg.world_key(w, "clock"), self._on_clock))
-
-    def _on_alive(self, sample) -> None:
-        parts = str(sample.key_expr).split("/")
-        who = (parts[1], parts[2])
-        with self.lock:
-            if sample.kind == self._zenoh.SampleKind.PUT:
-                self.live.add(who)
-                if self.all_live_at is None and self.expected <= self.live:
-                    self.all_live_at = time.monotonic()
-            else:
-                self.live.discard(who)
-
-    def _on_clock(self, sample) -> None:
-        try:
-            c = self.msg.decode_clock(sample.payload.to_bytes(), str(sample.key_expr))
-        except self.msg.DecodeError:
-            return
-        with self.lock:
-            self.clock[str(sample.key_expr).split("/")[1]] = (c.episode, c.step, c.done)
-
-
 def _world_argv(cfg: LaunchConfig, world: str, seed: int, endpoint: str, result: Path) -> list[str]:
     argv = ["world", "--world", world, "--scenario", cfg.scenario, "--seed", str(seed), "--mode", cfg.mode,
             "--episodes", str(cfg.episodes), "--backend", cfg.backend, "--connect", endpoint, "--result", str(result),
@@ -315,7 +194,8 @@ def _world_argv(cfg: LaunchConfig, world: str, seed: int, endpoint: str, result:
 
 def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
     """Run the whole system once; always leaves no process behind."""
-    from services.transport import ZenohConfig, free_port, open_session, wait_for_port
+    from deploy.observer import FleetObserver
+    from services.transport import free_port, wait_for_port
 
     cfg.scenario, n = resolve_scenario(cfg.scenario, cfg.agents)
     if cfg.worlds < 1:
@@ -344,72 +224,123 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     worlds = [f"w{j}" for j in range(cfg.worlds)]
-    sup = Supervisor(log_dir)
+    if cfg.respawn and cfg.learn and "--checkpoint-dir" not in learner_args:
+        # a restarted learner resumes (its weights, and versions newer than the agents run)
+        learner_args += ["--checkpoint-dir", str(log_dir / "learner-checkpoint")]
+    observer = None
+
+    def on_event(kind: str, child, death: Death | None) -> None:
+        if death is not None:
+            print(f"hnrn launch: {death.line()}" + ("" if death.role in FATAL_ROLES or death.action != "none"
+                                                   else "; the run goes on without it"), file=out, flush=True)
+        if observer is None:
+            return
+        kind = {"died": "process_died", "restarted": "restarted"}[kind]
+        if death is not None and death.action == "given_up":
+            kind = "gave_up"
+        detail = death.as_dict() if death is not None else {"role": child.role, "name": child.name, "pid": child.pid,
+                                                           "start": child.starts}
+        for w in ([child.name.split("-")[0]] if child.role == "agent" else worlds):
+            try:
+                observer.publish_event(w, kind, child.robot, detail)
+            except Exception as exc:  # the report of a fault must not become one
+                print(f"hnrn launch: could not publish the {kind} event: {exc}", file=out)
+
+    sup = Supervisor(log_dir, respawn=RESPAWNED_ROLES if cfg.respawn else (), policy=cfg.restart_policy,
+                     env=cfg.env, on_event=on_event, out=out)
     t0 = time.monotonic()
     previous = _sigterm_as_interrupt()
-    rc = 1
+    rc = EXIT_FAILED
     results: list[dict] = []
     max_rss = None
-    monitor = None
     interrupted = False
     cpu_by_role: dict = {}
+    recordings: list[str] = []
     try:
         sup.spawn("router", "router", ["router", "--listen", endpoint])
         if not wait_for_port("127.0.0.1", port, 10.0):
             raise UserError(f"the zenoh router did not come up on {endpoint}: see {log_dir}/router.log")
-        zc = ZenohConfig(mode="client", connect=[endpoint])
-        with open_session(zc) as session:
-            monitor = Monitor(session, worlds, n, clock=cfg.progress)
-            if cfg.record:
-                Path(cfg.record).parent.mkdir(parents=True, exist_ok=True)
-                sup.spawn("recorder", "recorder", ["recorder", "--output", str(cfg.record), "--world", ",".join(worlds),
-                                                   "--connect", endpoint])
-            if cfg.foxglove:
-                sup.spawn("foxglove", "foxglove", ["foxglove", "--port", str(cfg.foxglove_port), "--connect", endpoint])
-                print(f"hnrn launch: Foxglove live view on ws://127.0.0.1:{cfg.foxglove_port} "
-                      f"(layout deploy/foxglove/hnrn-layout.json)", file=out)
-            if cfg.learn:
-                sup.spawn("learner", "learner", ["learner", "--connect", endpoint, "--worlds", ",".join(worlds), "--result",
-                                                 str(log_dir / "learner-result.json"), *learner_args])
-            # Agents first: the world's numba laser import would slow their start.
-            agent_argv = ["--policy", policy, "--policy-options", json.dumps(policy_options), "--connect", endpoint]
-            if cfg.learn:
-                agent_argv.append("--learn")
-            cpus = agent_cpus(len(worlds) * n) if cfg.pin_agents else [None] * (len(worlds) * n)
-            for j, w in enumerate(worlds):
-                for i in range(n):
-                    sup.spawn("agent", f"{w}-robot{i}", ["agent", "--world", w, "--robot", f"robot{i}", *agent_argv],
-                              cpu=cpus[j * n + i])
-            result_files = {}
-            for j, w in enumerate(worlds):
-                result_files[w] = log_dir / f"{w}-result.json"
-                sup.spawn("world", w, _world_argv(cfg, w, cfg.seed + j * WORLD_SEED_STRIDE, endpoint, result_files[w]))
-            rc, max_rss = _supervise(cfg, sup, monitor, worlds, n, t0, out)
-            for role, _, p in sup.procs:
-                c = cpu_s(p.pid) if p.poll() is None else None
-                if c is not None:
-                    cpu_by_role[role] = cpu_by_role.get(role, 0.0) + c
-            for w in worlds:
-                if result_files[w].exists():
-                    results.append(json.loads(result_files[w].read_text()))
+        expected = {(w, f"robot{i}") for w in worlds for i in range(n)}
+        observer = FleetObserver(endpoint, worlds, clock=cfg.progress, events=True, expected_live=expected)
+        if cfg.record:
+            Path(cfg.record).parent.mkdir(parents=True, exist_ok=True)
+            sup.spawn("recorder", "recorder", _recorder_argv(cfg.record, worlds, endpoint, sup, recordings))
+        if cfg.foxglove:
+            sup.spawn("foxglove", "foxglove", ["foxglove", "--port", str(cfg.foxglove_port), "--connect", endpoint])
+            print(f"hnrn launch: Foxglove live view on ws://127.0.0.1:{cfg.foxglove_port} "
+                  f"(layout deploy/foxglove/hnrn-layout.json)", file=out)
+        if cfg.learn:
+            sup.spawn("learner", "learner", ["learner", "--connect", endpoint, "--worlds", ",".join(worlds), "--result",
+                                             str(log_dir / "learner-result.json"), *learner_args])
+        # Agents first: the world's numba laser import would slow their start.
+        agent_argv = ["--policy", policy, "--policy-options", json.dumps(policy_options), "--connect", endpoint]
+        if cfg.learn:
+            agent_argv.append("--learn")
+        cpus = agent_cpus(len(worlds) * n) if cfg.pin_agents else [None] * (len(worlds) * n)
+        for j, w in enumerate(worlds):
+            for i in range(n):
+                sup.spawn("agent", f"{w}-robot{i}", ["agent", "--world", w, "--robot", f"robot{i}", *agent_argv],
+                          cpu=cpus[j * n + i], robot=f"robot{i}")
+        result_files = {}
+        for j, w in enumerate(worlds):
+            result_files[w] = log_dir / f"{w}-result.json"
+            sup.spawn("world", w, _world_argv(cfg, w, cfg.seed + j * WORLD_SEED_STRIDE, endpoint, result_files[w]))
+        rc, max_rss = _supervise(cfg, sup, observer, worlds, t0, out)
+        for c in sup.children.values():
+            used = sup.cpu_s(c.name)
+            if used is not None:
+                cpu_by_role[c.role] = cpu_by_role.get(c.role, 0.0) + used
+        for w in worlds:
+            if result_files[w].exists():
+                results.append(json.loads(result_files[w].read_text()))
     except KeyboardInterrupt:
         interrupted = True
-        rc = 130
+        rc = EXIT_INTERRUPTED
         print("hnrn launch: interrupted, stopping every process", file=out)
     finally:
         sup.shutdown()
+        if observer is not None:
+            observer.close()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     if interrupted:
         raise KeyboardInterrupt
-    startup = (monitor.all_live_at - t0) if monitor and monitor.all_live_at else None
+    startup = (observer.seen.all_live_at - t0) if observer and observer.seen.all_live_at else None
     learner = None
     lr = log_dir / "learner-result.json"
     if lr.exists():
         learner = json.loads(lr.read_text())
     exp_rate = learner.get("experience_per_s") if learner else None
+    if rc == EXIT_OK and sup.deaths:
+        rc = EXIT_COMPLETED_WITH_FAILURES
     return LaunchResult(rc, results, startup, time.monotonic() - t0, max_rss, cfg.record, str(log_dir), learner, exp_rate,
-                        [p.pid for _, _, p in sup.procs], cpu_by_role)
+                        sup.all_pids(), cpu_by_role, [d.as_dict() for d in sup.deaths], recordings)
+
+
+def restart_file(record: str, start: int) -> str:
+    """The recording of the recorder's start number `start`: RUN.mcap, then RUN.1.mcap, RUN.2.mcap ..."""
+    if start <= 1:
+        return record
+    p = Path(record)
+    return str(p.with_name(f"{p.stem}.{start - 1}{p.suffix or '.mcap'}"))
+
+
+RECORDER_LEAD_S = 1.5
+"""A restarted recorder fetches from the caches what was published from this long before its
+predecessor died (that one flushed every 0.5 s: a SIGKILL lost at most its last ~0.6 s)."""
+
+
+def _recorder_argv(record: str, worlds: list[str], endpoint: str, sup: Supervisor, files: list[str]):
+    def argv(start: int) -> list[str]:
+        out = restart_file(record, start)
+        files.append(out)
+        extra = []
+        died = [d for d in sup.deaths if d.role == "recorder"]
+        if start > 1 and died:
+            extra = ["--since-ns", str(died[-1].wall_ns - int(RECORDER_LEAD_S * 1e9))]
+        return ["recorder", "--output", out, "--world", ",".join(worlds), "--connect", endpoint, *extra]
+
+    return argv
 
 
 def _sigterm_as_interrupt():
@@ -423,7 +354,7 @@ def _sigterm_as_interrupt():
         return None
 
 
-def _supervise(cfg: LaunchConfig, sup: Supervisor, monitor: Monitor, worlds, n, t0, out) -> tuple[int, float | None]:
+def _supervise(cfg: LaunchConfig, sup: Supervisor, observer, worlds, t0, out) -> tuple[int, float | None]:
     bar = None
     if cfg.progress:
         from tqdm import tqdm
@@ -434,26 +365,27 @@ def _supervise(cfg: LaunchConfig, sup: Supervisor, monitor: Monitor, worlds, n, 
     shown = 0
     try:
         while True:
-            failed = sup.failed(("router", "agent", "recorder", "learner", "world", "foxglove"))
-            if failed:
-                name, code = failed
-                print(f"hnrn launch: {name} exited with code {code}; last lines of its log:\n{sup.log_tail(name)}", file=out)
-                return 1, rss.max_mb
-            if all(p.poll() is not None for _, _, p in sup.of_role("world")):
-                return 0, rss.max_mb
+            for d in sup.poll():
+                if d.role in FATAL_ROLES:
+                    print(f"hnrn launch: the run cannot go on without its {d.role}: stopping every process; last "
+                          f"lines of {sup.log_dir / (d.name + '.log')}:\n{sup.log_tail(d.name)}", file=out)
+                    return EXIT_FAILED, rss.max_mb
+            if all(not c.alive() for c in sup.of_role("world")):
+                return EXIT_OK, rss.max_mb
             if cfg.duration_s is not None and time.monotonic() - t0 > cfg.duration_s:
                 sup.stop(("world",), 10.0)
-                return 0, rss.max_mb
-            if monitor.all_live_at is not None:
-                rss.sample([p.pid for _, _, p in sup.of_role("agent")])
+                return EXIT_OK, rss.max_mb
+            seen = observer.seen
+            if seen.all_live_at is not None:
+                rss.sample([c.pid for c in sup.of_role("agent") if c.alive()])
             if bar is not None:
-                with monitor.lock:
-                    steps = sum(s for _, s, _ in monitor.clock.values()) // max(1, len(worlds))
-                    live = len(monitor.live & monitor.expected)
+                with observer.lock:
+                    steps = sum(c.step for c in seen.last_clock.values()) // max(1, len(worlds))
+                    live = len(seen.live & observer.expected_live)
                 if steps > shown:
                     bar.update(steps - shown)
                     shown = steps
-                bar.set_postfix_str(f"live {live}/{len(monitor.expected)}", refresh=False)
+                bar.set_postfix_str(f"live {live}/{len(observer.expected_live)}", refresh=False)
             time.sleep(0.1)
     finally:
         if bar is not None:
@@ -480,8 +412,16 @@ def summary_lines(res: LaunchResult) -> list[str]:
     if res.experience_per_s:
         lines.append(f"experience {res.experience_per_s:.0f} transitions/s")
     if res.record:
-        lines.append(f"recording: {res.record}")
+        lines.append(f"recording: {', '.join(res.recordings or [res.record])}")
     lines.append(f"logs: {res.log_dir}")
+    if res.deaths:
+        lines.append(f"processes that died: {len(res.deaths)}")
+        lines += [f"  {d['line']}" for d in res.deaths]
+    if res.returncode == EXIT_COMPLETED_WITH_FAILURES:
+        lines.append(f"hnrn launch: completed with failures (exit code {EXIT_COMPLETED_WITH_FAILURES}): "
+                     f"{len(res.deaths)} process death(s) above; their logs are in {res.log_dir}")
+    elif res.returncode == EXIT_FAILED:
+        lines.append(f"hnrn launch: failed (exit code {EXIT_FAILED}): see the messages above and {res.log_dir}")
     return lines
 
 
@@ -503,6 +443,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log-dir", default=None, help="children's logs (default a temporary directory)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--respawn", action="store_true",
+                        help="restart dead agents, learner, recorder and Foxglove bridge (back-off 0.5 s doubling to 8 s, "
+                             "at most 5 restarts a minute each); without it the run goes on without them")
     parser.add_argument("--no-pin-agents", action="store_true",
                         help="let Linux place the agent processes (default: agent i pinned to CPU i mod n, so agents "
                              "woken together spread over every core even when another process holds one)")
@@ -516,7 +459,8 @@ def config_from_args(args) -> LaunchConfig:
     return LaunchConfig(scenario=args.scenario, agents=args.agents, mode=args.mode, learn=args.learn, record=args.record,
                         seed=args.seed, backend=args.backend, episodes=args.episodes, max_steps=args.max_steps,
                         policy=args.policy, worlds=args.worlds, foxglove=args.foxglove, log_dir=args.log_dir,
-                        progress=not args.no_progress, duration_s=args.duration, pin_agents=not args.no_pin_agents)
+                        progress=not args.no_progress, duration_s=args.duration, pin_agents=not args.no_pin_agents,
+                        respawn=args.respawn)
 
 
 def run(args) -> int:

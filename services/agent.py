@@ -361,7 +361,15 @@ class Agent:
             self._step(state)
 
 
+CRASH_AT_START_ENV = "HNRN_TEST_AGENT_CRASH_AT_START"
+"""Test hook: comma-separated robot ids whose agent exits with code 70 at start-up, every time
+(how the supervisor's restart budget is exercised with a real process)."""
+
+
 def main(config: AgentConfig) -> int:
+    if config.robot in os.environ.get(CRASH_AT_START_ENV, "").split(","):
+        print(f"agent {config.robot}: exiting at start-up ({CRASH_AT_START_ENV} names it)", file=sys.stderr, flush=True)
+        return 70
     policy = check_config(config)
     wake = threading.Event()
     stop = stop_on_signals(also=wake)

@@ -16,7 +16,7 @@ import sys
 
 from hnrn_core.errors import UserError
 
-ROLES = ("router", "world", "agent", "learner", "recorder", "foxglove")
+ROLES = ("router", "world", "agent", "learner", "recorder", "foxglove", "ros2-bridge")
 
 
 def _zenoh_args(p: argparse.ArgumentParser, mode: str, listen: bool = False) -> None:
@@ -102,11 +102,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--key", default="hnrn/**")
     p.add_argument("--world", default="w0", help="its liveliness token lives under this world")
     p.add_argument("--flush-every", type=float, default=0.5, help="seconds between forced chunk flushes")
+    p.add_argument("--since-ns", type=_positive(int), default=None, metavar="NS",
+                   help="fetch from the publishers' caches everything since this wall time (ns since the epoch; "
+                        "a restarted recorder: its predecessor's death)")
     _zenoh_args(p, "client")
 
     p = sub.add_parser("foxglove", help="serve every hnrn/** message live to Foxglove (WebSocket)")
     p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
     p.add_argument("--port", type=int, default=8765)
+    _zenoh_args(p, "client")
+
+    p = sub.add_parser("ros2-bridge", help="publish one world's fleet on ROS 2 topics (needs the ros2 extra)",
+                       description="Publish one world's fleet on ROS 2: /<robot>/scan, /<robot>/odom, "
+                                   "/<robot>/goal_pose, /<robot>/cmd_vel, /clock and /tf (docs/ros2.md).")
+    p.add_argument("--world", default="w0")
+    p.add_argument("--result", default=None, metavar="FILE", help="write the counts and CPU used as JSON here at exit")
     _zenoh_args(p, "client")
 
 
@@ -149,11 +159,15 @@ def run(args) -> int:
         from services.recorder import RecorderConfig, main
 
         return main(RecorderConfig(output=args.output, key=args.key, world=args.world,
-                                   flush_every_s=args.flush_every, zenoh=_zenoh_from(args)))
+                                   flush_every_s=args.flush_every, since_ns=args.since_ns, zenoh=_zenoh_from(args)))
     if role == "foxglove":
         from services.foxglove_bridge import FoxgloveConfig, main
 
         return main(FoxgloveConfig(host=args.host, port=args.port, zenoh=_zenoh_from(args)))
+    if role == "ros2-bridge":
+        from services.ros2_bridge import Ros2BridgeConfig, main
+
+        return main(Ros2BridgeConfig(world=args.world, result_file=args.result, zenoh=_zenoh_from(args)))
     raise UserError(f"unknown role {role!r}: use one of {', '.join(ROLES)}")
 
 

@@ -733,7 +733,9 @@ def decode_clock(payload, key: str = "") -> Clock:
     return Clock(m.stamp_ns, m.step, m.episode, m.mode, m.n_robots, m.live_robots, m.done, m.wall_ns)
 
 
-EVENT_KINDS = ("episode_start", "episode_end", "arrived", "collided", "lost", "joined", "deadline_miss", "rejected", "metrics")
+EVENT_KINDS = ("episode_start", "episode_end", "arrived", "collided", "lost", "joined", "deadline_miss", "rejected", "metrics",
+               "process_died", "restarted", "gave_up")
+"""The world's kinds, then the supervisor's (`deploy.supervisor`: a process died, was restarted, was given up)."""
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,10 @@ class RecorderConfig:
     catch_up_after_s: tuple[float, ...] = (1.5, 3.5)
     """Seconds after start at which the recorder asks every recorded stream's cache again for
     what was published since it started (see `CatchUp`)."""
+    since_ns: int | None = None
+    """A restarted recorder: fetch from the caches everything published since this wall time (ns
+    since the epoch; its predecessor's death minus its last unflushed chunk), not only
+    `history_s`. The recorded streams' caches hold 5 s (`RECORDED_CACHE_SAMPLES` at 10 Hz)."""
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
 
 
@@ -113,10 +117,12 @@ class CatchUp:
     writer, which skips samples it already wrote (publisher timestamp + key: every recorded
     stream is timestamped, see `services.transport.zenoh_config`)."""
 
-    def __init__(self, session, key: str, started_ns: int, after_s: tuple[float, ...], capacity: int):
+    def __init__(self, session, key: str, started_ns: int, after_s: tuple[float, ...], capacity: int,
+                 lead_s: float = 1.0):
         import zenoh
 
         self.zenoh = zenoh
+        self.lead_s = lead_s
         self.session = session
         self.key = key
         self.started_ns = started_ns
@@ -137,11 +143,11 @@ class CatchUp:
         self.queries += 1
 
     def _window(self, until_s: float | None = None) -> str:
-        """From 1 s before our start (the history query covered before that) to `until_s` after
-        it (None: now), as times relative to `now`: each publisher evaluates them on its clock."""
+        """From `lead_s` before our start (1 s, or back to a predecessor's death) to `until_s`
+        after it (None: now), as times relative to `now`: each publisher evaluates them on its clock."""
         age = (time.time_ns() - self.started_ns) / 1e9
         end = "" if until_s is None else f"now(-{max(0.0, age - until_s):.3f}s)"
-        return f"_time=[now(-{age + 1.0:.3f}s)..{end}]"
+        return f"_time=[now(-{age + self.lead_s:.3f}s)..{end}]"
 
     def on_miss(self, miss) -> None:  # zenoh-ext's callback: only note it (never block there)
         self.misses.append(miss.source)
@@ -232,12 +238,15 @@ def main(config: RecorderConfig) -> int:
     missed = [0]
     sink = McapSink(config.output, config.chunk_size)
     started = time.time_ns()
+    # A restarted recorder's history reaches back to its predecessor's last flushed chunk.
+    lead_s = max(1.0, (started - config.since_ns) / 1e9) if config.since_ns else 1.0
+    history_s = max(config.history_s, lead_s + 0.5) if config.since_ns else config.history_s
     written = Written()
     counts = {"duplicates": 0, "caught_up": 0}
     catch_up = None
     try:
         with open_session(config.zenoh) as session:
-            catch_up = CatchUp(session, config.key, started, config.catch_up_after_s, config.queue_capacity)
+            catch_up = CatchUp(session, config.key, started, config.catch_up_after_s, config.queue_capacity, lead_s)
 
             def on_miss(miss) -> None:  # samples zenoh-ext gave up on: ask their cache again
                 missed[0] += int(miss.nb)
@@ -255,7 +264,7 @@ def main(config: RecorderConfig) -> int:
                 # queries lost a third of the history; the one query at start delivered all of it.
                 # Publishers that appear later (a world starting after us, a restarted agent)
                 # have published nothing we could have missed.
-                history=zx.HistoryConfig(detect_late_publishers=False, max_age=config.history_s),
+                history=zx.HistoryConfig(detect_late_publishers=False, max_age=history_s),
                 recovery=zx.RecoveryConfig(periodic_queries=None, heartbeat=True))
             miss_listener = sub.sample_miss_listener(on_miss)
             tokens = [session.liveliness().declare_token(msg.alive_key(w.strip(), "recorder"))
@@ -301,7 +310,8 @@ def main(config: RecorderConfig) -> int:
                     "messages": sink.messages, "missed_reported": missed[0],
                     "caught_up": counts["caught_up"], "duplicates_skipped": counts["duplicates"],
                     "catch_up_queries": catch_up.queries if catch_up is not None else 0,
-                    "config": json.dumps({"flush_every_s": config.flush_every_s, "history_s": config.history_s,
+                    "config": json.dumps({"flush_every_s": config.flush_every_s, "history_s": history_s,
+                                          "since_ns": config.since_ns,
                                           "catch_up_after_s": list(config.catch_up_after_s)})})
     print(f"recorder: {sink.messages} messages on {len(sink.channels)} channels -> {config.output}; "
           f"{counts['caught_up']} first written from its catch-up queries to the publishers' caches "
