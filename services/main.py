@@ -119,13 +119,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--result", default=None, metavar="FILE", help="write the counts and CPU used as JSON here at exit")
     _zenoh_args(p, "client")
 
-    p = sub.add_parser("ros2-bridge", help="publish one world's fleet on ROS 2 topics (needs the ros2 extra)",
-                       description="Publish one world's fleet on ROS 2: /<robot>/scan, /<robot>/odom, "
-                                   "/<robot>/goal_pose, /<robot>/cmd_vel, /clock and /tf (docs/ros2.md).")
-    p.add_argument("--world", default="w0")
-    p.add_argument("--result", default=None, metavar="FILE", help="write the counts and CPU used as JSON here at exit")
-    _zenoh_args(p, "client")
-
 
 def run(args) -> int:
     from services.transport import apply_launcher_environment
@@ -171,10 +164,6 @@ def run(args) -> int:
         from services.foxglove_bridge import FoxgloveConfig, main
 
         return main(FoxgloveConfig(host=args.host, port=args.port, zenoh=_zenoh_from(args)))
-    if role == "ros2-bridge":
-        from services.ros2_bridge import Ros2BridgeConfig, main
-
-        return main(Ros2BridgeConfig(world=args.world, result_file=args.result, zenoh=_zenoh_from(args)))
     if role == "ros2-bridge":
         from services.ros2_bridge import Ros2BridgeConfig, main
 
