@@ -67,6 +67,8 @@ class LaunchConfig:
     """Scale-out: this many world services (w0, w1, ...) with their own agents, one learner."""
     foxglove: bool = False
     foxglove_port: int = 8765
+    ros2: bool = False
+    """Also publish the fleet on ROS 2 topics (`hnrn serve ros2-bridge`, one world only)."""
     progress: bool = True
     log_dir: str | None = None
     learner_args: list[str] = field(default_factory=list)
@@ -189,7 +191,18 @@ def _world_argv(cfg: LaunchConfig, world: str, seed: int, endpoint: str, result:
         argv += ["--wait-for", "recorder"]
     if cfg.learn:  # the learner imports torch: the first experience must not find nobody listening
         argv += ["--wait-for", "learner"]
+    if cfg.ros2:  # ROS 2 tools see the episode from step 0
+        argv += ["--wait-for", "ros2-bridge"]
     return argv + list(cfg.extra_world_args)
+
+
+def _check_ros2(cfg: LaunchConfig) -> None:
+    import importlib.util
+
+    if cfg.worlds != 1:
+        raise UserError("--ros2 bridges one world (ROS 2 topics have no world segment): use --worlds 1")
+    if importlib.util.find_spec("rclpy") is None:
+        raise UserError("--ros2 needs ROS 2's rclpy: install the ros2 extra: pip install -e '.[ros2]'")
 
 
 def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
@@ -202,6 +215,8 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
         raise UserError(f"--worlds must be >= 1, got {cfg.worlds}")
     if cfg.mode not in ("lockstep", "realtime"):
         raise UserError(f"unknown mode {cfg.mode!r}: use lockstep or realtime")
+    if cfg.ros2:
+        _check_ros2(cfg)
     log_dir = Path(cfg.log_dir or tempfile.mkdtemp(prefix="hnrn-launch-"))
     log_dir.mkdir(parents=True, exist_ok=True)
     policy, policy_options, warning = resolve_policy(cfg.policy, cfg.policy_options)
@@ -269,6 +284,10 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
             sup.spawn("foxglove", "foxglove", ["foxglove", "--port", str(cfg.foxglove_port), "--connect", endpoint])
             print(f"hnrn launch: Foxglove live view on ws://127.0.0.1:{cfg.foxglove_port} "
                   f"(layout deploy/foxglove/hnrn-layout.json)", file=out)
+        if cfg.ros2:
+            sup.spawn("ros2", "ros2-bridge", ["ros2-bridge", "--world", worlds[0], "--connect", endpoint,
+                                              "--result", str(log_dir / "ros2-bridge-result.json")])
+            print("hnrn launch: the fleet on ROS 2 (/robotN/scan, /robotN/odom, /clock, ...; docs/ros2.md)", file=out)
         if cfg.learn:
             sup.spawn("learner", "learner", ["learner", "--connect", endpoint, "--worlds", ",".join(worlds), "--result",
                                              str(log_dir / "learner-result.json"), *learner_args])
@@ -440,6 +459,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", default="hnrn", help="agent method (default hnrn)")
     parser.add_argument("--worlds", type=int, default=1, help="world services feeding one learner (scale-out)")
     parser.add_argument("--foxglove", action="store_true", help="also serve the live run to Foxglove on ws://127.0.0.1:8765")
+    parser.add_argument("--ros2", action="store_true",
+                        help="also publish the fleet on ROS 2 (/robotN/scan, /robotN/odom, /robotN/goal_pose, "
+                             "/robotN/cmd_vel, /clock, /tf; needs the ros2 extra, see docs/ros2.md)")
     parser.add_argument("--log-dir", default=None, help="children's logs (default a temporary directory)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--no-progress", action="store_true")
@@ -460,7 +482,7 @@ def config_from_args(args) -> LaunchConfig:
                         seed=args.seed, backend=args.backend, episodes=args.episodes, max_steps=args.max_steps,
                         policy=args.policy, worlds=args.worlds, foxglove=args.foxglove, log_dir=args.log_dir,
                         progress=not args.no_progress, duration_s=args.duration, pin_agents=not args.no_pin_agents,
-                        respawn=args.respawn)
+                        respawn=args.respawn, ros2=args.ros2)
 
 
 def run(args) -> int:
