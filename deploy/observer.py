@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 
 @dataclass
 class Seen:
-    events: list = field(default_factory=list)  # (monotonic s, world, Event)
+    events: list = field(default_factory=list)  # (monotonic s, Event)
+    event_worlds: list = field(default_factory=list)  # the world of each of `events`
     states: dict = field(default_factory=dict)  # robot -> list of (monotonic s, RobotState)
     cmds: dict = field(default_factory=dict)  # robot -> list of (monotonic s, CmdVel)
     clock: list = field(default_factory=list)  # (monotonic s, Clock), every world
@@ -122,7 +123,8 @@ class FleetObserver:
             if topic == "events":
                 e = msg.decode_event(data, key)
                 with self.lock:
-                    s.events.append((t, world, e))
+                    s.events.append((t, e))
+                    s.event_worlds.append(world)
                     self._stamp(world, e)
             elif topic == "cmd_vel":
                 c = msg.decode_cmd_vel(data, key)
@@ -169,8 +171,8 @@ class FleetObserver:
     def events(self, kind: str | None = None, world: str | None = None) -> list:
         """(monotonic s, Event) of every event seen, of one kind / world when given."""
         with self.lock:
-            return [(t, e) for t, w, e in self.seen.events if (kind is None or e.kind == kind)
-                    and (world is None or w == world)]
+            return [(t, e) for (t, e), w in zip(self.seen.events, self.seen.event_worlds)
+                    if (kind is None or e.kind == kind) and (world is None or w == world)]
 
     def live(self, world: str, who: str) -> bool:
         with self.lock:

@@ -21,7 +21,7 @@ import signal
 import subprocess
 import time
 
-from deploy.processes import stop_process_group
+from deploy.supervisor import stop_process_group
 
 SUBNET = "10.77.0"
 

@@ -8,7 +8,7 @@ import subprocess
 import sys
 import time
 
-from deploy.processes import stop_process_group
+from deploy.supervisor import stop_process_group
 from services.transport import free_port
 
 IGNORES_SIGTERM = ("import faulthandler, signal, time\n"
