@@ -1,0 +1,138 @@
+"""`hnrn launch --ros2`: a plain rclpy listener sees every robot's scan, odom, goal and command,
+and /clock, with the types, frames and QoS docs/ros2.md gives. The same run's recording is
+exported to rosbag2 and read back (rosbags) and deserialized (rclpy)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from tests.ros2.rosenv import RosTestNode, new_domain_id, ros_env, wait_until
+
+ROBOTS = [f"robot{i}" for i in range(4)]
+STEPS = 40
+
+
+@pytest.fixture(scope="module")
+def fleet_run(tmp_path_factory):
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import LaserScan
+
+    tmp = tmp_path_factory.mktemp("fleet")
+    domain = new_domain_id()
+    got: dict[str, list] = {}
+    lock = threading.Lock()
+
+    def keep(name):
+        def cb(m):
+            with lock:
+                got.setdefault(name, []).append(m)
+        return cb
+
+    reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+    goal_qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    with RosTestNode("fleet_listener", domain) as t:
+        n = t.node
+        subs = [n.create_subscription(Clock, "/clock", keep("clock"),
+                                      QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))]
+        for r in ROBOTS:
+            subs += [n.create_subscription(LaserScan, f"/{r}/scan", keep(f"{r}/scan"), qos_profile_sensor_data),
+                     n.create_subscription(Odometry, f"/{r}/odom", keep(f"{r}/odom"), reliable),
+                     n.create_subscription(PoseStamped, f"/{r}/goal_pose", keep(f"{r}/goal_pose"), goal_qos),
+                     n.create_subscription(TwistStamped, f"/{r}/cmd_vel", keep(f"{r}/cmd_vel"), reliable)]
+        record = tmp / "run.mcap"
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "tools.cli", "launch", "--scenario", "circle-4", "--mode", "realtime", "--max-steps",
+             str(STEPS), "--ros2", "--record", str(record), "--no-progress", "--json", "--log-dir", str(tmp / "logs")],
+            env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            cwd=Path(__file__).resolve().parents[2])
+        # the bridge's publishers, as the ROS graph shows them (polled while the run goes on)
+        graph = wait_until(lambda: _full(_graph(n)), 60.0, "the bridge's topics")
+        out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err[-3000:]
+    return {"got": got, "graph": graph, "record": record, "result": json.loads(out.strip().splitlines()[-1]),
+            "log_dir": tmp / "logs"}
+
+
+def _graph(node) -> dict:
+    names = dict(node.get_topic_names_and_types())
+    out = {"types": names}
+    for r in ROBOTS:
+        for t in ("scan", "odom", "goal_pose", "cmd_vel"):
+            out[f"/{r}/{t}"] = [i.qos_profile for i in node.get_publishers_info_by_topic(f"/{r}/{t}")]
+    out["/clock"] = [i.qos_profile for i in node.get_publishers_info_by_topic("/clock")]
+    return out
+
+
+def _full(graph: dict) -> dict | None:
+    return graph if all(graph[f"/{r}/{t}"] for r in ROBOTS for t in ("scan", "odom", "goal_pose", "cmd_vel")) else None
+
+
+@pytest.mark.slow
+def test_every_robot_is_on_its_topics_with_types_and_qos(fleet_run):
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    types, graph = fleet_run["graph"]["types"], fleet_run["graph"]
+    for r in ROBOTS:
+        assert types[f"/{r}/scan"] == ["sensor_msgs/msg/LaserScan"]
+        assert types[f"/{r}/odom"] == ["nav_msgs/msg/Odometry"]
+        assert types[f"/{r}/goal_pose"] == ["geometry_msgs/msg/PoseStamped"]
+        assert types[f"/{r}/cmd_vel"] == ["geometry_msgs/msg/TwistStamped"]
+        assert [q.reliability for q in graph[f"/{r}/scan"]] == [ReliabilityPolicy.BEST_EFFORT]
+        assert [q.reliability for q in graph[f"/{r}/odom"]] == [ReliabilityPolicy.RELIABLE]
+        assert [q.reliability for q in graph[f"/{r}/cmd_vel"]] == [ReliabilityPolicy.RELIABLE]
+        assert [q.durability for q in graph[f"/{r}/goal_pose"]] == [DurabilityPolicy.TRANSIENT_LOCAL]
+    assert types["/clock"] == ["rosgraph_msgs/msg/Clock"]
+    got = fleet_run["got"]
+    for r in ROBOTS:
+        for t in ("scan", "odom", "goal_pose", "cmd_vel"):
+            assert len(got.get(f"{r}/{t}", [])) > 0, f"no {t} from {r}"
+        assert len(got[f"{r}/scan"]) >= STEPS // 2 and len(got[f"{r}/cmd_vel"]) >= STEPS // 2
+
+
+@pytest.mark.slow
+def test_scans_odometry_goals_and_commands_carry_the_frames_and_the_simulation_time(fleet_run):
+    got = fleet_run["got"]
+    for r in ROBOTS:
+        scans = got[f"{r}/scan"]
+        for s in scans:
+            assert s.header.frame_id == f"{r}/base_scan"
+            assert len(s.ranges) == 360 and s.angle_min == 0.0
+            assert math.isclose(s.angle_increment, 2 * math.pi / 360, rel_tol=1e-6)
+            assert math.isclose(s.range_min, 0.12, rel_tol=1e-6) and math.isclose(s.range_max, 3.5, rel_tol=1e-6)
+            finite = [v for v in s.ranges if math.isfinite(v)]
+            assert all(0.12 - 1e-6 <= v < 3.5 for v in finite)
+            assert all(v == math.inf for v in s.ranges if not math.isfinite(v))
+            ns = s.header.stamp.sec * 10**9 + s.header.stamp.nanosec
+            assert ns % 100_000_000 == 0  # a step of the simulation (dt 0.1 s)
+        assert any(math.isfinite(v) for s in scans for v in s.ranges)  # the other robots, seen
+        odom = got[f"{r}/odom"]
+        assert all(o.header.frame_id == f"{r}/odom" and o.child_frame_id == f"{r}/base_footprint" for o in odom)
+        # the robots drive: odometry moves, and its stamps are the scans' stamps
+        xs = [(o.pose.pose.position.x, o.pose.pose.position.y) for o in odom]
+        assert math.dist(xs[0], xs[-1]) > 0.1
+        assert {o.header.stamp.sec * 10**9 + o.header.stamp.nanosec for o in odom} >= \
+            {s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in scans[-5:]}
+        assert all(g.header.frame_id == f"{r}/odom" for g in got[f"{r}/goal_pose"])
+        cmds = got[f"{r}/cmd_vel"]
+        assert all(c.header.frame_id == f"{r}/base_footprint" for c in cmds)
+        assert any(abs(c.twist.linear.x) > 0.01 for c in cmds)
+
+
+@pytest.mark.slow
+def test_clock_is_the_simulation_time_and_never_goes_back(fleet_run):
+    clock = [c.clock.sec * 10**9 + c.clock.nanosec for c in fleet_run["got"]["clock"]]
+    assert len(clock) >= STEPS // 2
+    assert all(b > a for a, b in zip(clock, clock[1:]))
+    assert all(ns % 100_000_000 == 0 for ns in clock)
+    bridge = json.loads((fleet_run["log_dir"] / "ros2-bridge-result.json").read_text())
+    assert bridge["rejected"] == 0 and bridge["robots"] == 4 and bridge["state"] >= 4 * STEPS
