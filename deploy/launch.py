@@ -279,7 +279,7 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
         observer = FleetObserver(endpoint, worlds, clock=cfg.progress, events=True, expected_live=expected)
         if cfg.record:
             Path(cfg.record).parent.mkdir(parents=True, exist_ok=True)
-            sup.spawn("recorder", "recorder", _recorder_argv(cfg.record, worlds, endpoint, sup, recordings))
+            sup.spawn("recorder", "recorder", recorder_argv(cfg.record, worlds, endpoint, sup, recordings))
         if cfg.foxglove:
             sup.spawn("foxglove", "foxglove", ["foxglove", "--port", str(cfg.foxglove_port), "--connect", endpoint])
             print(f"hnrn launch: Foxglove live view on ws://127.0.0.1:{cfg.foxglove_port} "
@@ -349,7 +349,7 @@ RECORDER_LEAD_S = 1.5
 predecessor died (that one flushed every 0.5 s: a SIGKILL lost at most its last ~0.6 s)."""
 
 
-def _recorder_argv(record: str, worlds: list[str], endpoint: str, sup: Supervisor, files: list[str]):
+def recorder_argv(record: str, worlds: list[str], endpoint: str, sup: Supervisor, files: list[str]):
     def argv(start: int) -> list[str]:
         out = restart_file(record, start)
         files.append(out)

@@ -5,7 +5,8 @@ Linux network namespaces joined by veth links (`deploy.security.netns_harness.Ne
 
 Each namespace is a "host" with its own network stack; the only way between them is the veth
 links into one bridge, so every scan, command and token crosses a network interface, exactly as
-with the multi-host scripts in deploy/multihost/. The router listens on its host's address, every
+with the multi-host scripts in deploy/multihost/. The processes are children of the launcher's
+supervisor (`deploy.supervisor`), each started through `ip netns exec`. The router listens on its host's address, every
 other process connects to that endpoint (the same configs as deploy/zenoh/*.json5). Exits
 non-zero with one line when namespaces cannot be created (not root).
 """
@@ -14,12 +15,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from deploy.supervisor import Supervisor
 from hnrn_core.errors import UserError
 
 PORT = 7447
@@ -42,13 +43,11 @@ def run_demo(scenario: str, groups: int, seed: int = 0, max_steps: int | None = 
     hosts = ["router", "world"] + [f"agents{g}" for g in range(groups)]
     work = Path(tempfile.mkdtemp(prefix="hnrn-netns-"))
     py = sys.executable
-    with NetnsLab(hosts) as lab:
+    with NetnsLab(hosts) as lab, Supervisor(work, prog="netns demo") as sup:
         router = f"tcp/{lab.addr('router')}:{PORT}"
-        logs = {}
 
-        def start(host: str, name: str, argv: list[str]):
-            logs[name] = open(work / f"{name}.log", "wb")
-            return lab.popen(host, [py, "-m", "services.main", *argv], stdout=logs[name], stderr=subprocess.STDOUT)
+        def start(host: str, name: str, argv: list[str], robot: str = ""):
+            return sup.spawn(argv[0], name, argv, prefix=["ip", "netns", "exec", lab.ns(host)], robot=robot)
 
         start("router", "router", ["router", "--listen", router])
         if lab.run("router", [py, "-c", f"from services.transport import wait_for_port; import sys; "
@@ -60,7 +59,8 @@ def run_demo(scenario: str, groups: int, seed: int = 0, max_steps: int | None = 
         for g in range(groups):
             for i in range(g * per, min(n, (g + 1) * per)):
                 start(f"agents{g}", f"robot{i}", ["agent", "--robot", f"robot{i}", "--policy", policy,
-                                                   "--policy-options", json.dumps(options), "--connect", router])
+                                                   "--policy-options", json.dumps(options), "--connect", router],
+                      robot=f"robot{i}")
         result = work / "world-result.json"
         argv = ["world", "--scenario", scenario, "--seed", str(seed), "--mode", mode, "--connect", router,
                 "--result", str(result)]
@@ -69,19 +69,20 @@ def run_demo(scenario: str, groups: int, seed: int = 0, max_steps: int | None = 
         if record:
             argv += ["--wait-for", "recorder"]
         t0 = time.monotonic()
-        world = start("world", "world", argv)
-        try:
-            world.wait(timeout_s)
-        except Exception:
-            raise UserError(f"the world did not finish within {timeout_s:g} s: see {work}/world.log") from None
+        world = start("world", "world", argv).proc
+        deadline = time.monotonic() + timeout_s
+        while world.poll() is None:  # one robot's death does not stop the fleet: the world goes on
+            for d in sup.poll():
+                print(f"netns demo: {d.line()}", file=out)
+            if time.monotonic() > deadline:
+                raise UserError(f"the world did not finish within {timeout_s:g} s: see {work}/world.log")
+            time.sleep(0.1)
         wall = time.monotonic() - t0
         if world.returncode != 0 or not result.exists():
             raise UserError(f"the world failed (code {world.returncode}): see {work}/world.log")
         out_json = json.loads(result.read_text())
         out_json.update({"hosts": {h: lab.addr(h) for h in hosts}, "router": router, "wall_s": wall,
-                         "logs": str(work), "groups": groups})
-    for f in logs.values():
-        f.close()
+                         "logs": str(work), "groups": groups, "deaths": [d.as_dict() for d in sup.deaths]})
     return out_json
 
 

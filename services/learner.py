@@ -136,9 +136,11 @@ class Learner:
         self.inbox.put(("exp", key.split("/")[1], e))
 
     def _on_event(self, sample) -> None:
+        key = str(sample.key_expr)
         try:
-            e = msg.decode_event(sample.payload.to_bytes(), str(sample.key_expr))
-        except msg.DecodeError:
+            e = msg.decode_event(sample.payload.to_bytes(), key)
+        except msg.DecodeError as exc:
+            self.guard.reject(exc.reason, key, exc.detail)
             return
         if e.kind == "episode_end":
             self.inbox.put(("end", str(sample.key_expr).split("/")[1], e))
@@ -169,8 +171,9 @@ class Learner:
             except queue.Empty:
                 return n
             if kind == "end":
+                # decode_event checked that the detail and its metrics are JSON objects
                 self.episodes_seen += 1
-                self.successes.append(bool(item.detail.get("metrics", {}).get("success", False)))
+                self.successes.append(item.detail.get("metrics", {}).get("success") is True)
                 continue
             self._serve(world)
             self.ddpg.add(item.obs, item.action, item.reward, item.next_obs, item.terminated, item.truncated)

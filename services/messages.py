@@ -728,8 +728,15 @@ def encode_clock(c: Clock) -> bytes:
                    live_robots=c.live_robots, done=c.done, wall_ns=c.wall_ns, schema_version=SCHEMA_VERSION).SerializeToString()
 
 
+CLOCK_MODES = ("lockstep", "realtime")
+
+
 def decode_clock(payload, key: str = "") -> Clock:
     m = _parse(ClockPb, payload, key)
+    if m.mode not in CLOCK_MODES:
+        raise DecodeError("schema", f"clock mode {m.mode!r} is not one of {', '.join(CLOCK_MODES)}", key)
+    if m.live_robots > m.n_robots:
+        raise DecodeError("range", f"clock says {m.live_robots} of {m.n_robots} robots live", key)
     return Clock(m.stamp_ns, m.step, m.episode, m.mode, m.n_robots, m.live_robots, m.done, m.wall_ns)
 
 
@@ -758,11 +765,28 @@ def decode_event(payload, key: str = "") -> Event:
     m = _parse(EventPb, payload, key)
     if m.kind not in EVENT_KINDS:
         raise DecodeError("schema", f"unknown event kind {m.kind!r}", key)
+    if m.robot:
+        _check_robot(m.robot, None, key)
     try:
         detail = json.loads(m.detail_json) if m.detail_json else {}
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, RecursionError) as exc:
         raise DecodeError("truncated", f"event detail is not JSON: {exc}", key) from None
+    if not isinstance(detail, dict):
+        raise DecodeError("schema", f"event detail must be a JSON object, got {type(detail).__name__}", key)
+    for name, kind in _EVENT_DETAIL.get(m.kind, ()):
+        if name in detail and not isinstance(detail[name], kind):
+            raise DecodeError("schema", f"{m.kind} event detail {name!r} must be a {kind.__name__}, "
+                                        f"got {type(detail[name]).__name__}", key)
     return Event(m.stamp_ns, m.step, m.episode, m.kind, m.robot, detail)
+
+
+_EVENT_DETAIL = {
+    "episode_start": (("scenario", str), ("seed", int)),
+    "episode_end": (("metrics", dict),),
+    "collided": (("hit", list),),
+    "rejected": (("rejected", dict),),
+}
+"""Fields of an event's detail that its readers use, with their JSON types (others pass as they are)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -850,6 +874,8 @@ def encode_experience(e: Experience) -> bytes:
 def decode_experience(payload, key: str = "", obs_dim: int | None = None) -> Experience:
     m = _parse(ExperiencePb, payload, key)
     _check_robot(m.robot, parse_key(key)[1] if key else None, key)
+    if key and m.world and m.world != parse_key(key)[0]:
+        raise DecodeError("wrong_key", f"experience of world {m.world!r} on {parse_key(key)[0]!r}'s key", key)
     r, d, a = m.rows, m.obs_dim, m.action_dim
     if r == 0 or d == 0 or a == 0:
         raise DecodeError("size", f"experience rows={r} obs_dim={d} action_dim={a}", key)
@@ -896,8 +922,12 @@ def encode_actor(version: int, params: dict, updates: int = 0, learner: str = ""
 
 def decode_actor(payload, key: str = "") -> ActorWeights:
     m = _parse(ActorWeightsPb, payload, key)
+    if m.sha256 and (len(m.sha256) != 64 or any(c not in "0123456789abcdef" for c in m.sha256)):
+        raise DecodeError("schema", "actor sha256 is not 64 lowercase hex digits", key)
     params = {}
     for t in m.tensors:
+        if not t.name or t.name in params:
+            raise DecodeError("schema", f"tensor name {t.name!r} empty or repeated", key)
         if t.dtype != "float32":
             raise DecodeError("schema", f"tensor {t.name} dtype {t.dtype!r}", key)
         n = int(np.prod(t.shape)) if len(t.shape) else 1

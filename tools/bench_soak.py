@@ -1,11 +1,13 @@
 """`hnrn bench soak --agents 32 --minutes M --json`: a long realtime run with faults injected.
 
-Router, a realtime world (episodes back to back), one agent process per robot and a recorder run
-for M minutes; every `--fault-every` seconds one fault is injected, in turn: an agent SIGKILLed
-and restarted a second later (survived when the world reports it `joined` again), or the
-recorder SIGKILLed and a new one started on a new file (survived when the killed file is still
-readable record by record and the new recorder is up). At the end everything is stopped
-gracefully and the recordings are compared with what an observer saw published:
+Router, a realtime world (episodes back to back), one agent process per robot (pinned as `hnrn
+launch` pins them) and a recorder run for M minutes under the launcher's supervisor, which
+restarts dead agents and recorders as `hnrn launch --respawn` does. Every `--fault-every`
+seconds one fault is injected, in turn: an agent SIGKILLed (survived when the world reports it
+`joined` again after its restart), or the recorder SIGKILLed (its successor writes a new file,
+reaching back into the publishers' caches to its predecessor's death; survived when the killed
+file is still readable record by record and the new recorder is up). At the end everything is
+stopped gracefully and the recordings are compared with what the fleet observer saw published:
 
 - `deadline_misses`: live robots whose command missed its 10 Hz tick (the world's count);
 - `max_rss_mb` per role and `rss_mb_over_time` (one sample per `--rss-every` s), and
@@ -40,7 +42,8 @@ KILL_TAIL_S = 1.0
 """A SIGKILLed recorder may lose what it received in its last second (chunks flush every 0.5 s):
 a recorder fault's window opens this long before the kill and closes when the successor's
 liveliness token is seen (its subscriber is declared before the token; what was published in
-between is still in the publishers' caches and fetched by its history query)."""
+between is still in the publishers' caches and fetched by its history query, which reaches back
+to the predecessor's death: `deploy.launch.RECORDER_LEAD_S`)."""
 AGENT_TAIL_S = 0.5
 """An agent fault's window (for that robot's own keys): from this long before the kill to the rejoin."""
 
@@ -95,90 +98,7 @@ def _recorded(path: Path) -> tuple[Counter, dict, int, bool]:
     return ids, ticks, count, torn
 
 
-class _Published:
-    """Observer side of the ledger. The world's streams are derived from its clock ticks (every
-    tick publishes `services.world.tick_topics` for every robot), so a sample the observer itself
-    missed still counts as published; the clock, events and the agents' cmd_vel are BLOCK streams
-    and are taken as received here. The subscriber hands samples to a Rust FIFO (this process is
-    busy too: a Python callback would make the router wait for our GIL)."""
-
-    def __init__(self, endpoint: str, world: str):
-        import zenoh
-
-        from services import messages as msg
-        from services.transport import ZenohConfig, open_session
-
-        self.msg = msg
-        self.ticks: dict[int, tuple[int, bool, int]] = {}
-        """clock stamp_ns -> (step, final, the world's wall ns when it published the tick)."""
-        self.wall_to_mono = time.monotonic() - time.time()
-        self.events: list[tuple[float, object]] = []
-        self.counted: Counter = Counter()
-        """(topic, stamp_ns) of every event and cmd_vel message received."""
-        self.received_at: dict = {}
-        """(topic, stamp_ns) -> when the first such message was published (monotonic s)."""
-        self.lock = threading.Lock()
-        self.session = open_session(ZenohConfig(mode="client", connect=[endpoint]))
-        self.subs = [self.session.declare_subscriber(k, zenoh.handlers.FifoChannel(1 << 16))
-                     for k in (msg.world_key(world, "clock"), msg.world_key(world, "events"), f"hnrn/{world}/*/cmd_vel")]
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._drain, daemon=True)
-        self.thread.start()
-
-    @property
-    def seen(self) -> bool:
-        return bool(self.ticks)
-
-    def _drain(self) -> None:
-        msg = self.msg
-        while True:
-            got = 0
-            for sub in self.subs:
-                while (sample := sub.try_recv()) is not None:
-                    got += 1
-                    self._take(msg, time.monotonic(), str(sample.key_expr), sample)
-            if not got:
-                if self._stop.is_set():
-                    return
-                time.sleep(0.005)
-
-    def _take(self, msg, t: float, key: str, sample) -> None:
-        att = msg.decode_attachment(sample.attachment.to_bytes() if sample.attachment is not None else None)
-        try:
-            if key.endswith("/clock"):
-                c = msg.decode_clock(sample.payload.to_bytes(), key)
-                with self.lock:
-                    self.ticks[c.stamp_ns] = (c.step, c.done, c.wall_ns)
-                return
-            if key.endswith("/events"):
-                e = msg.decode_event(sample.payload.to_bytes(), key)
-                with self.lock:
-                    self.events.append((t, e))
-        except msg.DecodeError:
-            return
-        if att is not None:
-            # when it was published (the sender's own timestamp: every session stamps its
-            # samples), not when this busy process got round to it: a message is classed as
-            # graceful or fault-time by when it left
-            ts = sample.timestamp
-            sent = ts.get_time().timestamp() + self.wall_to_mono if ts is not None else t
-            with self.lock:
-                self.counted[(key, att[0])] += 1
-                self.received_at.setdefault((key, att[0]), sent)
-
-    def recorder_live(self, world: str) -> bool:
-        replies = self.session.liveliness().get(self.msg.alive_key(world, "recorder"), timeout=1.0)
-        return any(r.ok is not None for r in replies)
-
-    def close(self) -> None:
-        self._stop.set()
-        self.thread.join(10.0)
-        for s in self.subs:
-            s.undeclare()
-        self.session.close()
-
-
-def ledger(obs: "_Published", recordings: list[tuple[Counter, dict]], robots: list[str], world: str,
+def ledger(obs, recordings: list[tuple[Counter, dict]], robots: list[str], world: str,
            fault_windows: list[tuple[float, float]], agent_windows: dict[str, list[tuple[float, float]]],
            t0: float) -> dict:
     """Published vs recorded, per topic, split by whether the message left while a fault had the
@@ -189,7 +109,7 @@ def ledger(obs: "_Published", recordings: list[tuple[Counter, dict]], robots: li
     from services.world import WorldServiceConfig, tick_topics
 
     cfg = WorldServiceConfig()
-    ticks = dict(obs.ticks)
+    ticks = dict(obs.seen.ticks)
     for _, rec_ticks in recordings:
         for stamp, v in rec_ticks.items():
             ticks.setdefault(stamp, v)
@@ -205,9 +125,9 @@ def ledger(obs: "_Published", recordings: list[tuple[Counter, dict]], robots: li
             for topic in robot_topics:
                 expected[(f"hnrn/{world}/{r}/{topic}", stamp)] += 1
                 when[(f"hnrn/{world}/{r}/{topic}", stamp)] = t
-    for ident, n in obs.counted.items():  # events and cmd_vel: as many as the observer received
+    for ident, n in obs.seen.counted.items():  # events and cmd_vel: as many as the observer received
         expected[ident] = max(expected[ident], n)
-        when.setdefault(ident, obs.received_at.get(ident, t0))
+        when.setdefault(ident, obs.seen.sent_at.get(ident, t0))
     recorded: Counter = Counter()
     for ids, _ in recordings:
         recorded |= ids  # max per id
@@ -257,9 +177,11 @@ def _collision_kinds(events) -> dict:
 def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every: int = 4, scenario: str = "random",
          policy: str = "hnrn", seed: int = 0, rss_every_s: float = 5.0, out_dir: str | None = None,
          progress: bool = True) -> dict:
-    from deploy.launch import resolve_scenario
+    from deploy.launch import agent_cpus, recorder_argv, resolve_policy, resolve_scenario
+    from deploy.observer import FleetObserver
+    from deploy.supervisor import Supervisor
     from services import world as _world  # noqa: F401  imported now: the ledger needs it at the end
-    from tools.faults import Cluster
+    from services.transport import free_port, wait_for_port
 
     if agents < 1:
         raise UserError(f"--agents must be >= 1, got {agents}")
@@ -268,35 +190,37 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
     if recorder_every < 1:
         raise UserError(f"--recorder-every must be >= 1, got {recorder_every}")
     scenario, n = resolve_scenario(scenario, agents)
-    if policy == "hnrn":
-        from hnrn_core.policies.hnrn import WEIGHTS_DIR
-
-        missing = [f for f in ("actor.npz", "hmm.npz") if not (WEIGHTS_DIR / f).exists()]
-        if missing:
-            print(f"hnrn bench soak: HNRN weights {', '.join(missing)} missing in {WEIGHTS_DIR}: "
-                  f"agents run the target controller", file=sys.stderr)
-            policy = "target"
+    policy, options, warning = resolve_policy(policy, {})
+    if warning:
+        print(f"hnrn bench soak: {warning}", file=sys.stderr)
     out = Path(out_dir or tempfile.mkdtemp(prefix="hnrn-soak-"))
     out.mkdir(parents=True, exist_ok=True)
     rng = random.Random(seed)
     world = "w0"
     robots = [f"robot{i}" for i in range(n)]
     faults = {"agent_kill": [0, 0], "recorder_drop": [0, 0]}  # kind -> [injected, survived]
-    recorders: list[dict] = []  # {"file", "ready", "end", "killed"}
+    recorders: list[dict] = []  # {"file", "ready", "end", "killed", "gone"}
     rss_samples: list[dict] = []
     max_rss: dict[str, float] = {}
-    pending_joins: list[tuple[str, float]] = []
     kills: list[tuple[str, float]] = []
-    fault_windows: list[tuple[float, float]] = []
     duration = minutes * 60.0
     load_start = os.getloadavg()[0]
+    # The launcher's supervisor, restarting what the launcher's --respawn restarts (agents pinned as
+    # it pins them, a recorder on a new file reaching back to its predecessor's death); the soak
+    # only kills.
+    sup = Supervisor(out / "logs", respawn=("agent", "recorder"), prog="hnrn bench soak")
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    files: list[str] = []
 
-    def sample_rss(cluster, t0):
+    def sample_rss(t0):
         groups: dict[str, list[float]] = {}
-        for name, mb in cluster.rss().items():
-            role = cluster.children[name].role
-            groups.setdefault(role, []).append(mb)
-            max_rss[role] = max(max_rss.get(role, 0.0), mb)
+        for name, c in sup.children.items():
+            mb = sup.rss_mb(name)
+            if mb is None:
+                continue
+            groups.setdefault(c.role, []).append(mb)
+            max_rss[c.role] = max(max_rss.get(c.role, 0.0), mb)
         row = {"t_s": round(time.monotonic() - t0, 1)}
         for role, vals in groups.items():
             row[role] = round(max(vals), 1)
@@ -304,108 +228,118 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
                 row["agent_mean"] = round(sum(vals) / len(vals), 1)
         rss_samples.append(row)
 
-    def start_recorder(cluster, obs, k):
-        f = out / f"rec-{k}.mcap"
-        cluster.start("recorder", "recorder", ["--output", str(f), "--world", world])
-        rec = {"file": f, "ready": None, "end": None, "killed": False}
-        recorders.append(rec)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if obs.recorder_live(world):
+    def track_recorder(obs) -> None:
+        """A recorder started by the supervisor is ready when its token is seen (after its
+        predecessor's token went away)."""
+        c = sup.children["recorder"]
+        while len(recorders) < c.starts:
+            recorders.append({"file": Path(files[len(recorders)]), "ready": None, "end": None, "killed": False,
+                              "gone": not recorders})
+        rec = recorders[-1]
+        if rec["ready"] is None and c.alive():
+            live = obs.live(world, "recorder")
+            if not rec["gone"]:
+                rec["gone"] = not live
+            elif live:
                 rec["ready"] = time.monotonic()
-                return rec
-            time.sleep(0.05)
-        return rec
+
+    def joined_since(obs, robot, t_kill) -> bool:
+        return any(e.robot == robot and t > t_kill for t, e in obs.events("joined"))
 
     world_exit = None
-    with Cluster(out / "logs") as cluster:
-        obs = _Published(cluster.endpoint, world)
-        try:
-            start_recorder(cluster, obs, 0)
-            for r in robots:
-                cluster.start(r, "agent", ["--robot", r, "--policy", policy])
-            cluster.start("world", "world", ["--scenario", scenario, "--seed", str(seed), "--mode", "realtime",
-                                             "--episodes", "0", "--startup-timeout", "180", "--wait-for", "recorder",
-                                             "--result", str(out / "world.json")])
-            deadline = time.monotonic() + 240
-            while not obs.seen:
-                if time.monotonic() > deadline or not cluster.alive("world"):
-                    raise UserError(f"the soak run did not start: {cluster.log('world', 5)}")
-                time.sleep(0.2)
-            t0 = time.monotonic()
-            next_fault = t0 + fault_every_s
-            next_rss = t0
-            k_fault = 0
-            bar = None
-            if progress:
-                from tqdm import tqdm
+    obs = None
+    try:
+        sup.spawn("router", "router", ["router", "--listen", endpoint])
+        if not wait_for_port("127.0.0.1", port, 15.0):
+            raise UserError(f"the router did not come up on {endpoint}: see {out / 'logs' / 'router.log'}")
+        obs = FleetObserver(endpoint, [world], clock=True, events=True, cmds=True)
+        sup.spawn("recorder", "recorder", recorder_argv(str(out / "rec.mcap"), [world], endpoint, sup, files))
+        cpus = agent_cpus(n)
+        for i, r in enumerate(robots):
+            sup.spawn("agent", r, ["agent", "--robot", r, "--policy", policy, "--policy-options", json.dumps(options),
+                                   "--connect", endpoint], cpu=cpus[i], robot=r)
+        sup.spawn("world", "world", ["world", "--scenario", scenario, "--seed", str(seed), "--mode", "realtime",
+                                     "--episodes", "0", "--startup-timeout", "180", "--wait-for", "recorder",
+                                     "--result", str(out / "world.json"), "--connect", endpoint])
+        deadline = time.monotonic() + 240
+        while not obs.seen.ticks:
+            sup.poll()
+            track_recorder(obs)
+            if time.monotonic() > deadline or not sup.alive("world"):
+                raise UserError(f"the soak run did not start: {sup.log_tail('world', 5)}")
+            time.sleep(0.2)
+        t0 = time.monotonic()
+        next_fault = t0 + fault_every_s
+        next_rss = t0
+        k_fault = 0
+        bar = None
+        if progress:
+            from tqdm import tqdm
 
-                bar = tqdm(total=int(duration), desc=f"soak {scenario} realtime", unit="s", file=sys.stderr, leave=False)
-            while time.monotonic() - t0 < duration:
-                now = time.monotonic()
-                if not cluster.alive("world"):
-                    raise UserError(f"the world died during the soak run: {cluster.log('world', 5)}")
-                if now >= next_rss:
-                    sample_rss(cluster, t0)
-                    next_rss += rss_every_s
-                if now >= next_fault:
-                    k_fault += 1
-                    if k_fault % recorder_every == 0:
-                        faults["recorder_drop"][0] += 1
-                        t_kill = time.monotonic()
-                        recorders[-1]["end"] = t_kill
-                        recorders[-1]["killed"] = True
-                        cluster.kill("recorder", signal.SIGKILL)
-                        rec = start_recorder(cluster, obs, len(recorders))
-                        fault_windows.append((t_kill - KILL_TAIL_S, rec["ready"] or float("inf")))
-                    else:
-                        # not one whose new agent is still starting (that would be two faults at once)
-                        joined_now = {(e.robot, t) for t, e in list(obs.events) if e.kind == "joined"}
-                        starting = {v for v, tr in pending_joins if not any(r == v and t >= tr - 0.5 for r, t in joined_now)}
-                        victim = rng.choice([r for r in robots if r not in starting] or robots)
-                        faults["agent_kill"][0] += 1
-                        kills.append((victim, time.monotonic()))
-                        cluster.kill(victim, signal.SIGKILL)
-                        time.sleep(1.0)
-                        cluster.restart(victim)
-                        pending_joins.append((victim, time.monotonic()))
-                    next_fault = time.monotonic() + fault_every_s
-                if bar is not None:
-                    bar.n = min(int(duration), int(time.monotonic() - t0))
-                    bar.refresh()
-                time.sleep(0.05)
+            bar = tqdm(total=int(duration), desc=f"soak {scenario} realtime", unit="s", file=sys.stderr, leave=False)
+        while time.monotonic() - t0 < duration:
+            sup.poll()
+            track_recorder(obs)
+            now = time.monotonic()
+            if not sup.alive("world"):
+                raise UserError(f"the world died during the soak run: {sup.log_tail('world', 5)}")
+            if now >= next_rss:
+                sample_rss(t0)
+                next_rss += rss_every_s
+            if now >= next_fault:
+                k_fault += 1
+                if k_fault % recorder_every == 0 and recorders[-1]["ready"] is not None:
+                    faults["recorder_drop"][0] += 1
+                    recorders[-1]["end"] = recorders[-1]["killed"] = time.monotonic()
+                    sup.kill("recorder")
+                else:
+                    # not one whose new agent has not joined yet (that would be two faults at once)
+                    starting = {v for v, tk in kills if not joined_since(obs, v, tk)}
+                    victim = rng.choice([r for r in robots if r not in starting] or robots)
+                    faults["agent_kill"][0] += 1
+                    kills.append((victim, time.monotonic()))
+                    sup.kill(victim)
+                next_fault = time.monotonic() + fault_every_s
             if bar is not None:
-                bar.close()
-            deadline = time.monotonic() + 60.0  # let the last restarted agents join
-            while time.monotonic() < deadline:
-                joined_now = {(e.robot, t) for t, e in list(obs.events) if e.kind == "joined"}
-                if all(any(r == v and t >= tr - 0.5 for r, t in joined_now) for v, tr in pending_joins):
-                    break
-                time.sleep(0.2)
-            sample_rss(cluster, t0)
-            t_stop = time.monotonic()
-            code = cluster.stop("world", timeout_s=30)
-            # A world that had to be killed wrote its threads' stacks (SIGUSR1) last: keep them all.
-            world_exit = {"code": code, "stop_s": round(time.monotonic() - t_stop, 1),
-                          "log_tail": cluster.log("world", 5 if code == 0 else 80)}
-            world_stopped = time.monotonic()
-            time.sleep(0.5)
-            for r in robots:
-                cluster.stop(r)
-            recorders[-1]["end"] = world_stopped
-            cluster.stop("recorder", timeout_s=60)
-        finally:
+                bar.n = min(int(duration), int(time.monotonic() - t0))
+                bar.refresh()
+            time.sleep(0.05)
+        if bar is not None:
+            bar.close()
+        deadline = time.monotonic() + 60.0  # let the last restarted agents join, the last recorder come up
+        while time.monotonic() < deadline:
+            sup.poll()
+            track_recorder(obs)
+            if all(joined_since(obs, v, tk) for v, tk in kills) and recorders[-1]["ready"] is not None:
+                break
+            time.sleep(0.2)
+        sample_rss(t0)
+        t_stop = time.monotonic()
+        code = sup.stop_one("world", 30)
+        # A world that had to be killed wrote its threads' stacks (SIGUSR1) last: keep them all.
+        world_exit = {"code": code, "stop_s": round(time.monotonic() - t_stop, 1),
+                      "log_tail": sup.log_tail("world", 5 if code == 0 else 80)}
+        world_stopped = time.monotonic()
+        time.sleep(0.5)
+        sup.stop(("agent",))
+        recorders[-1]["end"] = world_stopped
+        sup.stop_one("recorder", 60)
+    finally:
+        if obs is not None:
             obs.close()
+        sup.shutdown()
+    fault_windows = [(rec["killed"] - KILL_TAIL_S, nxt["ready"] or float("inf"))
+                     for rec, nxt in zip(recorders, recorders[1:]) if rec["killed"]]
+    pending_joins = kills
     world_result = json.loads((out / "world.json").read_text()) if (out / "world.json").exists() else {}
 
-    joined = [(t, e.robot) for t, e in obs.events if e.kind == "joined"]
-    collided = [(t, e.robot) for t, e in obs.events if e.kind == "collided"]
+    joined = [(t, e.robot) for t, e in obs.events("joined")]
     # A killed agent's robot stands still until its new agent joins: a collision of that robot
     # from the kill to 3 s after the rejoin is one the fault may have caused.
     victim_collisions = 0
     victim_detail = []  # the evidence: when it died, was stopped, rejoined, collided, and with what
-    lost_at = [(t, e.robot) for t, e in obs.events if e.kind == "lost"]
-    collided_events = [(t, e) for t, e in obs.events if e.kind == "collided"]
+    lost_at = [(t, e.robot) for t, e in obs.events("lost")]
+    collided_events = obs.events("collided")
     for victim, t_kill in kills:
         t_join = min((t for t, r in joined if r == victim and t >= t_kill), default=float("inf"))
         t_lost = min((t for t, r in lost_at if r == victim and t >= t_kill), default=None)
@@ -419,7 +353,7 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
                                       "detail": e.detail})
     not_rejoined = []
     for victim, t_restart in pending_joins:
-        if any(r == victim and t >= t_restart - 0.5 for t, r in joined):
+        if any(r == victim and t > t_restart for t, r in joined):
             faults["agent_kill"][1] += 1
         else:
             not_rejoined.append({"robot": victim, "restarted_at_s": round(t_restart - t0, 1)})
@@ -438,7 +372,7 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
         if rec["killed"] and count > 0 and i + 1 < len(recorders) and recorders[i + 1]["ready"] is not None:
             faults["recorder_drop"][1] += 1
         per_recorder.append({"file": rec["file"].name, "from_s": round(rec["ready"] - t0, 1) if rec["ready"] else None,
-                             "to_s": round(rec["end"] - t0, 1) if rec["end"] else None, "killed": rec["killed"],
+                             "to_s": round(rec["end"] - t0, 1) if rec["end"] else None, "killed": bool(rec["killed"]),
                              "messages": count, "torn_tail": torn})
     book = ledger(obs, recordings, robots, world, fault_windows, agent_windows, t0)
     episodes = world_result.get("episodes", [])
@@ -467,6 +401,7 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
         "messages_by_topic": book["messages_by_topic"],
         "lost_graceful_at_s": book["lost_graceful_at_s"], "lost_during_faults_at_s": book["lost_during_faults_at_s"],
         "fault_windows_s": [[round(a - t0, 1), round(b - t0, 1)] for a, b in fault_windows],
+        "restarts": [d.as_dict() for d in sup.deaths],
         "recordings": per_recorder, "not_rejoined": not_rejoined,
         "faults_injected": sum(v[0] for v in faults.values()),
         "faults_survived": sum(v[1] for v in faults.values()),

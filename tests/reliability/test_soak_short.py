@@ -22,5 +22,11 @@ def test_short_soak_survives_every_fault_and_loses_no_message(tmp_path):
     # every kind of recorded message was accounted for, and the split adds up
     assert set(res["messages_by_topic"]) >= {"state", "scan", "pose", "goal", "clock", "scene", "cmd_vel", "events"}
     assert res["messages_lost"] == res["messages_lost_graceful"] + res["messages_lost_during_faults"]
-    # The goal of issue 6: nothing published while a recorder was up is missing from the recordings.
+    # nothing published while a recorder was up is missing from the recordings ...
     assert res["messages_lost_graceful"] == 0, (res["lost_graceful_at_s"], res["messages_by_topic"])
+    # ... nor what was published while one was dead or starting: a restarted recorder fetches it
+    # from the publishers' caches, back to its predecessor's death
+    assert res["messages_lost_during_faults"] == 0, (res["lost_during_faults_at_s"], res["fault_windows_s"])
+    assert len(res["recordings"]) == res["faults"]["recorder_drop"]["injected"] + 1
+    # the faults went through the launcher's supervisor: one restart per kill
+    assert [d["action"] for d in res["restarts"]] == ["restart"] * res["faults_injected"], res["restarts"]
