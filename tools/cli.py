@@ -25,6 +25,8 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("replay", "tools.replay", "re-publish, render or verify an MCAP recording"),
     ("demo", "tools.demo", "the main job: a local multi-process run on loopback, recorded"),
     ("serve", "services.main", "run one service (world, agent, learner, recorder) in this process"),
+    ("drive", "tools.drive", "an HNRN agent drives a ROS 2 robot to a goal: hnrn drive --ros2 --robot NS --goal X Y"),
+    ("export", "tools.export_cmd", "convert a recording: hnrn export rosbag2 RUN.mcap OUT/ (for ROS 2 tools)"),
 ]
 
 
