@@ -136,3 +136,56 @@ def test_clock_is_the_simulation_time_and_never_goes_back(fleet_run):
     assert all(ns % 100_000_000 == 0 for ns in clock)
     bridge = json.loads((fleet_run["log_dir"] / "ros2-bridge-result.json").read_text())
     assert bridge["rejected"] == 0 and bridge["robots"] == 4 and bridge["state"] >= 4 * STEPS
+
+
+@pytest.mark.slow
+def test_the_recording_exports_to_a_rosbag2_folder_that_rclpy_deserializes(fleet_run, tmp_path):
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import deserialize_message
+    from rosbags.rosbag2 import Reader
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import LaserScan
+
+    out = tmp_path / "bag"
+    done = subprocess.run([sys.executable, "-m", "tools.cli", "export", "rosbag2", str(fleet_run["record"]), str(out),
+                           "--json"], capture_output=True, text=True, timeout=120, cwd=Path(__file__).resolve().parents[2])
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert (out / "metadata.yaml").exists() and len(list(out.glob("*.mcap"))) == 1
+    classes = {"sensor_msgs/msg/LaserScan": LaserScan, "nav_msgs/msg/Odometry": Odometry,
+               "geometry_msgs/msg/PoseStamped": PoseStamped, "geometry_msgs/msg/TwistStamped": TwistStamped,
+               "rosgraph_msgs/msg/Clock": Clock}
+    seen: dict[str, list] = {}
+    meta = (out / "metadata.yaml").read_text()
+    assert "storage_identifier: mcap" in meta and "version: 9" in meta
+    with Reader(out) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        for r in ROBOTS:
+            assert types[f"/{r}/scan"] == "sensor_msgs/msg/LaserScan" and types[f"/{r}/odom"] == "nav_msgs/msg/Odometry"
+            assert types[f"/{r}/cmd_vel"] == "geometry_msgs/msg/TwistStamped"
+            assert types[f"/{r}/goal_pose"] == "geometry_msgs/msg/PoseStamped"
+        assert types["/clock"] == "rosgraph_msgs/msg/Clock" and types["/tf"] == "tf2_msgs/msg/TFMessage"
+        tf_raw = []
+        for conn, stamp, raw in reader.messages():
+            if conn.topic == "/tf":
+                tf_raw.append(raw)
+                continue
+            m = deserialize_message(raw, classes[conn.msgtype])  # rclpy reads what rosbags wrote
+            seen.setdefault(conn.topic, []).append((stamp, m))
+    for r in ROBOTS:
+        scans = seen[f"/{r}/scan"]
+        assert len(scans) >= STEPS
+        for stamp, s in scans:
+            assert s.header.frame_id == f"{r}/base_scan" and len(s.ranges) == 360
+            assert stamp == s.header.stamp.sec * 10**9 + s.header.stamp.nanosec  # bag time = simulation time
+        assert all(o.child_frame_id == f"{r}/base_footprint" for _, o in seen[f"/{r}/odom"])
+        assert len(seen[f"/{r}/cmd_vel"]) >= STEPS - 1
+    clock = [c.clock.sec * 10**9 + c.clock.nanosec for _, c in seen["/clock"]]
+    assert clock == sorted(clock) and len(clock) >= STEPS
+    # /tf: rclpy has no tf2_msgs here; rosbags reads its own CDR back
+    from rosbags.typesys import Stores, get_typestore
+
+    tf = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(tf_raw[-1], "tf2_msgs/msg/TFMessage")
+    frames = {(t.header.frame_id, t.child_frame_id) for t in tf.transforms}
+    assert len(tf_raw) >= 4 * STEPS and len(frames) == 3
+    assert ("world", tf.transforms[0].child_frame_id) in frames and tf.transforms[1].child_frame_id.endswith("/base_footprint")
