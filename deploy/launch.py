@@ -33,7 +33,7 @@ from pathlib import Path
 
 import psutil
 
-from deploy.supervisor import Death, RestartPolicy, Supervisor
+from deploy.supervisor import Death, RestartPolicy, Supervisor, agent_cpus  # noqa: F401  (agent_cpus: used here and by the soak)
 from hnrn_core.errors import UserError
 
 EXIT_OK = 0
@@ -163,28 +163,10 @@ class AgentRss:
                 self.max_mb = r if self.max_mb is None else max(self.max_mb, r)
 
 
-def agent_cpus(n_agents: int) -> list[int | None]:
-    """The CPU each agent is pinned to: round robin over the CPUs this process may use.
-
-    Why: the world wakes every agent at once each tick. Left to itself, Linux places the woken
-    agents on whichever core is idle, so when another process holds one core (a training run
-    beside the demo) nearly all of them queue on the other one and latency doubles. Measured
-    with 32 agents on 2 cores beside one training process (nice 10): realtime latency p99 34-43
-    ms unpinned, 23 ms pinned; the agents' CPU per step is the same. None: pinning not possible
-    (one CPU only)."""
-    try:
-        cpus = sorted(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return [None] * n_agents
-    if len(cpus) < 2:
-        return [None] * n_agents
-    return [cpus[i % len(cpus)] for i in range(n_agents)]
-
-
 def _world_argv(cfg: LaunchConfig, world: str, seed: int, endpoint: str, result: Path) -> list[str]:
     argv = ["world", "--world", world, "--scenario", cfg.scenario, "--seed", str(seed), "--mode", cfg.mode,
             "--episodes", str(cfg.episodes), "--backend", cfg.backend, "--connect", endpoint, "--result", str(result),
-            "--startup-timeout", str(cfg.startup_timeout_s)]
+            "--startup-timeout", str(cfg.startup_timeout_s), "--start-without-missing"]
     if cfg.max_steps is not None:
         argv += ["--max-steps", str(cfg.max_steps)]
     if cfg.record:
@@ -468,6 +450,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--respawn", action="store_true",
                         help="restart dead agents, learner, recorder and Foxglove bridge (back-off 0.5 s doubling to 8 s, "
                              "at most 5 restarts a minute each); without it the run goes on without them")
+    parser.add_argument("--restart-budget", type=int, default=5, metavar="N",
+                        help="--respawn: restarts of one process allowed within --restart-window before it is given up")
+    parser.add_argument("--restart-window", type=float, default=60.0, metavar="S")
+    parser.add_argument("--startup-timeout", type=float, default=60.0, metavar="S",
+                        help="seconds the world waits for every agent; then it starts with those that are live "
+                             "(the others' robots lost until their agents come)")
     parser.add_argument("--no-pin-agents", action="store_true",
                         help="let Linux place the agent processes (default: agent i pinned to CPU i mod n, so agents "
                              "woken together spread over every core even when another process holds one)")
@@ -478,11 +466,14 @@ def config_from_args(args) -> LaunchConfig:
         raise UserError(f"--episodes must be >= 0, got {args.episodes}")
     if args.episodes == 0 and args.duration is None:
         raise UserError("--episodes 0 runs forever: pass --duration SECONDS")
+    if args.restart_budget < 0 or not args.restart_window > 0 or not args.startup_timeout > 0:
+        raise UserError("--restart-budget must be >= 0, --restart-window and --startup-timeout positive")
     return LaunchConfig(scenario=args.scenario, agents=args.agents, mode=args.mode, learn=args.learn, record=args.record,
                         seed=args.seed, backend=args.backend, episodes=args.episodes, max_steps=args.max_steps,
                         policy=args.policy, worlds=args.worlds, foxglove=args.foxglove, log_dir=args.log_dir,
                         progress=not args.no_progress, duration_s=args.duration, pin_agents=not args.no_pin_agents,
-                        respawn=args.respawn, ros2=args.ros2)
+                        respawn=args.respawn, ros2=args.ros2, startup_timeout_s=args.startup_timeout,
+                        restart_policy=RestartPolicy(budget=args.restart_budget, window_s=args.restart_window))
 
 
 def run(args) -> int:

@@ -73,6 +73,7 @@ class Death:
     robot: str = ""
     wall_ns: int = 0
     """When it was noticed (ns since the epoch)."""
+    note: str = ""
 
     @property
     def how(self) -> str:
@@ -85,7 +86,7 @@ class Death:
 
     def line(self) -> str:
         who = f"{self.role} {self.name}" + (f" ({self.robot})" if self.robot and self.robot not in self.name else "")
-        then = {"restart": f", restarted after {self.delay_s:g} s", "given_up": ", given up (restart budget spent)"}
+        then = {"restart": f", restarted after {self.delay_s or 0:g} s", "given_up": f"; {self.note}"}
         return f"{who} pid {self.pid} died at +{self.at_s:.1f} s, {self.how}{then.get(self.action, '')}"
 
     def as_dict(self) -> dict:
@@ -133,6 +134,24 @@ class Child:
             except psutil.Error:
                 return None
         return self._ps
+
+
+def agent_cpus(n_agents: int) -> list[int | None]:
+    """The CPU each agent is pinned to: round robin over the CPUs this process may use.
+
+    Why: the world wakes every agent at once each tick. Left to itself, Linux places the woken
+    agents on whichever core is idle, so when another process holds one core (a training run
+    beside the demo) nearly all of them queue on the other one and latency doubles. Measured
+    with 32 agents on 2 cores beside one training process (nice 10): realtime latency p99 34-43
+    ms unpinned, 23 ms pinned; the agents' CPU per step is the same. None: pinning not possible
+    (one CPU only)."""
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return [None] * n_agents
+    if len(cpus) < 2:
+        return [None] * n_agents
+    return [cpus[i % len(cpus)] for i in range(n_agents)]
 
 
 def pin(pid: int, cpu: int | None) -> None:
@@ -276,10 +295,9 @@ class Supervisor:
                 c.recent = [t for t in c.recent if now - t < self.policy.window_s]
                 if len(c.recent) >= self.policy.budget:
                     d.action = "given_up"
+                    d.note = (f"gave up on {c.name}: it died {len(c.recent) + 1} times in {self.policy.window_s:g} s "
+                              f"(restart budget {self.policy.budget}); see {self.log_dir / (c.name + '.log')}")
                     c.given_up = True
-                    print(f"{self.prog}: gave up on {c.name}: it died {len(c.recent) + 1} times in "
-                          f"{self.policy.window_s:g} s (last: {d.how}); see {self.log_dir / (c.name + '.log')}",
-                          file=self.out, flush=True)
                 else:
                     c.consecutive = 1 if now - c.started_at >= self.policy.healthy_s else c.consecutive + 1
                     d.action, d.delay_s = "restart", self.policy.delay(c.consecutive)

@@ -71,6 +71,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--lockstep-timeout", type=float, default=2.0, help="lockstep: seconds to wait for commands")
     p.add_argument("--startup-timeout", type=float, default=60.0, help="seconds to wait for all agents")
     p.add_argument("--result", default=None, metavar="FILE", help="write metrics and timings as JSON here")
+    p.add_argument("--start-without-missing", action="store_true",
+                   help="at --startup-timeout, start with the agents that are live (their robots lost until they come)")
     p.add_argument("--no-early-stop", action="store_true", help="run every episode to its cap even when all robots are done")
     _zenoh_args(p, "client")
 
@@ -136,7 +138,8 @@ def run(args) -> int:
             world=args.world, scenario=args.scenario, seed=args.seed, mode=args.mode, episodes=args.episodes,
             max_steps=args.max_steps, backend=args.backend, wait_for=args.wait_for,
             lockstep_timeout_s=args.lockstep_timeout, startup_timeout_s=args.startup_timeout,
-            result_file=args.result, stop_when_done=not args.no_early_stop, zenoh=_zenoh_from(args)))
+            result_file=args.result, stop_when_done=not args.no_early_stop,
+            start_without_missing=args.start_without_missing, zenoh=_zenoh_from(args)))
     if role == "agent":
         from services.agent import AgentConfig, main
 

@@ -66,6 +66,10 @@ class WorldServiceConfig:
     """How long to wait for every agent (and `wait_for`) before step 0."""
     wait_for: list[str] = field(default_factory=list)
     """Other liveliness tokens to wait for before step 0, e.g. ["recorder"]."""
+    start_without_missing: bool = False
+    """At `startup_timeout_s`, start with the agents that are live (at least one; `wait_for` all):
+    the missing ones' robots are lost from step 0 and rejoin when their agent comes (the launcher's
+    default: one agent that cannot start must not stop the fleet)."""
     backend: str = "fast"
     scene_every: int = 5
     """Steps between SceneUpdates (robots); targets/obstacles go with the first, every 50th and the last."""
@@ -290,6 +294,12 @@ class WorldService:
                 return
             if time.monotonic() > deadline:
                 missing = sorted(wanted - self.live, key=lambda s: (len(s), s))
+                if (self.cfg.start_without_missing and set(self.cfg.wait_for) <= self.live
+                        and set(self.names) & self.live):
+                    print(f"world {self.cfg.world}: starting without {', '.join(missing[:8])}"
+                          f"{' ...' if len(missing) > 8 else ''} (not live after {self.cfg.startup_timeout_s:g} s): "
+                          f"lost until their agents come", file=sys.stderr, flush=True)
+                    return
                 raise UserError(f"world {self.cfg.world}: {len(missing)} participants not live after "
                                 f"{self.cfg.startup_timeout_s:g} s: {', '.join(missing[:8])}"
                                 f"{' ...' if len(missing) > 8 else ''} (start the agents / recorder)")

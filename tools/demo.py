@@ -8,6 +8,7 @@ MCAP file (open it in Foxglove with deploy/foxglove/hnrn-layout.json) and the PN
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from deploy.launch import LaunchConfig, launch, summary_lines
@@ -37,10 +38,24 @@ def run(args) -> int:
         return res.returncode
     rec = load(str(mcap))
     render(rec, str(png))
+    diverged = []
     for ep in sorted(rec.episodes):
         v = verify_episode(rec.episodes[ep])
-        print(f"replay --verify episode {ep}: max divergence {v['max_divergence']:.3g} over {v['steps']} steps "
-              f"({'reproducible' if v['verified'] else 'DIVERGES'})")
+        if not v["verified"]:
+            diverged.append(ep)
+        if "max_divergence" in v:
+            print(f"replay --verify episode {ep}: max divergence {v['max_divergence']:.3g} over {v['steps']} steps "
+                  f"({'reproducible' if v['verified'] else 'DIVERGES'})")
+        else:
+            print(f"replay --verify episode {ep}: not verified ({v.get('reason')})")
     print(f"MCAP recording: {mcap.resolve()}  (Foxglove: open it with deploy/foxglove/hnrn-layout.json)")
     print(f"trajectory PNG: {png.resolve()}")
+    failed = [f"{w['world']} episode {e['episode']}" for w in res.worlds for e in w["episodes"] if not e["metrics"]["success"]]
+    if not rec.episodes:
+        diverged.append("(none recorded)")
+    if diverged or failed:
+        what = ([f"the replay of episode(s) {', '.join(map(str, diverged))} diverges"] if diverged else []) + \
+               ([f"{', '.join(failed)} failed (not every robot arrived)"] if failed else [])
+        print(f"hnrn demo: {'; '.join(what)}: see the summary above and {out / 'logs'}", file=sys.stderr)
+        return 1
     return 0

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -35,6 +36,8 @@ class EpisodeRecord:
     """(step, robot index) -> CmdVel (the agent's answer)."""
     lost: dict = field(default_factory=dict)
     """robot index -> step at which the world marked it lost."""
+    presence: list = field(default_factory=list)
+    """(step, robot index, "lost" or "joined") in order: a restarted agent's robot drives again."""
 
     def poses(self) -> np.ndarray:
         """(steps+1, N, 3) recorded poses; NaN where a state is missing."""
@@ -126,6 +129,9 @@ def load(path: str, recover: bool = False, keep_raw: bool = False) -> Recording:
                         ep.end = e.detail
                     elif e.kind == "lost" and e.robot:
                         ep.lost.setdefault(msg.robot_index(e.robot), e.step)
+                        ep.presence.append((e.step, msg.robot_index(e.robot), "lost"))
+                    elif e.kind == "joined" and e.robot and msg.robot_index(e.robot) in ep.lost:
+                        ep.presence.append((e.step, msg.robot_index(e.robot), "joined"))
             except msg.DecodeError:
                 continue  # a foreign or broken message: not part of the replayed episode
     except FileNotFoundError:
@@ -163,9 +169,15 @@ def verify_episode(ep: EpisodeRecord) -> dict:
                 worst, worst_step = err, k
         if k == steps:
             break
-        for i, at in ep.lost.items():
-            if at == k and not world.state.done[i]:
+        for at, i, what in ep.presence:
+            if at != k or i >= n:
+                continue
+            st = world.state
+            if what == "lost" and not st.done[i]:
                 world.mark_lost(i)
+            elif what == "joined" and st.lost[i] and not (st.arrived[i] or st.collided[i]):
+                st.lost[i] = False  # as the world does when a restarted agent takes its robot back
+                st.done_step[i] = -1
         cmd = np.zeros((n, 2))
         for i in range(n):
             nxt = ep.states.get((k + 1, i))
@@ -355,6 +367,12 @@ def run(args) -> int:
         results = [verify_episode(ep) for _, ep in sorted(rec.episodes.items())]
         report["verify"] = results
         rc = 0 if results and all(r["verified"] for r in results) else 1
+        for r in results if results else [{"episode": None, "verified": False, "reason": "no episode recorded"}]:
+            if not r["verified"]:
+                why = r.get("reason") or (f"re-simulation diverges by up to {r['max_divergence']:.3g} (first at step "
+                                          f"{r['first_worst_step']}), {r['missing_states']} states missing")
+                print(f"hnrn replay: NOT verified: episode {r['episode']} of {args.file}: {why}; the recording does not "
+                      f"match a re-simulation of its seed and applied commands", file=sys.stderr)
     if publish:
         report["republished"] = republish(rec, args.speed, args.connect or ["tcp/127.0.0.1:7447"], args.listen or [])
     if args.json:

@@ -158,3 +158,46 @@ def test_replay_republishes_every_message_with_its_sim_time(run):
     assert sent == rec.messages and len(got) == sent
     states = [a for k, a in got if k == "hnrn/w0/robot0/state"]
     assert [a[1] for a in states] == list(range(len(states))) and all(a[0] == a[1] * 100_000_000 for a in states)
+
+
+def _tampered_copy(src, dst, robot: str = "robot0", step: int = 10, dx: float = 0.01) -> None:
+    """The recording with one robot's state at one step moved by `dx` (everything else as is)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    from services import messages as msg
+
+    with open(src, "rb") as f_in, open(dst, "wb") as f_out:
+        reader = make_reader(f_in)
+        summary = reader.get_summary()
+        w = Writer(f_out)
+        w.start()
+        schemas = {sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
+        channels = {cid: w.register_channel(c.topic, c.message_encoding, schemas.get(c.schema_id, 0), c.metadata)
+                    for cid, c in summary.channels.items()}
+        for _, channel, m in reader.iter_messages():
+            data = m.data
+            if channel.topic == f"hnrn/w0/{robot}/state":
+                pb = msg.RobotStatePb()
+                pb.ParseFromString(data)
+                if pb.step == step:
+                    pb.x += dx
+                    data = pb.SerializeToString()
+            w.add_message(channels[m.channel_id], m.log_time, data, m.publish_time, m.sequence)
+        w.finish()
+
+
+def test_replay_verify_of_a_tampered_recording_says_not_verified(run, tmp_path):
+    import subprocess
+    import sys
+
+    ok = subprocess.run([sys.executable, "-m", "tools.cli", "replay", run.record, "--verify"], capture_output=True,
+                        text=True, timeout=120)
+    assert ok.returncode == 0 and "NOT verified" not in ok.stderr, ok.stderr
+    bad = tmp_path / "tampered.mcap"
+    _tampered_copy(run.record, bad)
+    p = subprocess.run([sys.executable, "-m", "tools.cli", "replay", str(bad), "--verify"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 1, (p.stdout, p.stderr)
+    lines = [line for line in p.stderr.splitlines() if "NOT verified" in line]
+    assert len(lines) == 1 and "episode 0" in lines[0] and "step 10" in lines[0], p.stderr
