@@ -63,6 +63,8 @@ class FleetBridge:
         self._goals: dict[str, tuple[float, float]] = {}
         self.counts = {"state": 0, "cmd_vel": 0, "clock": 0, "rejected": 0}
         self.state_cpu_ns = 0
+        self.tick_cpu: list[float] = []
+        """Process CPU seconds at the first and the latest clock tick: CPU per step between them."""
         self.clock_pub = self.node.create_publisher(self.kit.Clock, "/clock", self._qos["clock"])
         self.tf_pub = self.node.create_publisher(self.kit.TFMessage, "/tf", self._qos["tf"]) \
             if self.kit.TFMessage is not None else None
@@ -134,6 +136,11 @@ class FleetBridge:
             return
         self.clock_pub.publish(rm.clock(self.kit, c.stamp_ns))
         self.counts["clock"] += 1
+        now = time.process_time()
+        if self.tick_cpu:
+            self.tick_cpu[1:] = [now]
+        else:
+            self.tick_cpu = [now]
 
     def close(self) -> None:
         self.token.undeclare()
@@ -175,8 +182,11 @@ def main(config: Ros2BridgeConfig) -> int:
         ros.close()
     counts = dict(bridge.counts)
     cpu = time.process_time() - cpu0
+    ticks = bridge.tick_cpu
+    per_step = (ticks[1] - ticks[0]) / (counts["clock"] - 1) if len(ticks) == 2 and counts["clock"] > 1 else None
     result = {"world": config.world, **counts, "robots": len(bridge.pubs), "tf": bridge.tf_pub is not None,
-              "process_cpu_s": cpu,
+              "process_cpu_s": cpu, "cpu_per_step_ms": per_step * 1e3 if per_step is not None else None,
+              "cpu_per_robot_step_us": per_step * 1e6 / len(bridge.pubs) if per_step is not None and bridge.pubs else None,
               "state_callback_us": bridge.state_cpu_ns / counts["state"] / 1e3 if counts["state"] else None}
     print(f"ros2-bridge: {counts['state']} states, {counts['cmd_vel']} commands, {counts['clock']} clock ticks bridged"
           + (f", {counts['rejected']} rejected" if counts["rejected"] else ""), file=sys.stderr)

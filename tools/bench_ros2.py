@@ -1,0 +1,257 @@
+"""`hnrn bench ros2 --json`: what the ROS 2 bridges cost.
+
+1. Round trip scan -> cmd_vel, measured twice in the same run with the same 360-beam scans at
+   10 Hz from this process's rclpy node:
+   - `rclpy`: to a plain rclpy echo process and back (ROS 2's own two hops);
+   - `bridge`: to `hnrn drive --ros2 --step-on scan` (the bridge: DDS -> Zenoh -> the agent
+     process and its policy -> Zenoh -> DDS) and back; each command carries its scan's stamp.
+   `bridge_added_ms` is the difference of the medians (the issue's goal: at most 1 ms).
+2. The fleet bridge (`hnrn launch --ros2`, realtime, 32 robots by default, a listener here on
+   every scan and odometry topic): its process CPU per step between the first and the last
+   clock tick, per robot.
+
+Each part runs on a ROS domain of its own with localhost-only discovery. Figures, not checks:
+nothing here fails on a slow machine.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hnrn_core.errors import UserError
+
+ROOT = Path(__file__).resolve().parent.parent
+
+ECHO = r"""
+import sys, rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import LaserScan
+from geometry_msgs.msg import TwistStamped
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+node = rclpy.create_node("hnrn_bench_echo")
+pub = node.create_publisher(TwistStamped, "/echo/cmd_vel", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+def on_scan(m):
+    out = TwistStamped()
+    out.header = m.header
+    out.twist.linear.x = 0.1
+    pub.publish(out)
+node.create_subscription(LaserScan, "/echo/scan", on_scan, qos_profile_sensor_data)
+try:
+    rclpy.spin(node)
+except BaseException:
+    pass
+"""
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--samples", type=int, default=100, help="round trips per path (at 10 Hz; default 100)")
+    p.add_argument("--robots", type=int, default=32, help="robots of the fleet-bridge run (default 32)")
+    p.add_argument("--steps", type=int, default=100, help="realtime steps of the fleet-bridge run (default 100)")
+    p.add_argument("--skip-fleet", action="store_true", help="only the round trip")
+    p.add_argument("--json", action="store_true", help="print the figures as one JSON line")
+
+
+def _env(domain: int) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    return env
+
+
+class _Node:
+    def __init__(self, domain: int):
+        from services.ros2_node import import_rclpy
+
+        rclpy = import_rclpy()
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.rclpy = rclpy
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("hnrn_bench", context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        try:
+            self.ex.spin()
+        except Exception:  # noqa: BLE001 - shutdown
+            pass
+
+    def close(self):
+        self.ex.shutdown(timeout_sec=2.0)
+        self.thread.join(timeout=2.0)
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _quantiles(samples_ms: list[float]) -> dict:
+    a = np.asarray(samples_ms)
+    return {"n": int(a.size), "p50_ms": round(float(np.median(a)), 3), "p90_ms": round(float(np.quantile(a, 0.9)), 3),
+            "p99_ms": round(float(np.quantile(a, 0.99)), 3)} if a.size else {"n": 0}
+
+
+def _round_trips(node, ns: str, samples: int, proc: subprocess.Popen, with_odom: bool) -> list[float]:
+    """Scans at 10 Hz on /ns/scan; ms until the /ns/cmd_vel carrying each scan's stamp is back."""
+    from geometry_msgs.msg import TwistStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from sensor_msgs.msg import LaserScan
+
+    sent: dict[int, int] = {}
+    got: list[float] = []
+    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+    def on_cmd(m):
+        t = time.perf_counter_ns()
+        key = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        t0 = sent.pop(key, None)
+        if t0 is not None:
+            got.append((t - t0) / 1e6)
+
+    scan_pub = node.create_publisher(LaserScan, f"/{ns}/scan", qos_profile_sensor_data)
+    odom_pub = node.create_publisher(Odometry, f"/{ns}/odom", reliable) if with_odom else None
+    node.create_subscription(TwistStamped, f"/{ns}/cmd_vel", on_cmd, reliable)
+    deadline = time.monotonic() + 60.0
+    while scan_pub.get_subscription_count() == 0 or node.count_publishers(f"/{ns}/cmd_vel") == 0:
+        if time.monotonic() > deadline or proc.poll() is not None:
+            raise UserError(f"the bench's ROS 2 peer on /{ns} did not come up (exit code {proc.poll()})")
+        time.sleep(0.05)
+    scan = LaserScan()
+    scan.header.frame_id = f"{ns}/base_scan"
+    scan.angle_increment = 2 * np.pi / 360
+    scan.angle_max = scan.angle_increment * 359
+    scan.range_min, scan.range_max = 0.12, 3.5
+    rng = np.random.default_rng(0)
+    odom = Odometry()
+    odom.pose.pose.orientation.w = 1.0
+    warm = 10
+    total = samples + warm
+    next_t = time.monotonic()
+    for i in range(total * 3):  # scans until enough answers came (the bridge needs a few to start)
+        if len(got) >= total:
+            break
+        if odom_pub is not None:
+            odom.header.stamp = node.get_clock().now().to_msg()
+            odom_pub.publish(odom)
+        scan.ranges = rng.uniform(0.5, 3.5, 360).astype(np.float32).tolist()
+        stamp = 1_000_000_000 + i * 100_000_000
+        scan.header.stamp.sec, scan.header.stamp.nanosec = stamp // 1_000_000_000, stamp % 1_000_000_000
+        sent[stamp] = time.perf_counter_ns()
+        scan_pub.publish(scan)
+        next_t += 0.1
+        time.sleep(max(0.0, next_t - time.monotonic()))
+    time.sleep(0.2)
+    return got[warm:]
+
+
+def round_trip(samples: int) -> dict:
+    domain = random.randint(150, 230)
+    node = _Node(domain)
+    env = _env(domain)
+    out = {"domain_id": domain}
+    try:
+        echo = subprocess.Popen([sys.executable, "-c", ECHO], env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, cwd=ROOT)
+        try:
+            out["rclpy"] = _quantiles(_round_trips(node.node, "echo", samples, echo, with_odom=False))
+        finally:
+            _stop(echo)
+        log_dir = tempfile.mkdtemp(prefix="hnrn-bench-ros2-")
+        drive = subprocess.Popen(
+            [sys.executable, "-m", "tools.cli", "drive", "--ros2", "--robot", "bench", "--goal", "1000", "0",
+             "--step-on", "scan", "--cmd-vel-type", "TwistStamped", "--timeout", str(samples / 10 + 90), "--json",
+             "--log-dir", log_dir], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        try:
+            out["bridge"] = _quantiles(_round_trips(node.node, "bench", samples, drive, with_odom=True))
+        finally:
+            _stop(drive)
+    finally:
+        node.close()
+    if out["rclpy"].get("n") and out["bridge"].get("n"):
+        out["bridge_added_ms"] = round(out["bridge"]["p50_ms"] - out["rclpy"]["p50_ms"], 3)
+        out["goal_added_ms_max"] = 1.0
+    return out
+
+
+def fleet(robots: int, steps: int) -> dict:
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from sensor_msgs.msg import LaserScan
+
+    domain = random.randint(150, 230)
+    node = _Node(domain)
+    received = {"scan": 0, "odom": 0}
+
+    def count(kind):
+        def cb(_m):
+            received[kind] += 1
+        return cb
+
+    for i in range(robots):
+        node.node.create_subscription(LaserScan, f"/robot{i}/scan", count("scan"), qos_profile_sensor_data)
+        node.node.create_subscription(Odometry, f"/robot{i}/odom", count("odom"),
+                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    log_dir = Path(tempfile.mkdtemp(prefix="hnrn-bench-ros2-fleet-"))
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "tools.cli", "launch", "--scenario", f"circle-{robots}", "--mode", "realtime",
+             "--max-steps", str(steps), "--ros2", "--no-progress", "--json", "--log-dir", str(log_dir)],
+            env=_env(domain), capture_output=True, text=True, cwd=ROOT, timeout=steps / 10 + 240)
+    finally:
+        node.close()
+    if done.returncode != 0:
+        raise UserError(f"the fleet run failed (exit code {done.returncode}): {done.stderr.strip()[-500:]}")
+    bridge = json.loads((log_dir / "ros2-bridge-result.json").read_text())
+    return {"robots": robots, "steps": steps, "domain_id": domain,
+            "bridge_cpu_per_step_ms": _round(bridge.get("cpu_per_step_ms")),
+            "bridge_cpu_per_robot_step_us": _round(bridge.get("cpu_per_robot_step_us")),
+            "state_callback_us": _round(bridge.get("state_callback_us")), "states_bridged": bridge.get("state"),
+            "listener_received": received, "tf": bridge.get("tf"), "log_dir": str(log_dir)}
+
+
+def _round(v, nd: int = 1):
+    return None if v is None else round(float(v), nd)
+
+
+def run(args) -> int:
+    if args.samples < 1 or args.robots < 1 or args.steps < 2:
+        raise UserError("--samples and --robots must be >= 1, --steps >= 2")
+    result = {"round_trip": round_trip(args.samples)}
+    if not args.skip_fleet:
+        result["fleet_bridge"] = fleet(args.robots, args.steps)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        rt = result["round_trip"]
+        print(f"scan -> cmd_vel: rclpy {rt['rclpy'].get('p50_ms')} ms p50, bridge {rt['bridge'].get('p50_ms')} ms p50 "
+              f"(adds {rt.get('bridge_added_ms')} ms)")
+        if "fleet_bridge" in result:
+            fb = result["fleet_bridge"]
+            print(f"fleet bridge, {fb['robots']} robots: {fb['bridge_cpu_per_robot_step_us']} us CPU per robot per step")
+    return 0
