@@ -8,7 +8,8 @@ are those of `services/ros2_msgs.py` and `services/ros2_node.py`. Every header c
 simulation time, which `/clock` also gives, so `use_sim_time` nodes (RViz, Nav2) follow the run.
 
 Messages go out from the Zenoh callbacks (no hand-over to another thread: faster, and nothing to
-queue). Publishers are created for a robot when its first state arrives. A liveliness token
+queue), as CDR bytes written by `services/ros2_cdr.py` (building rclpy message objects cost
+more than everything else the bridge does). Publishers are created for a robot when its first state arrives. A liveliness token
 `hnrn/<world>/ros2-bridge/alive` is declared once the subscriptions are in place, so a world
 started with `--wait-for ros2-bridge` loses no step. Nothing goes from ROS 2 into the fleet.
 """
@@ -23,6 +24,7 @@ from dataclasses import dataclass, field
 
 from hnrn_core.errors import UserError
 from services import messages as msg
+from services import ros2_cdr as cdr
 from services import ros2_msgs as rm
 from services.ros2_convert import POLICY_RANGE_MIN_M
 from services.transport import ZenohConfig, check_zenoh_config, open_session, stop_on_signals
@@ -105,12 +107,12 @@ class FleetBridge:
         k = self.kit
         pubs = self._robot_pubs(s.robot)
         if s.ranges is not None:
-            pubs["scan"].publish(rm.laser_scan(k, s.stamp_ns, s.robot, s.ranges, POLICY_RANGE_MIN_M, s.range_max_m))
-        pubs["odom"].publish(rm.odometry(k, s.stamp_ns, s.robot, s.x, s.y, s.yaw, s.v_mps, s.w_rps))
+            pubs["scan"].publish(cdr.laser_scan(s.stamp_ns, s.robot, s.ranges, POLICY_RANGE_MIN_M, s.range_max_m))
+        pubs["odom"].publish(cdr.odometry(s.stamp_ns, s.robot, s.x, s.y, s.yaw, s.v_mps, s.w_rps))
         goal = (s.goal_x, s.goal_y)
         if self._goals.get(s.robot) != goal or s.step % self.cfg.goal_every == 0:
             self._goals[s.robot] = goal
-            pubs["goal_pose"].publish(rm.goal_pose(k, s.stamp_ns, s.robot, s.goal_x, s.goal_y))
+            pubs["goal_pose"].publish(cdr.goal_pose(s.stamp_ns, s.robot, s.goal_x, s.goal_y))
         if self.tf_pub is not None:
             self.tf_pub.publish(rm.tf_message(k, rm.robot_transforms(k, s.stamp_ns, s.robot, s.x, s.y, s.yaw)))
         self.counts["state"] += 1
@@ -124,7 +126,7 @@ class FleetBridge:
         except msg.DecodeError:
             self.counts["rejected"] += 1
             return
-        self._robot_pubs(c.robot)["cmd_vel"].publish(rm.twist_stamped(self.kit, c.stamp_ns, c.robot, c.v_mps, c.w_rps))
+        self._robot_pubs(c.robot)["cmd_vel"].publish(cdr.twist_stamped(c.stamp_ns, rm.base_frame(c.robot), c.v_mps, c.w_rps))
         self.counts["cmd_vel"] += 1
 
     def _on_clock(self, sample) -> None:
@@ -134,7 +136,7 @@ class FleetBridge:
         except msg.DecodeError:
             self.counts["rejected"] += 1
             return
-        self.clock_pub.publish(rm.clock(self.kit, c.stamp_ns))
+        self.clock_pub.publish(cdr.clock(c.stamp_ns))
         self.counts["clock"] += 1
         now = time.process_time()
         if self.tick_cpu:

@@ -1,0 +1,42 @@
+"""The fleet bridge's hand-written CDR (services/ros2_cdr.py) is the CDR of the same messages
+(services/ros2_msgs.py): byte for byte rosbags' serialization (zeroed padding), the length of
+rclpy's (whose padding bytes are left uninitialised), and rclpy deserializes it to what it
+deserializes from its own serialization."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+from services import ros2_cdr as cdr
+from services import ros2_msgs as rm
+from services.ros2_node import rclpy_kit
+from tools.export_rosbag2 import rosbags_kit
+
+KIT = rclpy_kit()
+STORE, BAGKIT = rosbags_kit()
+STAMPS = [0, 100_000_000, 1_234_567_891_011, 2**31 * 10**9 - 1]
+ROBOTS = ["robot0", "robot12", "tb3_a/b"]  # frame names of every length modulo 4 and 8
+
+
+@pytest.mark.parametrize("ns", STAMPS)
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_every_message_is_the_cdr_of_the_rclpy_message(ns, robot):
+    rng = np.random.default_rng(ns % 1000)
+    ranges = rng.uniform(0.12, 3.5, 360)
+    ranges[::7] = 3.5  # no return: +inf on the wire
+    x, y, yaw, v, w = rng.uniform(-5, 5, 5)
+    cases = [
+        ("scan", cdr.laser_scan(ns, robot, ranges, 0.12, 3.5), lambda k: rm.laser_scan(k, ns, robot, ranges, 0.12, 3.5)),
+        ("odom", cdr.odometry(ns, robot, x, y, yaw, v, w), lambda k: rm.odometry(k, ns, robot, x, y, yaw, v, w)),
+        ("goal_pose", cdr.goal_pose(ns, robot, x, y), lambda k: rm.goal_pose(k, ns, robot, x, y)),
+        ("cmd_vel", cdr.twist_stamped(ns, rm.base_frame(robot), v, w), lambda k: rm.twist_stamped(k, ns, robot, v, w)),
+        ("clock", cdr.clock(ns), lambda k: rm.clock(k, ns)),
+    ]
+    for kind, ours, build in cases:
+        message = build(KIT)
+        assert ours == bytes(STORE.serialize_cdr(build(BAGKIT), rm.TYPES[kind])), kind
+        assert len(ours) == len(serialize_message(message)), kind
+        cls = type(message)  # compared after a round trip: rclpy keeps a float32 field's double until serialized
+        assert deserialize_message(ours, cls) == deserialize_message(serialize_message(message), cls), kind
