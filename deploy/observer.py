@@ -212,6 +212,8 @@ class FleetObserver:
                 attachment=msg.encode_attachment(stamp, step, episode))
 
     def close(self) -> None:
+        if self.session.is_closed():
+            return
         for p in self._pubs.values():
             p.undeclare()
         # Closing the session ends every blocking recv() (undeclaring a subscriber while its

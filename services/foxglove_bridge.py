@@ -33,6 +33,7 @@ def main(config: FoxgloveConfig) -> int:
     stop = stop_on_signals()
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     channels: dict[str, object] = {}
+    served = skipped = failed = 0
     server = foxglove.start_server(name="hnrn", host=config.host, port=config.port)
     print(f"foxglove: serving ws://{config.host}:{config.port}", file=sys.stderr, flush=True)
     try:
@@ -44,16 +45,25 @@ def main(config: FoxgloveConfig) -> int:
                     key, data, att = inbox.get(timeout=0.2)
                 except queue.Empty:
                     continue
-                ch = channels.get(key)
-                if ch is None:
-                    mt = msg.message_type_for_key(key)
-                    if mt is None:
-                        continue  # not ours: nothing Foxglove could decode
-                    schema = foxglove.Schema(name=mt.schema_name, encoding="protobuf", data=mt.schema_data)
-                    ch = channels[key] = foxglove.Channel(key, schema=schema, message_encoding="protobuf")
-                a = msg.decode_attachment(att)
-                ch.log(data, log_time=a[0] if a else None)
+                try:
+                    ch = channels.get(key)
+                    if ch is None:
+                        mt = msg.message_type_for_key(key)
+                        if mt is None:
+                            skipped += 1
+                            continue  # not ours: nothing Foxglove could decode
+                        schema = foxglove.Schema(name=mt.schema_name, encoding="protobuf", data=mt.schema_data)
+                        ch = channels[key] = foxglove.Channel(key, schema=schema, message_encoding="protobuf")
+                    a = msg.decode_attachment(att)
+                    ch.log(data, log_time=a[0] if a else None)
+                    served += 1
+                except Exception as exc:  # one message Foxglove refuses must not end the live view
+                    failed += 1
+                    if failed == 1:
+                        print(f"foxglove: could not serve a message on {key}: {exc} (counted, not served)",
+                              file=sys.stderr, flush=True)
             sub.undeclare()
     finally:
         server.stop()
+    print(f"foxglove: {served} messages served, {skipped} not ours skipped, {failed} refused", file=sys.stderr, flush=True)
     return 0

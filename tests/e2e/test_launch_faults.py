@@ -55,19 +55,20 @@ class Run:
         except psutil.Error:
             return []
 
-    def child(self, *words: str) -> psutil.Process:
-        """The launcher's live child whose command line holds every word (e.g. "agent", "robot1")."""
+    def child(self, role: str, *words: str) -> psutil.Process:
+        """The launcher's live child of this role (`python -m services.main ROLE ...`) whose command
+        line holds every word (e.g. "robot1")."""
         for p in self.children():
             try:
                 cmd = p.cmdline()
             except psutil.Error:
                 continue
-            if all(w in cmd for w in words):
+            if cmd[2:4] == ["services.main", role] and all(w in cmd for w in words):
                 return p
-        raise AssertionError(f"no child running {words}")
+        raise AssertionError(f"no {role} child running {words}")
 
-    def kill(self, *words: str) -> int:
-        p = self.child(*words)
+    def kill(self, role: str, *words: str) -> int:
+        p = self.child(role, *words)
         self.pids |= {c.pid for c in self.children()}
         p.send_signal(signal.SIGKILL)
         return p.pid
@@ -81,10 +82,10 @@ class Run:
 
     def finish(self, timeout_s: float = 120.0) -> tuple[int, str]:
         out, _ = self.proc.communicate(timeout=timeout_s)
-        self.obs.close()
         return self.proc.returncode, out.decode(errors="replace")
 
     def close(self) -> None:
+        self.obs.close()
         if self.proc.poll() is None:
             self.proc.kill()
             self.proc.communicate()
@@ -105,11 +106,19 @@ def run_factory(tmp_path):
 
 
 def _events(path, kinds=None) -> list:
-    from mcap.reader import make_reader
+    """The events in a recording, read record by record (a SIGKILLed recorder's file has a torn tail)."""
+    from mcap.reader import NonSeekingReader
 
     out = []
     with open(path, "rb") as f:
-        for _, ch, m in make_reader(f).iter_messages(topics=["hnrn/w0/events"]):
+        it = NonSeekingReader(f).iter_messages(topics=["hnrn/w0/events"], log_time_order=False)
+        while True:
+            try:
+                _, ch, m = next(it)
+            except StopIteration:
+                break
+            except Exception:  # the torn tail
+                break
             e = msg.decode_event(m.data, ch.topic)
             if kinds is None or e.kind in kinds:
                 out.append(e)
