@@ -81,5 +81,9 @@ def twist_stamped(ns: int, frame: str, v: float, w: float) -> bytes:
     return b"".join((_HEAD, body, _TWIST.pack(v, 0.0, 0.0, 0.0, 0.0, w)))
 
 
+def twist(v: float, w: float) -> bytes:
+    return _HEAD + _TWIST.pack(v, 0.0, 0.0, 0.0, 0.0, w)
+
+
 def clock(ns: int) -> bytes:
     return _HEAD + struct.pack("<iI", int(ns) // 1_000_000_000, int(ns) % 1_000_000_000)

@@ -42,6 +42,7 @@ import numpy as np
 
 from hnrn_core.errors import UserError
 from services import messages as msg
+from services import ros2_cdr as cdr
 from services import ros2_convert as rc
 from services.transport import ZenohConfig, free_port, open_session, stop_on_signals
 
@@ -146,6 +147,8 @@ class DriveBridge:
         self.cmd_type = None if cfg.cmd_vel_type == "auto" else cfg.cmd_vel_type
         self._scan_stamps: dict[int, int] = {}  # step -> the stamp of the scan it used
         self._step_event = threading.Event()
+        self.stepping = False
+        """Set once start-up is over: with step_on "scan", scans then step the agent themselves."""
         ns = cfg.robot
         self.topics = {t: f"/{ns}/{t}" for t in ("scan", "odom", "cmd_vel", "goal_pose")}
         self.node.create_subscription(LaserScan, self.topics["scan"], self._on_scan, qos("sensor"))
@@ -172,7 +175,8 @@ class DriveBridge:
         pose = self._pose_at(odom, now) if odom is not None else None
         self.scan = (now, r, pose, m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
         self.scans += 1
-        if self.cfg.step_on == "scan":
+        if self.cfg.step_on == "scan" and self.stepping and not self.halts and self.fresh(now):
+            self.send_state(now)  # from this callback: no hand-over to another thread on the way
             self._step_event.set()
 
     def _on_odom(self, m) -> None:
@@ -243,19 +247,18 @@ class DriveBridge:
 
         self.cmd_type = cmd_type
         self._cmd_class = TwistStamped if cmd_type == "TwistStamped" else Twist
+        self._cmd_frame = f"{self.cfg.robot}/base_footprint"
         self.cmd_pub = self.node.create_publisher(self._cmd_class, self.topics["cmd_vel"], qos("reliable"))
 
     def _publish(self, v: float, w: float, stamp_ns: int | None = None) -> None:
+        """The command as CDR bytes (services/ros2_cdr.py: no rclpy message object to build)."""
         if self.cmd_pub is None:
             return
-        m = self._cmd_class()
-        t = m.twist if self.cmd_type == "TwistStamped" else m
-        t.linear.x, t.angular.z = float(v), float(w)
         if self.cmd_type == "TwistStamped":
-            ns = stamp_ns if stamp_ns is not None else self.node.get_clock().now().nanoseconds
-            m.header.stamp.sec, m.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
-            m.header.frame_id = f"{self.cfg.robot}/base_footprint"
-        self.cmd_pub.publish(m)
+            ns = stamp_ns if stamp_ns is not None else time.time_ns()
+            self.cmd_pub.publish(cdr.twist_stamped(ns, self._cmd_frame, float(v), float(w)))
+        else:
+            self.cmd_pub.publish(cdr.twist(float(v), float(w)))
 
     def halt(self, reason: str) -> None:
         """Stand still for `reason` (until `resume(reason)`): a zero command now."""
@@ -397,6 +400,7 @@ def _run(cfg: DriveConfig, b: DriveBridge, agent: subprocess.Popen, stop: thread
             raise UserError(f"{'; '.join(missing)} after {now - t0:.0f} s (ROS_DOMAIN_ID={domain}): is the robot "
                             f"running on this domain with namespace /{cfg.robot}?")
     b.resume("starting")
+    b.stepping = True
     next_tick = time.monotonic()
     while True:
         if cfg.step_on == "scan":
@@ -434,4 +438,5 @@ def _run(cfg: DriveConfig, b: DriveBridge, agent: subprocess.Popen, stop: thread
         if b.last_cmd_at is not None and now - b.last_cmd_at > cfg.cmd_stale_s:
             b.halt("no-command")  # the agent is late: stand still until it answers again
             b.resume("no-command")
-        b.send_state(now)
+        if cfg.step_on == "timer":
+            b.send_state(now)

@@ -47,7 +47,7 @@ def topic(robot: str, name: str) -> str:
 
 TYPES = {
     "scan": "sensor_msgs/msg/LaserScan", "odom": "nav_msgs/msg/Odometry", "goal_pose": "geometry_msgs/msg/PoseStamped",
-    "cmd_vel": "geometry_msgs/msg/TwistStamped", "clock": "rosgraph_msgs/msg/Clock", "tf": "tf2_msgs/msg/TFMessage",
+    "cmd_vel": "geometry_msgs/msg/TwistStamped", "twist": "geometry_msgs/msg/Twist", "clock": "rosgraph_msgs/msg/Clock", "tf": "tf2_msgs/msg/TFMessage",
 }
 """ROS 2 type of each topic (`/<robot>/<name>`, `/clock`, `/tf`)."""
 

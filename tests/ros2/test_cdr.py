@@ -33,6 +33,7 @@ def test_every_message_is_the_cdr_of_the_rclpy_message(ns, robot):
         ("goal_pose", cdr.goal_pose(ns, robot, x, y), lambda k: rm.goal_pose(k, ns, robot, x, y)),
         ("cmd_vel", cdr.twist_stamped(ns, rm.base_frame(robot), v, w), lambda k: rm.twist_stamped(k, ns, robot, v, w)),
         ("clock", cdr.clock(ns), lambda k: rm.clock(k, ns)),
+        ("twist", cdr.twist(v, w), lambda k: rm.twist(k, v, w)),
     ]
     for kind, ours, build in cases:
         message = build(KIT)
