@@ -1,5 +1,5 @@
 """`hnrn drive --ros2` against the stand-in TurtleBot3 (tests/ros2/standin_tb3.py): the fleet's
-agent process brings the robot to its goal round an obstacle from 5 Hz LDS-01 scans, and the
+agent process (the HNRN policy, as `hnrn launch` runs it) brings the robot to its goal round an obstacle from 5 Hz LDS-01 scans, and the
 robot gets zero velocity when the agent is SIGKILLed, when its scan goes stale and on SIGTERM."""
 
 from __future__ import annotations
@@ -21,16 +21,15 @@ from tests.ros2.rosenv import RosTestNode, new_domain_id, ros_env, wait_until
 from tests.ros2.standin_tb3 import StandInTurtleBot3
 
 ROOT = Path(__file__).resolve().parents[2]
-POLICY = "hnrn-plus"
 
 
 class Drive:
     """`hnrn drive --ros2 ...` in a child process; its stderr read as it comes."""
 
     def __init__(self, domain: int, *args: str):
-        self.proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "drive", "--ros2", "--json", "--policy", POLICY,
-                                      *args], env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True, cwd=ROOT)
+        self.proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "drive", "--ros2", "--json", *args],
+                                     env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     cwd=ROOT)
         self.err: list[str] = []
         self._reader = threading.Thread(target=lambda: self.err.extend(iter(self.proc.stderr.readline, "")), daemon=True)
         self._reader.start()
