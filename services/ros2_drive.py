@@ -93,6 +93,8 @@ class DriveResult:
     cmd_vel_type: str | None
     agent_pid: int | None
     agent_log: str
+    agent_policy_us_p50: float | None = None
+    """The median time the agent's policy took per command (each command reports it)."""
 
     @property
     def exit_code(self) -> int:
@@ -140,6 +142,7 @@ class DriveBridge:
         self.goal = cfg.goal
         self.episode, self.step = 0, 0
         self.scans = self.commands = self.stale_stops = 0
+        self.compute_us: list[int] = []
         self.last_cmd_at = None
         self.agent_alive = False
         self.agent_gone = threading.Event()
@@ -216,6 +219,8 @@ class DriveBridge:
             self._publish(v, w, self._scan_stamps.get(c.step))
             self.last_cmd_at = time.monotonic()
             self.commands += 1
+            if len(self.compute_us) < 100_000:
+                self.compute_us.append(c.compute_us)
 
     def _on_alive(self, sample) -> None:
         import zenoh
@@ -368,7 +373,8 @@ def drive(cfg: DriveConfig) -> DriveResult:
     return DriveResult(outcome, cfg.robot, list(goal) if goal else None, [round(v, 4) for v in pose] if pose else None,
                        dist, time.monotonic() - t0, bridge.step if bridge else 0, bridge.commands if bridge else 0,
                        bridge.scans if bridge else 0, bridge.stale_stops if bridge else 0,
-                       bridge.cmd_type if bridge else None, agent.pid if agent else None, str(agent_log))
+                       bridge.cmd_type if bridge else None, agent.pid if agent else None, str(agent_log),
+                       float(np.median(bridge.compute_us)) if bridge is not None and bridge.compute_us else None)
 
 
 def _run(cfg: DriveConfig, b: DriveBridge, agent: subprocess.Popen, stop: threading.Event, t0: float) -> str:

@@ -5,7 +5,9 @@
    - `rclpy`: to a plain rclpy echo process and back (ROS 2's own two hops);
    - `bridge`: to `hnrn drive --ros2 --step-on scan` (the bridge: DDS -> Zenoh -> the agent
      process and its policy -> Zenoh -> DDS) and back; each command carries its scan's stamp.
-   `bridge_added_ms` is the difference of the medians (the issue's goal: at most 1 ms).
+   `bridge_added_ms` is the difference of the medians (the goal: at most 1 ms), which includes
+   the agent's policy compute (`agent_policy_ms_p50`, reported by each command);
+   `bridge_added_without_policy_ms` leaves it out.
 2. The fleet bridge (`hnrn launch --ros2`, realtime, 32 robots by default, a listener here on
    every scan and odometry topic): its process CPU per step between the first and the last
    clock tick, per robot.
@@ -191,10 +193,17 @@ def round_trip(samples: int) -> dict:
             out["bridge"] = _quantiles(_round_trips(node.node, "bench", samples, drive, with_odom=True))
         finally:
             _stop(drive)
+        summary = [x for x in drive.stdout.read().splitlines() if x.startswith("{")]
+        if summary:
+            policy_us = json.loads(summary[-1]).get("agent_policy_us_p50")
+            out["agent_policy_ms_p50"] = round(policy_us / 1e3, 3) if policy_us is not None else None
     finally:
         node.close()
     if out["rclpy"].get("n") and out["bridge"].get("n"):
         out["bridge_added_ms"] = round(out["bridge"]["p50_ms"] - out["rclpy"]["p50_ms"], 3)
+        if out.get("agent_policy_ms_p50") is not None:
+            # what the bridge and Zenoh add, the policy's own compute aside
+            out["bridge_added_without_policy_ms"] = round(out["bridge_added_ms"] - out["agent_policy_ms_p50"], 3)
         out["goal_added_ms_max"] = 1.0
     return out
 
