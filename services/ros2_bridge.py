@@ -63,6 +63,7 @@ class FleetBridge:
         self._lock = threading.Lock()
         self.pubs: dict[str, dict] = {}
         self._goals: dict[str, tuple[float, float]] = {}
+        self._beams: dict[str, int] = {}
         self.counts = {"state": 0, "cmd_vel": 0, "clock": 0, "rejected": 0}
         self.state_cpu_ns = 0
         self.tick_cpu: list[float] = []
@@ -100,10 +101,15 @@ class FleetBridge:
         key = str(sample.key_expr)
         try:
             robot = msg.parse_key(key)[1]
-            s = msg.decode_state(sample.payload.to_bytes(), key, robot=robot)
-        except msg.DecodeError:
+            # the beam count this robot's states had so far: the decoder's fast path (raw doubles)
+            s = msg.decode_state(sample.payload.to_bytes(), key, robot=robot, n_beams=self._beams.get(robot))
+        except msg.DecodeError as exc:
+            if exc.reason == "size" and robot in self._beams:
+                del self._beams[robot]  # another beam count from now on: learnt again from the next state
             self.counts["rejected"] += 1
             return
+        if s.ranges is not None and robot not in self._beams:
+            self._beams[robot] = s.ranges.size
         k = self.kit
         pubs = self._robot_pubs(s.robot)
         if s.ranges is not None:
