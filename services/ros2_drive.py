@@ -55,7 +55,7 @@ _NS = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
 @dataclass
 class DriveConfig:
     robot: str
-    """The robot's ROS namespace (`/<robot>/scan`, ...)."""
+    """The robot's ROS namespace (`/<robot>/scan`, ...); "" or "/" for a robot without one."""
     goal: tuple[float, float] | None = None
     """In the odometry frame; None: wait for /<robot>/goal_pose."""
     v_max_mps: float = rc.BURGER_V_MAX_MPS
@@ -104,8 +104,9 @@ class DriveResult:
 
 def check_config(cfg: DriveConfig) -> None:
     cfg.robot = cfg.robot.strip("/")
-    if not _NS.match(cfg.robot):
-        raise UserError(f"--robot {cfg.robot!r} is not a ROS namespace: use e.g. tb3 or robot1 (letters, digits, _)")
+    if cfg.robot and not _NS.match(cfg.robot):
+        raise UserError(f"--robot {cfg.robot!r} is not a ROS namespace: use e.g. tb3 or robot1 (letters, digits, _), "
+                        f"or / for a robot without one")
     for name, value in (("--v-max", cfg.v_max_mps), ("--w-max", cfg.w_max_rps), ("--timeout", cfg.timeout_s),
                         ("--tolerance", cfg.tolerance_m), ("--radius", cfg.radius_m)):
         if not (math.isfinite(value) and value > 0):
@@ -153,7 +154,7 @@ class DriveBridge:
         self.stepping = False
         """Set once start-up is over: with step_on "scan", scans then step the agent themselves."""
         ns = cfg.robot
-        self.topics = {t: f"/{ns}/{t}" for t in ("scan", "odom", "cmd_vel", "goal_pose")}
+        self.topics = {t: f"/{ns}/{t}" if ns else f"/{t}" for t in ("scan", "odom", "cmd_vel", "goal_pose")}
         self.node.create_subscription(LaserScan, self.topics["scan"], self._on_scan, qos("sensor"))
         self.node.create_subscription(Odometry, self.topics["odom"], self._on_odom, qos("sensor"))
         self.node.create_subscription(PoseStamped, self.topics["goal_pose"], self._on_goal, qos("reliable"))
@@ -252,7 +253,7 @@ class DriveBridge:
 
         self.cmd_type = cmd_type
         self._cmd_class = TwistStamped if cmd_type == "TwistStamped" else Twist
-        self._cmd_frame = f"{self.cfg.robot}/base_footprint"
+        self._cmd_frame = f"{self.cfg.robot}/base_footprint" if self.cfg.robot else "base_footprint"
         self.cmd_pub = self.node.create_publisher(self._cmd_class, self.topics["cmd_vel"], qos("reliable"))
 
     def _publish(self, v: float, w: float, stamp_ns: int | None = None) -> None:
@@ -345,7 +346,7 @@ def drive(cfg: DriveConfig) -> DriveResult:
     log_dir.mkdir(parents=True, exist_ok=True)
     agent_log = log_dir / "agent.log"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    ros = RosNode(f"hnrn_drive_{cfg.robot.replace('/', '_')}")
+    ros = RosNode(f"hnrn_drive_{cfg.robot.replace('/', '_') or 'root'}")
     agent = None
     bridge = None
     outcome = "interrupted"
@@ -405,6 +406,9 @@ def _run(cfg: DriveConfig, b: DriveBridge, agent: subprocess.Popen, stop: thread
             domain = os.environ.get("ROS_DOMAIN_ID", "0")
             raise UserError(f"{'; '.join(missing)} after {now - t0:.0f} s (ROS_DOMAIN_ID={domain}): is the robot "
                             f"running on this domain with namespace /{cfg.robot}?")
+    if b.goal is not None:
+        print(f"hnrn drive: driving to ({b.goal[0]:.2f}, {b.goal[1]:.2f}) with {b.cmd_type} on {b.topics['cmd_vel']}",
+              file=sys.stderr, flush=True)
     b.resume("starting")
     b.stepping = True
     next_tick = time.monotonic()

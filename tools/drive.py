@@ -25,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = __doc__
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.add_argument("--ros2", action="store_true", help="drive a ROS 2 robot (required)")
-    p.add_argument("--robot", required=True, metavar="NS", help="the robot's ROS namespace: /NS/scan, /NS/odom, /NS/cmd_vel")
+    p.add_argument("--robot", required=True, metavar="NS", help="the robot's ROS namespace: /NS/scan, /NS/odom, /NS/cmd_vel (/ for a robot without one: /scan, ...)")
     p.add_argument("--goal", nargs=2, type=float, default=None, metavar=("X", "Y"),
                    help="goal in the robot's odometry frame, metres (default: wait for /NS/goal_pose, e.g. RViz's 2D Goal Pose)")
     p.add_argument("--v-max", type=float, default=0.22, help="the robot's forward speed limit, m/s (default TurtleBot3 Burger: 0.22)")
