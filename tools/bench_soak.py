@@ -28,10 +28,8 @@ from __future__ import annotations
 import json
 import os
 import random
-import signal
 import sys
 import tempfile
-import threading
 import time
 from collections import Counter
 from pathlib import Path
