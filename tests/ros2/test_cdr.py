@@ -41,3 +41,20 @@ def test_every_message_is_the_cdr_of_the_rclpy_message(ns, robot):
         assert len(ours) == len(serialize_message(message)), kind
         cls = type(message)  # compared after a round trip: rclpy keeps a float32 field's double until serialized
         assert deserialize_message(ours, cls) == deserialize_message(serialize_message(message), cls), kind
+
+
+def test_the_odometry_to_tf_relay_gives_the_bridges_transforms():
+    """deploy/ros2/odom_to_tf.py (run where tf2_msgs exists) builds what the bridge's /tf holds."""
+    import importlib.util
+    from pathlib import Path
+
+    from geometry_msgs.msg import TransformStamped
+
+    path = Path(__file__).resolve().parents[2] / "deploy" / "ros2" / "odom_to_tf.py"
+    spec = importlib.util.spec_from_file_location("odom_to_tf", path)
+    relay = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(relay)
+    odom = rm.odometry(KIT, 1_500_000_000, "robot3", 1.5, -0.5, 0.7, 0.2, 0.1)
+    ours = relay.transforms(odom, "robot3", TransformStamped)
+    bridge = rm.robot_transforms(KIT, 1_500_000_000, "robot3", 1.5, -0.5, 0.7)
+    assert ours == bridge
