@@ -56,7 +56,7 @@ def _messages(path: Path):
                 yield channel.topic, message.data
         except (McapError, EOFError, ValueError) as exc:
             raise UserError(f"{path} cannot be read ({type(exc).__name__}: {exc}): if its recorder was killed, "
-                            f"repair it first with `hnrn replay --recover`") from None
+                            f"repair it first: hnrn replay {path} --recover --output FIXED.mcap") from None
 
 
 def _worlds(path: Path) -> list[str]:
