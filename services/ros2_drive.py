@@ -95,6 +95,8 @@ class DriveResult:
     agent_log: str
     agent_policy_us_p50: float | None = None
     """The median time the agent's policy took per command (each command reports it)."""
+    agent_round_trip_us_p50: float | None = None
+    """The median time from a state's put to its command's arrival (Zenoh both ways + the agent)."""
 
     @property
     def exit_code(self) -> int:
@@ -144,6 +146,8 @@ class DriveBridge:
         self.episode, self.step = 0, 0
         self.scans = self.commands = self.stale_stops = 0
         self.compute_us: list[int] = []
+        self.agent_rtt_ns: list[int] = []
+        self._sent_ns: dict[int, int] = {}  # step -> when its state was put (perf_counter ns)
         self.last_cmd_at = None
         self.agent_alive = False
         self.agent_gone = threading.Event()
@@ -222,6 +226,9 @@ class DriveBridge:
             self.commands += 1
             if len(self.compute_us) < 100_000:
                 self.compute_us.append(c.compute_us)
+                sent = self._sent_ns.get(c.step)
+                if sent is not None:
+                    self.agent_rtt_ns.append(time.perf_counter_ns() - sent)
 
     def _on_alive(self, sample) -> None:
         import zenoh
@@ -306,10 +313,12 @@ class DriveBridge:
             self.step += 1
             self._scan_stamps[step] = scan_stamp
             self._scan_stamps.pop(step - 10, None)
+            self._sent_ns.pop(step - 10, None)
         payload = msg.encode_state_values(
             msg.stamp_ns(step, rc.POLICY_DT_S), step, episode, AGENT_ROBOT, pose[0], pose[1], pose[2], float(v), float(w),
             goal[0], goal[1], self.cfg.radius_m, msg.STATUS_ACTIVE, rc.POLICY_RANGE_MAX_M, False, 0, 0.0, 0.0,
             np.ascontiguousarray(ranges, dtype=np.float64))
+        self._sent_ns[step] = time.perf_counter_ns()
         self.state_pub.put(payload, attachment=msg.encode_attachment(msg.stamp_ns(step, rc.POLICY_DT_S), step, episode))
 
     def close(self) -> None:
@@ -375,7 +384,8 @@ def drive(cfg: DriveConfig) -> DriveResult:
                        dist, time.monotonic() - t0, bridge.step if bridge else 0, bridge.commands if bridge else 0,
                        bridge.scans if bridge else 0, bridge.stale_stops if bridge else 0,
                        bridge.cmd_type if bridge else None, agent.pid if agent else None, str(agent_log),
-                       float(np.median(bridge.compute_us)) if bridge is not None and bridge.compute_us else None)
+                       float(np.median(bridge.compute_us)) if bridge is not None and bridge.compute_us else None,
+                       float(np.median(bridge.agent_rtt_ns)) / 1e3 if bridge is not None and bridge.agent_rtt_ns else None)
 
 
 def _run(cfg: DriveConfig, b: DriveBridge, agent: subprocess.Popen, stop: threading.Event, t0: float) -> str:

@@ -195,8 +195,11 @@ def round_trip(samples: int) -> dict:
             _stop(drive)
         summary = [x for x in drive.stdout.read().splitlines() if x.startswith("{")]
         if summary:
-            policy_us = json.loads(summary[-1]).get("agent_policy_us_p50")
+            drove = json.loads(summary[-1])
+            policy_us, agent_us = drove.get("agent_policy_us_p50"), drove.get("agent_round_trip_us_p50")
             out["agent_policy_ms_p50"] = round(policy_us / 1e3, 3) if policy_us is not None else None
+            # state put -> command back in the bridge: Zenoh both ways and the whole agent step
+            out["zenoh_agent_round_trip_ms_p50"] = round(agent_us / 1e3, 3) if agent_us is not None else None
     finally:
         node.close()
     if out["rclpy"].get("n") and out["bridge"].get("n"):
