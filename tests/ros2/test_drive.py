@@ -113,11 +113,12 @@ def test_a_sigkilled_agent_stops_the_robot_within_half_a_second_twist_and_goal_p
 
 
 @pytest.mark.slow
-def test_a_stale_scan_and_sigterm_stop_the_robot():
+@pytest.mark.parametrize("step_on", ["timer", "scan"])
+def test_a_stale_scan_and_sigterm_stop_the_robot(step_on):
     domain = new_domain_id()
     with RosTestNode("standin", domain) as t:
         bot = StandInTurtleBot3(t.node, "tb3", "TwistStamped")
-        drive = Drive(domain, "--robot", "tb3", "--goal", "-1.5", "-0.3", "--timeout", "60")
+        drive = Drive(domain, "--robot", "tb3", "--goal", "-1.5", "-0.3", "--timeout", "60", "--step-on", step_on)
         wait_until(lambda: _moving(bot), 30.0, "the robot to drive")
         bot.timers[2].cancel()  # the laser goes silent
         silent = time.monotonic()
@@ -134,3 +135,5 @@ def test_a_stale_scan_and_sigterm_stop_the_robot():
     assert stopped - termed < 0.5
     assert rc == 130 and res["result"] == "interrupted" and res["stale_stops"] >= 1
     assert bot.commands[-1][1:] == (0.0, 0.0)
+    if step_on == "scan":
+        assert 0 < res["steps"] <= res["scans"]  # one step per scan at most (none while halted)
