@@ -70,6 +70,9 @@ def _graph(node) -> dict:
         for t in ("scan", "odom", "goal_pose", "cmd_vel"):
             out[f"/{r}/{t}"] = [i.qos_profile for i in node.get_publishers_info_by_topic(f"/{r}/{t}")]
     out["/clock"] = [i.qos_profile for i in node.get_publishers_info_by_topic("/clock")]
+    out["hashes"] = {t: str(i.topic_type_hash) for t in ("/robot0/scan", "/robot0/odom", "/robot0/goal_pose",
+                                                          "/robot0/cmd_vel", "/clock")
+                     for i in node.get_publishers_info_by_topic(t)}
     return out
 
 
@@ -158,6 +161,9 @@ def test_the_recording_exports_to_a_rosbag2_folder_that_rclpy_deserializes(fleet
     seen: dict[str, list] = {}
     meta = (out / "metadata.yaml").read_text()
     assert "storage_identifier: mcap" in meta and "version: 9" in meta
+    # the bag's type hashes are those the live rclpy publishers announce (what ros2 bag play checks)
+    hashes = fleet_run["graph"]["hashes"]
+    assert len(hashes) == 5 and all(h.startswith("RIHS01_") and h in meta for h in hashes.values())
     with Reader(out) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
         for r in ROBOTS:
