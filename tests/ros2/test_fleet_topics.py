@@ -161,7 +161,7 @@ def test_the_recording_exports_to_a_rosbag2_folder_that_rclpy_deserializes(fleet
     seen: dict[str, list] = {}
     meta = (out / "metadata.yaml").read_text()
     assert "storage_identifier: mcap" in meta and "version: 9" in meta
-    # the bag's type hashes are those the live rclpy publishers announce (what ros2 bag play checks)
+    # the bag's type hashes are those the live rclpy publishers announce for the same types
     hashes = fleet_run["graph"]["hashes"]
     assert len(hashes) == 5 and all(h.startswith("RIHS01_") and h in meta for h in hashes.values())
     with Reader(out) as reader:
