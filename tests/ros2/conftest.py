@@ -1,6 +1,12 @@
-"""ROS 2 tests need the ros2 extra (`pip install -e '.[ros2]'`, which `make test` installs)."""
+"""ROS 2 tests need the ros2 extra (`pip install -e '.[ros2]'`, which `make test` installs).
+Without it they are not collected, and pytest's header says so."""
 
-import pytest
+import importlib.util
 
-pytest.importorskip("rclpy", reason="the ros2 extra is not installed: pip install -e '.[ros2]'")
-pytest.importorskip("rosbags", reason="the ros2 extra is not installed: pip install -e '.[ros2]'")
+MISSING = [m for m in ("rclpy", "rosbags") if importlib.util.find_spec(m) is None]
+
+if MISSING:
+    collect_ignore_glob = ["test_*.py"]
+
+    def pytest_report_header(config):
+        return f"tests/ros2 not run: {', '.join(MISSING)} missing (install the ros2 extra: pip install -e '.[ros2]')"
