@@ -75,6 +75,8 @@ class DriveConfig:
     policy: str = "hnrn"
     policy_options: dict = field(default_factory=dict)
     log_dir: str | None = None
+    progress_every_s: float | None = 2.0
+    """Print the distance to go this often (None: quiet)."""
 
 
 @dataclass
@@ -422,6 +424,7 @@ def _run(cfg: DriveConfig, b: DriveBridge, agent: subprocess.Popen, stop: thread
     b.resume("starting")
     b.stepping = True
     next_tick = time.monotonic()
+    shown = next_tick
     while True:
         if cfg.step_on == "scan":
             b._step_event.wait(period)
@@ -452,9 +455,14 @@ def _run(cfg: DriveConfig, b: DriveBridge, agent: subprocess.Popen, stop: thread
             continue
         b.resume("stale")
         pose = b.pose_now(now)
-        if math.dist(pose[:2], b.goal) < cfg.tolerance_m:
+        to_go = math.dist(pose[:2], b.goal)
+        if to_go < cfg.tolerance_m:
             b.halt("arrived")
             return "arrived"
+        if cfg.progress_every_s is not None and now - shown >= cfg.progress_every_s:
+            shown = now
+            print(f"hnrn drive: {to_go:.2f} m to go, at ({pose[0]:.2f}, {pose[1]:.2f}), {now - t0:.0f} s",
+                  file=sys.stderr, flush=True)
         if b.last_cmd_at is not None and now - b.last_cmd_at > cfg.cmd_stale_s:
             b.halt("no-command")  # the agent is late: stand still until it answers again
             b.resume("no-command")

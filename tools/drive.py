@@ -53,7 +53,7 @@ def run(args) -> int:
     cfg = DriveConfig(robot=args.robot, goal=tuple(args.goal) if args.goal else None, v_max_mps=args.v_max,
                       w_max_rps=args.w_max, radius_m=args.radius, tolerance_m=args.tolerance, timeout_s=args.timeout,
                       cmd_vel_type=args.cmd_vel_type, startup_timeout_s=args.startup_timeout, step_on=args.step_on,
-                      policy=args.policy, log_dir=args.log_dir)
+                      policy=args.policy, log_dir=args.log_dir, progress_every_s=None if args.json else 2.0)
     res = drive(cfg)
     if args.json:
         print(json.dumps({**asdict(res), "exit_code": res.exit_code}), flush=True)

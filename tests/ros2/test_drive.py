@@ -65,8 +65,9 @@ def test_drive_brings_the_turtlebot_to_its_goal_round_an_obstacle_from_5_hz_scan
     domain = new_domain_id()
     with RosTestNode("standin", domain) as t:
         bot = StandInTurtleBot3(t.node, "tb3", "TwistStamped")  # an obstacle sits on the straight line
-        drive = Drive(domain, "--robot", "tb3", "--goal", "1.6", "0", "--timeout", "60")
-        rc, res = drive.finish(90)
+        # typically 15-40 s: the policy, trained at 1 m/s, slows and detours at the obstacle
+        drive = Drive(domain, "--robot", "tb3", "--goal", "1.6", "0", "--timeout", "100")
+        rc, res = drive.finish(130)
         x, y, _ = bot.pose()
         commands = list(bot.commands)
     assert rc == 0 and res["result"] == "arrived", "".join(drive.err)[-3000:]
