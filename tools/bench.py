@@ -18,6 +18,7 @@ BENCHES: list[tuple[str, str, str]] = [
     ("soak", "tools.bench_soak", "a long distributed run with faults: losses, restarts, memory"),
     ("policy", "tools.bench_policy", "policy side: hazard filter update vs hmmlearn, agent step and start-up"),
     ("hazard", "tools.bench_policy", "alias of `policy`"),
+    ("codec", "tools.bench_codec", "per-step messages coded by services/wire.py vs protobuf alone, us per message"),
     ("ros2", "tools.bench_ros2", "ROS 2 bridges: scan -> cmd_vel round trip vs pure rclpy, fleet bridge CPU per robot"),
 ]
 

@@ -19,7 +19,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("render", "tools.render", "draw a scenario's arena, robots, targets and trajectories to PNG"),
     ("evaluate", "tools.evaluate", "run episodes of a method and print the SPEC metrics (or the whole Table 2)"),
     ("train", "tools.train", "train a model: hmm, ddpg, supervised, e2e-rl, two-stage"),
-    ("bench", "tools.bench", "benchmarks printing JSON: world, distributed, soak, policy, ros2"),
+    ("bench", "tools.bench", "benchmarks printing JSON: world, distributed, soak, policy, codec, ros2"),
     ("plots", "tools.plots", "figures from training logs: fig4 (actor loss, success with 20 robots, per regime)"),
     ("launch", "deploy.launch", "spawn world, agents, recorder (and learner) over Zenoh on this machine"),
     ("replay", "tools.replay", "re-publish, render or verify an MCAP recording"),

@@ -16,7 +16,6 @@ import argparse
 import json
 import sys
 import time
-from collections import defaultdict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -197,16 +196,10 @@ def verify_episode(ep: EpisodeRecord) -> dict:
 # --render
 
 def render(rec: Recording, out: str, episode: int | None = None) -> str:
-    """Trajectories of one episode over the arena: tools.render.draw_episode when the scenario is
-    known and every pose was recorded, else a plain drawing of what the file holds."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle, Polygon, Rectangle
-
-    from hnrn_core.geometry import box_corners
+    """Trajectories of one episode over the arena, drawn by `tools.drawing`: `draw_episode`
+    when the scenario is known and every pose was recorded, else `draw_tracks` (what the file holds)."""
     from hnrn_core.scenarios import make_scenario
+    from tools.drawing import draw_episode, draw_tracks
 
     if not rec.episodes:
         raise UserError(f"{rec.path} holds no robot states to draw")
@@ -217,48 +210,14 @@ def render(rec: Recording, out: str, episode: int | None = None) -> str:
     m = (ep.end or {}).get("metrics", {})
     title = f"{ep.info.get('scenario', '?')} seed {ep.info.get('seed', '?')}, {last} steps ({ep.info.get('mode', '?')}, recorded)"
     if scenario is not None and not np.isnan(poses).any():
-        from tools.render import draw_episode
-
         status = np.array([ep.states[(last, i)].status for i in range(scenario.n_robots)])
         sub = (f"success {m.get('success')}, collision rate {m.get('collision_rate', float('nan')):.2f}, "
                f"robots arrived {m.get('robot_success_rate', float('nan')):.2f}") if m else None
         return str(draw_episode(scenario, poses, out, title=title, subtitle=sub, arrived=status == 1, collided=status == 2))
-    fig, ax = plt.subplots(figsize=(7, 7))
-    h = scenario.arena_half_m if scenario else 6.0
-    ax.add_patch(Rectangle((-h, -h), 2 * h, 2 * h, fill=False, lw=2, color="k"))
-    if scenario is not None:
-        for cx, cy, r in scenario.obstacles.circles:
-            ax.add_patch(Circle((cx, cy), r, color="0.5"))
-        if len(scenario.obstacles.boxes):
-            for corners in box_corners(scenario.obstacles.boxes):
-                ax.add_patch(Polygon(corners, color="0.5"))
-    cmap = plt.get_cmap("hsv")
-    n = poses.shape[1]
-    for i in range(n):
-        c = cmap(i / max(n, 1))
-        p = poses[:, i]
-        p = p[~np.isnan(p[:, 0])]
-        if not len(p):
-            continue
-        ax.plot(p[:, 0], p[:, 1], "-", color=c, lw=1.2)
-        final = ep.states.get((last, i))
-        radius = final.radius_m if final else 0.225
-        status = final.status if final else 0
-        ax.add_patch(Circle((p[-1, 0], p[-1, 1]), radius, fill=status != 2, color=c, alpha=0.6))
-        ax.plot(p[0, 0], p[0, 1], "o", color=c, ms=3)
-        if final is not None:
-            ax.plot(final.goal_x, final.goal_y, "x", color=c, ms=6)
     if m:
         title += f": success {m.get('success')}, collisions {m.get('collision_rate', 0):.2f}"
-    ax.set_title(title)
-    ax.set_xlim(-h - 0.3, h + 0.3)
-    ax.set_ylim(-h - 0.3, h + 0.3)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    finals = [ep.states.get((last, i)) for i in range(poses.shape[1])]
+    draw_tracks(out, poses, title, scenario=scenario, finals=finals)
     return out
 
 

@@ -87,7 +87,7 @@ def test_render_writes_a_png(cli, tmp_path):
 
 
 def test_draw_episode_is_reusable_and_checks_shapes(tmp_path):
-    from tools.render import draw_episode
+    from tools.drawing import draw_episode
 
     sc = make_scenario("hetero-5", 0)
     poses = np.stack([np.column_stack([sc.starts + t * 0.01, sc.yaws]) for t in range(30)])

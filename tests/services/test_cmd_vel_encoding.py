@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from services import messages as msg
+from services import wire
 
 
 def protobuf_bytes(stamp, step, episode, robot, v, w, version, compute):
@@ -60,10 +61,10 @@ def test_an_agents_command_takes_the_hand_path():
     assert type(v) is float and type(w) is float
     msg.encode_cmd_vel_values(1, 1, 0, "robot2", 0.1, 0.1)  # the robot's field, made once
     calls = []
-    real = msg.CmdVelPb
-    msg.CmdVelPb = lambda **kw: calls.append(kw) or real(**kw)
+    real = wire.CmdVelPb
+    wire.CmdVelPb = lambda **kw: calls.append(kw) or real(**kw)
     try:
         data = msg.encode_cmd_vel_values(10, 1, 0, "robot2", v, w, 0, 57)
     finally:
-        msg.CmdVelPb = real
+        wire.CmdVelPb = real
     assert calls == [] and data == protobuf_bytes(10, 1, 0, "robot2", v, w, 0, 57)

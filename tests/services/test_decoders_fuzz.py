@@ -62,7 +62,7 @@ def _check(topic: str, data: bytes) -> None:
     elif topic == "clock":
         assert m.mode in ("lockstep", "realtime") and m.live_robots <= m.n_robots
     elif topic in ("state", "cmd_vel"):
-        assert m.robot == "robot0"
+        msg.robot_index(m.robot)  # a well-formed id: without `robot=` the decoders take any robot's message
         assert all(math.isfinite(v) for v in (m.v_mps, m.w_rps))
     elif topic == "experience":
         assert m.world in ("", "w0") and np.all(np.isfinite(m.reward)) and np.all(np.abs(m.action) <= 1.0 + 1e-6)

@@ -1,4 +1,4 @@
-"""The hand-written reader of a state's head (`messages._state_head_values`) against protobuf.
+"""The hand-written reader of a state's head (`services.wire.state_head_values`) against protobuf.
 
 Whatever it accepts must parse to exactly protobuf's values; whatever protobuf rejects it must
 decline (then `decode_state` lets protobuf parse it and raise). It may decline more than that:
@@ -15,8 +15,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from services import messages as msg
+from services import wire
 
-HEAD = msg._STATE_HEAD
+HEAD = wire.STATE_HEAD
 NAMES = [f.name for f in HEAD]
 
 
@@ -64,7 +65,7 @@ heads = st.fixed_dictionaries({}, optional={
 @given(heads)
 def test_every_head_protobuf_writes_reads_back_as_protobuf_reads_it(values):
     data = head_bytes(**values)
-    fast = msg._state_head_values(data, len(data))
+    fast = wire.state_head_values(data, len(data))
     assert fast is not None
     assert same(fast, protobuf_values(data))
 
@@ -87,7 +88,7 @@ def test_a_corrupted_head_is_declined_or_read_as_protobuf_reads_it(values, data)
         elif op == "cut":
             del raw[at:]
     raw = bytes(raw)
-    fast = msg._state_head_values(raw, len(raw))
+    fast = wire.state_head_values(raw, len(raw))
     if fast is not None:
         assert same(fast, protobuf_values(raw))
 
@@ -95,7 +96,7 @@ def test_a_corrupted_head_is_declined_or_read_as_protobuf_reads_it(values, data)
 @pytest.mark.parametrize("name, data", [
     ("unknown field 21", head_bytes(robot="robot1") + b"\xa8\x01\x05"),
     ("x as a varint (another wire type)", head_bytes(robot="robot1") + b"\x28\x05"),
-    ("status beyond uint32", head_bytes(robot="robot1") + b"\x68" + msg._varint(2 ** 32)),
+    ("status beyond uint32", head_bytes(robot="robot1") + b"\x68" + wire.varint(2 ** 32)),
     ("final = 2", head_bytes(robot="robot1") + b"\x78\x02"),
     ("robot not UTF-8", head_bytes() + b"\x22\x02\xff\xfe"),
     ("string running past the end", head_bytes() + b"\x22\x09robot"),
@@ -106,12 +107,12 @@ def test_a_corrupted_head_is_declined_or_read_as_protobuf_reads_it(values, data)
     ("schema version missing", msg.RobotStatePb(robot="robot1").SerializeToString()),
 ])
 def test_the_reader_declines_what_it_does_not_take(name, data):
-    assert msg._state_head_values(data, len(data)) is None, name
+    assert wire.state_head_values(data, len(data)) is None, name
 
 
 def test_the_last_of_a_repeated_field_wins_and_non_canonical_varints_read_as_protobuf():
     data = head_bytes(robot="robot1", x=1.0) + b"\x29" + struct.pack("<d", 2.5) + b"\x10\x85\x80\x80\x00"
-    fast = msg._state_head_values(data, len(data))
+    fast = wire.state_head_values(data, len(data))
     assert same(fast, protobuf_values(data))
     assert fast[NAMES.index("x")] == 2.5 and fast[NAMES.index("step")] == 5
 
@@ -122,8 +123,8 @@ def test_decode_state_reads_the_same_state_either_way():
     s = msg.RobotState(2 ** 40 + 7, 12, 3, "robot7", 1.25, -2.5, math.pi / 3, 0.5, -0.25, 4.0, -4.0, 0.225, 1, 3.5,
                        False, 2 ** 63 + 5, 0.4, -0.0, rng.uniform(0, 3.5, 360))
     data = msg.encode_state(s)
-    start = len(data) - 8 * 360 - len(msg._ranges_tail(360))
-    assert msg._state_head_values(data, start) is not None  # the fast path is taken
+    start = len(data) - 8 * 360 - len(wire.ranges_tail(360))
+    assert wire.state_head_values(data, start) is not None  # the fast path is taken
     fast = msg.decode_state(data, "hnrn/w0/robot7/state", robot="robot7", n_beams=360)
     plain = msg.decode_state(data, "hnrn/w0/robot7/state", robot="robot7")  # no n_beams: protobuf alone
     assert fast == msg.RobotState(**{**plain.__dict__, "ranges": fast.ranges})
