@@ -111,10 +111,7 @@ def decode_pose(payload, key: str = "") -> tuple[int, float, float, float]:
 
 _STATE_FIELDS = as_is_fields(RobotState)
 """RobotState's fields but the ranges (which `services.wire` writes as raw bytes), in declaration order."""
-_HEAD_NAMES = [f.name for f in wire.STATE_HEAD]
-_HEAD_TO_STATE = [_HEAD_NAMES.index(name) for name in _STATE_FIELDS]
-"""For each RobotState field but the ranges, its slot in the head's values."""
-_state_head_of = attrgetter(*_HEAD_NAMES)
+_state_values = attrgetter(*_STATE_FIELDS)
 
 
 def encode_state(s: RobotState) -> bytes:
@@ -129,34 +126,28 @@ def encode_state_values(*values) -> bytes:
     return wire.with_ranges(pb.SerializeToString(), ranges)
 
 
-def _parse_state(data: bytes, key: str, n_beams: int | None) -> tuple[list, np.ndarray | None]:
-    """(the head's values in `wire.STATE_HEAD` order, ranges or None). With `n_beams` known and
-    the payload ending in exactly that many packed ranges, the head goes through
-    `wire.state_head_values` (protobuf where that declines) and the ranges are viewed as they
-    are; anything else (another layout, ranges in the head too) takes the plain parse."""
+def _parse_state(data: bytes, key: str, n_beams: int | None) -> tuple:
+    """(the parsed message, its ranges or None). With `n_beams` known and the payload ending in
+    exactly that many packed ranges, protobuf parses the rest and the ranges are viewed as they
+    are (`services.wire`); anything else (another layout, ranges in the rest too) takes the
+    plain parse."""
     if n_beams is not None and n_beams > 0 and len(data) <= MAX_PAYLOAD_BYTES:
-        tail = wire.ranges_tail(n_beams)
-        start = len(data) - 8 * n_beams - len(tail)
-        if start >= 0 and data.startswith(tail, start):
-            values = wire.state_head_values(data, start)
-            if values is None:
-                try:
-                    m = parse(RobotStatePb, data[:start], key)
-                except DecodeError:
-                    m = None
-                if m is not None and not len(m.ranges):
-                    values = list(_state_head_of(m))
-            if values is not None:
-                return values, wire.ranges_view(data, start + len(tail))
+        start = wire.split_ranges(data, n_beams)
+        if start is not None:
+            try:
+                m = parse(RobotStatePb, data[:start], key)
+            except DecodeError:
+                m = None  # the plain parse below says why
+            if m is not None and not len(m.ranges):
+                return m, wire.ranges_view(data, start, n_beams)
     m = parse(RobotStatePb, data, key)
-    ranges = np.array(m.ranges, dtype=np.float64) if len(m.ranges) or n_beams is not None else None
-    return list(_state_head_of(m)), ranges
+    return m, np.array(m.ranges, dtype=np.float64) if len(m.ranges) or n_beams is not None else None
 
 
 def decode_state(payload, key: str = "", robot: str | None = None, n_beams: int | None = None) -> RobotState:
     """`n_beams` given: the state must carry a scan of that many beams (what an agent needs)."""
-    head, ranges = _parse_state(bytes(payload), key, n_beams)
-    s = RobotState(*[head[slot] for slot in _HEAD_TO_STATE], ranges)
+    m, ranges = _parse_state(bytes(payload), key, n_beams)
+    s = RobotState(*_state_values(m), ranges)
     check_robot(s.robot, robot, key)
     check_finite_scalars("state", (s.x, s.y, s.yaw, s.v_mps, s.w_rps, s.goal_x, s.goal_y, s.radius_m, s.range_max_m,
                               s.applied_v_mps, s.applied_w_rps), key)
@@ -172,10 +163,21 @@ def decode_state(payload, key: str = "", robot: str | None = None, n_beams: int 
 # --------------------------------------------------------------------------------------------
 # cmd_vel and clock: their fields go on the wire as they are.
 
-encode_cmd_vel_values = wire.encode_cmd_vel_values
 _cmd_vel_values = attrgetter(*as_is_fields(CmdVel))
 _CLOCK_FIELDS = as_is_fields(Clock)
 _clock_values = attrgetter(*_CLOCK_FIELDS)
+
+
+_U32_MAX = 2 ** 32 - 1
+
+
+def encode_cmd_vel_values(stamp_ns: int, step: int, episode: int, robot: str, v_mps: float, w_rps: float,
+                          weight_version: int = 0, compute_us: int = 0) -> bytes:
+    """`encode_cmd_vel` from the values, without a CmdVel first (the agent's per-step answer).
+    `compute_us` saturates at the uint32 maximum: a stalled step's figure must not lose the command."""
+    return CmdVelPb(stamp_ns=stamp_ns, step=step, episode=episode, robot=robot, v_mps=v_mps, w_rps=w_rps,
+                    weight_version=weight_version, compute_us=min(int(compute_us), _U32_MAX),
+                    schema_version=SCHEMA_VERSION).SerializeToString()
 
 
 def encode_cmd_vel(c: CmdVel) -> bytes:

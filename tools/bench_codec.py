@@ -1,7 +1,6 @@
-"""`hnrn bench codec`: why `services/wire.py` exists. The per-step messages, a 360-beam
-RobotState and a CmdVel, coded by hand vs by protobuf alone, in microseconds per message
-(state_head_decode: the state's fields but the ranges, read by `wire.state_head_values` vs
-protobuf; state_decode: the whole decode_state, ranges as a raw view vs protobuf's list):
+"""`hnrn bench codec`: why `services/wire.py` exists. A 360-beam RobotState (the agent's
+message of every step) with its ranges as raw bytes (`services.wire`) vs protobuf alone
+(360 Python floats each way), in microseconds per message:
 
 - warm: the median of many calls in a row (caches hot, what a micro-benchmark shows);
 - cold: the median of single calls each after a pause (`--gap-ms`), the way an agent meets
@@ -44,29 +43,10 @@ def cases() -> dict:
         return msg.RobotStatePb(**head, ranges=s.ranges.tolist(), schema_version=msg.SCHEMA_VERSION).SerializeToString()
 
     assert state_by_protobuf() == payload
-    cmd = (1_700_000_000, 123, 4, "robot7", 0.21, -0.4, 3, 812)
-
-    def cmd_by_protobuf() -> bytes:
-        return msg.CmdVelPb(stamp_ns=cmd[0], step=cmd[1], episode=cmd[2], robot=cmd[3], v_mps=cmd[4], w_rps=cmd[5],
-                            weight_version=cmd[6], compute_us=cmd[7], schema_version=msg.SCHEMA_VERSION).SerializeToString()
-
-    assert cmd_by_protobuf() == msg.encode_cmd_vel_values(*cmd)
-    from operator import attrgetter
-
-    from services import wire
-    from services.validation import parse
-
-    tail = wire.ranges_tail(N_BEAMS)
-    start = len(payload) - 8 * N_BEAMS - len(tail)
-    head_of = attrgetter(*[f.name for f in wire.STATE_HEAD])
-    assert wire.state_head_values(payload, start) == list(head_of(parse(msg.RobotStatePb, payload[:start], key)))
     return {
-        "state_head_decode": (lambda: wire.state_head_values(payload, start),
-                              lambda: list(head_of(parse(msg.RobotStatePb, payload[:start], key)))),
         "state_decode": (lambda: msg.decode_state(payload, key, robot="robot7", n_beams=N_BEAMS),
                          lambda: msg.decode_state(payload, key, robot="robot7")),
         "state_encode": (lambda: msg.encode_state_values(*values), state_by_protobuf),
-        "cmd_vel_encode": (lambda: msg.encode_cmd_vel_values(*cmd), cmd_by_protobuf),
     }
 
 

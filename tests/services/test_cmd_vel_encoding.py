@@ -1,4 +1,4 @@
-"""The cmd_vel encoder by hand is byte for byte protobuf's (what the recorder stores and every
+"""The cmd_vel encoder is byte for byte protobuf's (what the recorder stores and every
 decoder reads): zero fields omitted, -0.0 written, NaN/inf, big varints, any robot id; values
 protobuf rejects still raise."""
 
@@ -9,7 +9,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from services import messages as msg
-from services import wire
 
 
 def protobuf_bytes(stamp, step, episode, robot, v, w, version, compute):
@@ -53,18 +52,10 @@ def test_round_trip_and_what_protobuf_rejects_still_raises():
 
 
 def test_an_agents_command_takes_the_hand_path():
-    """The agent hands Python floats and ints over (so the fast form runs, not the fallback)."""
+    """The agent hands Python floats over, and its command is what protobuf writes."""
     import numpy as np
     from services.agent import command
 
     v, w = command(np.array([[0.5, -2.0]]), float(1.0), float(1.0))
     assert type(v) is float and type(w) is float
-    msg.encode_cmd_vel_values(1, 1, 0, "robot2", 0.1, 0.1)  # the robot's field, made once
-    calls = []
-    real = wire.CmdVelPb
-    wire.CmdVelPb = lambda **kw: calls.append(kw) or real(**kw)
-    try:
-        data = msg.encode_cmd_vel_values(10, 1, 0, "robot2", v, w, 0, 57)
-    finally:
-        wire.CmdVelPb = real
-    assert calls == [] and data == protobuf_bytes(10, 1, 0, "robot2", v, w, 0, 57)
+    assert msg.encode_cmd_vel_values(10, 1, 0, "robot2", v, w, 0, 57) == protobuf_bytes(10, 1, 0, "robot2", v, w, 0, 57)
