@@ -57,7 +57,7 @@ def initial_weights(run_dir: Path, seed: int) -> Path:
     from hnrn_core.training.ddpg import DDPG
 
     if not (WEIGHTS_DIR / "hmm.npz").exists():
-        raise UserError(f"{WEIGHTS_DIR}/hmm.npz missing: run `hnrn train hmm` first")
+        raise UserError(f"{WEIGHTS_DIR}/hmm.npz missing: run `hnrn train hmm --out {WEIGHTS_DIR}` first")
     init = Path(run_dir) / "init"
     init.mkdir(parents=True, exist_ok=True)
     np.savez(init / "actor.npz", **DDPG(ACTOR_BEAMS, 2, TrainConfig().ddpg, seed=seed).actor_params())

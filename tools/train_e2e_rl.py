@@ -10,6 +10,13 @@ import sys
 from hnrn_core.errors import UserError
 
 
+def default_weights_out() -> str:
+    """In the run folder: a training run never overwrites the shipped weights unless told to."""
+    from hnrn_core.policies.e2e_rl import WEIGHTS_FILE
+
+    return f"runs/e2e-rl/weights/{WEIGHTS_FILE}"
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from hnrn_core.training.e2e_rl import E2ETrainConfig
 
@@ -29,7 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="episodes per periodic evaluation")
     p.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, help="iterations between checkpoints")
     p.add_argument("--run-dir", default=d.run_dir, help="where log.csv, curves.png and checkpoint.pt go")
-    p.add_argument("--weights-out", default=d.weights_out, help="exported numpy weights ('' = do not export)")
+    p.add_argument("--weights-out", default=default_weights_out(),
+                   help="exported numpy weights (default: %(default)s; '' = do not export; the shipped weights in "
+                        "hnrn_core/weights change only when named here)")
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt, appending to log.csv")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -51,6 +60,8 @@ def run(args) -> int:
                          ppo=PPOConfig(lr=args.lr, epochs=args.epochs, minibatch=args.minibatch))
     out = train_e2e_rl(cfg, resume=args.resume, progress=not args.no_progress)
     print(json.dumps(out, default=float))
+    if args.weights_out:
+        print(f"wrote {args.weights_out}")
     return 0
 
 

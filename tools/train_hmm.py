@@ -1,5 +1,5 @@
 """`hnrn train hmm`: collect laser sequences from roll-outs, fit the 10-state Gaussian HMM,
-rank its states, save hmm.npz (+ MANIFEST entry)."""
+rank its states, write hmm.npz (+ MANIFEST entry) to the run's weights folder."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ import time
 from pathlib import Path
 
 DEFAULT_SCENARIOS = "random-8,random-20,random-32,circle-8,circle-16,obstacles-12"
+DEFAULT_OUT = "runs/hmm/weights"
+"""A run folder: a training run never overwrites the shipped weights unless told to."""
 
 
 def add_arguments(p) -> None:
@@ -14,13 +16,14 @@ def add_arguments(p) -> None:
     p.add_argument("--episodes", type=int, default=6, help="episodes per scenario (default: %(default)s)")
     p.add_argument("--max-steps", type=int, default=300, help="step cap per collection episode (default: %(default)s)")
     p.add_argument("--noise", type=float, default=0.3, help="std of the noise added to the target controller (default: %(default)s)")
-    p.add_argument("--states", type=int, default=10, help="HMM hidden states (SPEC: 10)")
+    p.add_argument("--states", type=int, default=10, help="HMM hidden states (the paper's 10; default: %(default)s)")
     p.add_argument("--n-iter", type=int, default=50, help="Baum-Welch iterations (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of roll-outs and HMM init (default: %(default)s)")
     p.add_argument("--range-m", type=float, default=None,
                    help="clip the scans the HMM sees at this range, in m (default: 1.0, see hazard.HAZARD_RANGE_M); "
                         "0 = the laser's full range")
-    p.add_argument("--out", default=None, help="weights directory (default: the package's hnrn_core/weights)")
+    p.add_argument("--out", default=DEFAULT_OUT, help="weights directory (default: %(default)s; the shipped weights in "
+                                                 "hnrn_core/weights change only when named here)")
 
 
 def run(args) -> int:
@@ -28,7 +31,6 @@ def run(args) -> int:
 
     from hnrn_core.errors import UserError
     from hnrn_core.policies.hazard import HAZARD_BEAMS, HAZARD_RANGE_M
-    from hnrn_core.policies.hnrn import WEIGHTS_DIR
     from hnrn_core.scenarios import make_scenario
     from hnrn_core.training.collect import NoisyTargetPolicy, collect_sequences
     from hnrn_core.training.hmm_fit import fit_gaussian_hmm, rank_states, to_hazard_model
@@ -41,7 +43,7 @@ def run(args) -> int:
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     for s in scenarios:
         make_scenario(s, 0)  # fail early on a bad name
-    out = Path(args.out) if args.out else WEIGHTS_DIR
+    out = Path(args.out or DEFAULT_OUT)
     out.mkdir(parents=True, exist_ok=True)
     with tqdm(total=len(scenarios) * args.episodes, desc="collect scans", unit="ep") as bar:
         data = collect_sequences(scenarios, args.episodes, args.seed, NoisyTargetPolicy(args.noise), args.max_steps, bar,

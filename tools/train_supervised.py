@@ -1,5 +1,6 @@
-"""`hnrn train supervised`: roll out an ORCA teacher, fit the supervised baseline, ship
-supervised.npz (+ MANIFEST entry with this command line and seed), CSV log and PNG curves."""
+"""`hnrn train supervised`: roll out an ORCA teacher, fit the supervised baseline, write
+supervised.npz (+ MANIFEST entry with this command line and seed) to the run's weights folder,
+CSV log and PNG curves."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import time
 from pathlib import Path
 
 DEFAULT_SCENARIOS = "circle-4,circle-8,circle-16,random-8,random-20,random-32"
+DEFAULT_OUT = "runs/supervised/weights"
+"""A run folder: a training run never overwrites the shipped weights unless told to."""
 
 
 def add_arguments(p) -> None:
@@ -22,7 +25,8 @@ def add_arguments(p) -> None:
     p.add_argument("--batch", type=int, default=512, help="minibatch size (default: %(default)s)")
     p.add_argument("--eval-every", type=int, default=10, help="epochs between random-20 evaluations (default: %(default)s)")
     p.add_argument("--eval-episodes", type=int, default=4, help="random-20 episodes per evaluation (default: %(default)s)")
-    p.add_argument("--out", default=None, help="weights directory (default: the package's hnrn_core/weights)")
+    p.add_argument("--out", default=DEFAULT_OUT, help="weights directory (default: %(default)s; the shipped weights in "
+                                                 "hnrn_core/weights change only when named here)")
     p.add_argument("--log-dir", default="runs/supervised", help="CSV log and PNG curves go here (default: %(default)s)")
 
 
@@ -34,7 +38,7 @@ def run(args) -> int:
     from hnrn_core.metrics import aggregate
     from hnrn_core.policies.numpy_actor import NumpyActor
     from hnrn_core.policies.registry import make_policy
-    from hnrn_core.policies.supervised import WEIGHTS_FILE, SupervisedPolicy, default_weights_path
+    from hnrn_core.policies.supervised import WEIGHTS_FILE, SupervisedPolicy
     from hnrn_core.rollout import run_scenario
     from hnrn_core.scenarios import make_scenario
     from hnrn_core.training.logs import CsvLog, plot_curves, record_manifest
@@ -50,7 +54,7 @@ def run(args) -> int:
         raise UserError(f"--hidden must be comma-separated integers, got {args.hidden!r}") from None
     if args.epochs < 1 or args.episodes < 1:
         raise UserError("--epochs and --episodes must be at least 1")
-    out = Path(args.out) if args.out else default_weights_path().parent
+    out = Path(args.out or DEFAULT_OUT)
     out.mkdir(parents=True, exist_ok=True)
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
