@@ -17,7 +17,7 @@ Three measurements in one invocation, all through `deploy.launch` (real processe
    answer, over the steps (a p99 over all samples is set by the few slowest steps).
 `--repeat N` runs all of it N times and adds a summary: how many runs met each goal, and the
 spread of the figures (one run's p99 rests on one or two steps, so judge it over several).
-Goals (issue 5): >= 50 lockstep steps/s with 32 agents, p99 < 20 ms, live < 10 s, < 80 MB/agent.
+Goals: >= 50 lockstep steps/s with 32 agents, p99 < 20 ms, live < 10 s, < 80 MB/agent.
 Every figure but the agents' CPU depends on what else runs: `load_average_1min_at_start` is the
 load before the bench starts anything, `load_average_1min` the load at its end (its own included).
 """

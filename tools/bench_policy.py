@@ -1,5 +1,5 @@
 """Policy benchmarks printing JSON: the hazard filter's one-step update against hmmlearn
-re-decoding a 30-step window (SPEC 2.3 / issue 3), the agent's per-step HNRN inference (warm, in
+re-decoding a 30-step window (what the filter replaces), the agent's per-step HNRN inference (warm, in
 a loop), and one agent step as a distributed agent runs it every 100 ms (cold caches).
 
 Run: `hnrn bench policy [--json]` (or `python -m tools.bench_policy [--json]`).

@@ -17,7 +17,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("scenarios", "tools.scenarios_cmd", "list the scenario families"),
     ("world", "tools.world_cmd", "inspect the world: `hnrn world dump` prints steps as JSON"),
     ("render", "tools.render", "draw a scenario's arena, robots, targets and trajectories to PNG"),
-    ("evaluate", "tools.evaluate", "run episodes of a method and print the SPEC metrics (or the whole Table 2)"),
+    ("evaluate", "tools.evaluate", "run episodes of a method and print the navigation metrics (or the whole Table 2)"),
     ("train", "tools.train", "train a model: hmm, ddpg, supervised, e2e-rl, two-stage"),
     ("bench", "tools.bench", "benchmarks printing JSON: world, distributed, soak, policy, codec, ros2"),
     ("plots", "tools.plots", "figures from training logs: fig4 (actor loss, success with 20 robots, per regime)"),

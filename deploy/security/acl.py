@@ -2,7 +2,7 @@
 
 Every process except the router is a Zenoh *client* of one router, so every message crosses the
 router and its ACL; a stranger cannot bypass it by connecting to a peer. The router's default is
-`deny`; each role gets exactly the keys SPEC section 8 gives it:
+`deny`; each role gets exactly the keys its part of the data flow needs:
 
 - agent of robot R: publishes only `hnrn/<w>/R/cmd_vel`, `.../experience` and `.../diagnostics`
   (its rejected-input counts), holds its
@@ -34,7 +34,7 @@ the recorder's history and recovery queries and heartbeat subscription on `hnrn/
 (`**` never matches an `@` chunk, so these need rules of their own)."""
 ANY_ADV = f"hnrn/**/{ADV}"
 
-# Who publishes which topic of `services/messages.py` (SPEC section 8); a test checks that every
+# Who publishes which topic of `services/keys.py`; a test checks that every
 # topic there has its publisher here.
 WORLD_ROBOT_KEYS = ("scan", "pose", "goal", "state")
 WORLD_KEYS = ("clock", "events", "scene", "diagnostics")

@@ -6,7 +6,7 @@ sequence numbers missed: no recovery query for it. Under load that is what happe
 restarted recorder in the 10-minute soak: its history query stays open while busy processes'
 caches answer, the router drops some live realtime (DROP) samples towards it meanwhile, and
 those were lost although the publishers' caches still held them (84 messages within 0.2 s of
-the restarts, issue 6).
+the restarts).
 
 The test makes both conditions certain, with real processes: the router downsamples one
 recorded stream on its way out (robot0's pose, which only the recorder subscribes to: every
