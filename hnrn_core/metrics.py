@@ -1,4 +1,4 @@
-"""Episode metrics (SPEC section 5) and their aggregation over episodes."""
+"""Episode metrics (success, collision, timeout, time spent, path length, extra time and distance, speed) and their aggregation over episodes."""
 
 from __future__ import annotations
 
@@ -26,6 +26,8 @@ class EpisodeMetrics:
     """Mean over arrived robots of arrival time minus straight-line distance / v_max."""
     mean_speed_mps: float
     """Mean over arrived robots of path length / arrival time."""
+    extra_distance_m: float
+    """Mean over arrived robots of path length minus straight-line distance (Long et al. 2018)."""
     steps: int
 
 
@@ -39,8 +41,9 @@ def episode_metrics(arrived, collided, done_step, path_length_m, straight_m, dt_
         path = float(np.mean(np.asarray(path_length_m)[arrived]))
         extra = float(np.mean(t_arr[arrived] - np.asarray(straight_m)[arrived] / v_max))
         speed = float(np.mean(np.asarray(path_length_m)[arrived] / np.maximum(t_arr[arrived], dt_s)))
+        extra_m = float(np.mean(np.asarray(path_length_m)[arrived] - np.asarray(straight_m)[arrived]))
     else:
-        path = extra = speed = float("nan")
+        path = extra = speed = extra_m = float("nan")
     return EpisodeMetrics(
         n_robots=n,
         success=success,
@@ -51,12 +54,13 @@ def episode_metrics(arrived, collided, done_step, path_length_m, straight_m, dt_
         path_length_m=path,
         extra_time_s=extra,
         mean_speed_mps=speed,
+        extra_distance_m=extra_m,
         steps=steps,
     )
 
 
 AGGREGATED = ("success_rate", "collision_rate", "timeout_rate", "robot_success_rate", "time_spent_s",
-              "path_length_m", "extra_time_s", "mean_speed_mps")
+              "path_length_m", "extra_time_s", "mean_speed_mps", "extra_distance_m")
 
 
 def aggregate(episodes: list[EpisodeMetrics]) -> dict:

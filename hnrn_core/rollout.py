@@ -27,7 +27,7 @@ def observe(world: World, scans: np.ndarray | None = None) -> Observation:
     )
 
 EVAL_CAP_S = 60.0
-"""Evaluation step cap (SPEC 5): 60 s of simulated time."""
+"""Evaluation step cap: 60 s of simulated time."""
 
 
 @dataclass

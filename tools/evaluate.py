@@ -1,5 +1,5 @@
 """`hnrn evaluate`: run E seeded episodes (seeds S, S+1, ...) of one method on one scenario and
-print the SPEC section 5 metrics (mean and std), as JSON (`--json`) or a table. `--table` hands
+print the navigation metrics (mean and std; hnrn_core/metrics.py), as JSON (`--json`) or a table. `--table` hands
 over to the whole Table 2 sweep (tools.table)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import json
 import sys
 
 METRIC_ROWS = ("success_rate", "collision_rate", "timeout_rate", "robot_success_rate", "time_spent_s",
-               "path_length_m", "extra_time_s", "mean_speed_mps")
+               "path_length_m", "extra_time_s", "mean_speed_mps", "extra_distance_m")
 
 
 def evaluate_method(method: str, scenario: str, episodes: int, seed: int, progress: bool = False,
@@ -41,6 +41,9 @@ def evaluate_method(method: str, scenario: str, episodes: int, seed: int, progre
             world = World(make_scenario(scenario, s))
             results.append(run_episode(world, policy, seed=s, max_steps=max_steps).metrics)
     out = aggregate(results)
+    engagement = getattr(policy, "engagement", None)
+    if engagement is not None:  # HNRN: how often each of our additions engaged
+        out.update(engagement.shares())
     out.update(method=method, scenario=scenario, seed=seed, options=options)
     return out
 
@@ -59,19 +62,27 @@ def add_arguments(p) -> None:
                    help="HNRN without the stall recovery (ours; hnrn_core/policies/recovery.py)")
     p.add_argument("--recovery-mode", choices=["full", "side", "window"], default=None,
                    help="HNRN stall recovery: full (default: a robot standing still 3 s is stalled, turns in place "
-                        "and detours along the free corridor nearest its target), side (session 6's: the detour "
-                        "perpendicular to the target bearing) or window (session 5's: 8 s without progress only)")
+                        "and detours along the free corridor nearest its target), side (the detour perpendicular "
+                        "to the target bearing) or window (stalled by 8 s without progress only, no turn in place)")
     p.add_argument("--no-approach", dest="approach", action="store_false", default=None,
                    help="HNRN without the clear approach (ours; hnrn_core/policies/approach.py: lambda_s 1 where "
                         "the straight way to a target under 3 m is free)")
     p.add_argument("--no-guard", dest="guard", action="store_false", default=None,
                    help="HNRN without the speed guard (ours; hnrn_core/policies/safety.py: reverse and side limits)")
+    p.add_argument("--front-guard", action=argparse.BooleanOptionalAction, default=None,
+                   help="HNRN speed guard's front limit (ours; default on for hnrn: no laser return ahead comes within "
+                        "the robot's radius + 0.12 m during a step)")
     p.add_argument("--side-guard", action=argparse.BooleanOptionalAction, default=None,
                    help="HNRN speed guard's side limit (ours; default on for hnrn-plus, off for hnrn)")
     p.add_argument("--lambda-max", type=float, default=None,
                    help="HNRN cap on the HMM's lambda_s (ours; default 5 for hnrn, 6 for hnrn-plus; 10 = the paper's full range)")
-    p.add_argument("--max-steps", type=int, default=None, help="step cap (default: 60 s = 600 steps, SPEC 5)")
+    p.add_argument("--max-steps", type=int, default=None, help="step cap (default: 60 s = 600 steps, the evaluation cap)")
     p.add_argument("--table", action="store_true", help="run the whole Table 2 sweep instead (tools.table)")
+    p.add_argument("--lambda-study", action="store_true",
+                   help="HNRN's HMM lambda_s against fixed lambda_s on the same seeds, with 95 %% confidence intervals "
+                        "(--scenarios, default circle-16,random-20,random-32; --lambda-modes; --episodes; --seed)")
+    p.add_argument("--lambda-modes", default="hmm,1,2,3,4,5",
+                   help="--lambda-study: 'hmm' and fixed values of lambda_s to compare (default: %(default)s)")
     from tools.table import add_table_arguments  # --methods, --scenarios, --beyond, --out-dir, ... (D1)
 
     add_table_arguments(p)
@@ -80,6 +91,10 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     from hnrn_core.errors import UserError
 
+    if args.lambda_study:
+        from tools.lambda_study import run_study
+
+        return run_study(args)
     if args.table:
         try:
             from tools.table import run_table
@@ -91,7 +106,8 @@ def run(args) -> int:
     res = evaluate_method(args.method, args.scenario, args.episodes, args.seed, progress=not args.json,
                           max_steps=args.max_steps, lambda_mode=args.lambda_mode, fixed_lambda=args.fixed_lambda,
                           weights_dir=args.weights_dir, recovery=args.recovery, guard=args.guard,
-                          lambda_max=args.lambda_max, side_guard=args.side_guard, recovery_mode=args.recovery_mode,
+                          lambda_max=args.lambda_max, side_guard=args.side_guard, front_guard=args.front_guard,
+                          recovery_mode=args.recovery_mode,
                           approach=args.approach)
     if args.json:
         # strict JSON: undefined means (e.g. time of failed episodes) become null, not NaN
@@ -103,4 +119,8 @@ def run(args) -> int:
     print(f"{'metric':<20}{'mean':>10}{'std':>10}")
     for k in METRIC_ROWS:
         print(f"{k:<20}{res[k]:>10.3f}{res[k + '_std']:>10.3f}")
+    shares = [k for k in ("recovery_share", "approach_share", "guard_share") if k in res]
+    if shares:
+        print("additions engaged (share of active robot-steps): "
+              + ", ".join(f"{k.removesuffix('_share')} {res[k]:.3f}" for k in shares))
     return 0

@@ -25,13 +25,16 @@ PAPER_SCENARIOS = ("circle-2", "circle-4", "circle-8", "circle-16", "random-20",
 BEYOND_SCENARIOS = ("obstacles-8", "obstacles-16", "hetero-8", "hetero-16", "doorway-8", "doorway-16")
 
 CELLS = (("success_rate", "Success rate"), ("collision_rate", "Collision rate"), ("timeout_rate", "Timeout rate"),
-         ("time_spent_s", "Time spent (s)"), ("path_length_m", "Trajectory length (m)"))
+         ("time_spent_s", "Time spent (s)"), ("path_length_m", "Trajectory length (m)"),
+         ("extra_time_s", "Extra time per robot (s)"), ("mean_speed_mps", "Average speed (m/s)"),
+         ("extra_distance_m", "Extra distance per robot (m)"))
 ROW_KEYS = ("method", "scenario", "n_robots", "episodes", "seed", "status", "success_rate", "success_rate_std",
             "collision_rate", "collision_rate_std", "timeout_rate", "timeout_rate_std", "robot_success_rate",
             "robot_success_rate_std", "time_spent_s", "time_spent_s_std", "path_length_m", "path_length_m_std",
-            "extra_time_s", "extra_time_s_std", "mean_speed_mps", "mean_speed_mps_std", "wall_s", "cpu_s", "error")
+            "extra_time_s", "extra_time_s_std", "mean_speed_mps", "mean_speed_mps_std", "extra_distance_m",
+            "extra_distance_m_std", "recovery_share", "approach_share", "guard_share", "wall_s", "cpu_s", "error")
 
-# The paper's Table 2 (mean; SPEC 7), by N = 2, 4, 8, 16, 20, 32; None where the paper has no row.
+# The paper's Table 2 (mean), by N = 2, 4, 8, 16, 20, 32; None where the paper has no row.
 PAPER_TABLE2 = {
     "success_rate": {"ORCA": (1.000, 1.000, 0.982, 0.971, 0.850, 0.724),
                      "Supervised": (1.000, 0.951, 0.882, 0.722, 0.512, 0.190),
@@ -203,7 +206,7 @@ def markdown_table(rows: list[dict], methods: list[str], scenarios: list[str]) -
 
 
 def paper_markdown() -> str:
-    """The paper's own Table 2 means and its time ratios against its ORCA (SPEC 7)."""
+    """The paper's own Table 2 means and its time ratios against its ORCA."""
     head = "| Metric | Method | " + " | ".join(f"N={n}" for n in PAPER_N) + " |"
     lines = [head, "|---|---|" + "---|" * len(PAPER_N)]
     labels = dict(CELLS)
@@ -228,7 +231,7 @@ TIME_REFERENCE = "orca-tuned"
 
 def comparison_markdown(rows: list[dict]) -> str:
     """Paper vs ours, cell by cell ("paper / ours"), for the methods the paper has, on its N.
-    Time is compared as the ratio against each side's own ORCA (SPEC 7: absolute times differ);
+    Time is compared as the ratio against each side's own ORCA (the paper's absolute times are not reproducible from its text);
     our reference is `orca-tuned`, the ORCA that, like the paper's, solves most episodes
     (`orca-paper` has no successful episode in some cells, so no time to divide by)."""
     by = {(r["method"], r["scenario"]): r for r in rows}
@@ -244,7 +247,7 @@ def comparison_markdown(rows: list[dict]) -> str:
 
     # The paper's success + collision + "trapped" add up to 1 per robot (0.941 + 0.036 at N=20,
     # "collision scenes account for most of the failure cases"), so its success rate reads as the
-    # fraction of robots that arrived; ours (SPEC 5) is the stricter fraction of episodes in which
+    # fraction of robots that arrived; ours is the stricter fraction of episodes in which
     # every robot arrived. Both are shown.
     for key, paper_key, label in (("success_rate", "success_rate", "Success rate (ours: every robot arrived)"),
                                   ("robot_success_rate", "success_rate", "Success rate (ours: per robot)"),

@@ -2,7 +2,7 @@
 
 Why it exists. The HMM's lambda_s ranks how cluttered the scan is, not whether the clutter is in
 the way. In random-32 most failed episodes end with one or two robots that never arrive because
-their target lies among robots that arrived before them, 1.0-1.3 m from it (session 6 traces,
+their target lies among robots that arrived before them, 1.0-1.3 m from it (traces of
 seeds 1000+): the scan there is cluttered, lambda_s sits at its cap, and the avoidance (weighted
 0.4 x lambda_s) brakes and turns the robot away from gaps it fits through, detour after detour.
 

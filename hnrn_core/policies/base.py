@@ -44,6 +44,6 @@ class Policy(Protocol):
 
 
 def to_cmd_vel(action: np.ndarray, config: WorldConfig) -> np.ndarray:
-    """Normalized (v_x, v_z) in [-1, 1] -> (v m/s, w rad/s) (SPEC 2.5)."""
+    """Normalized (v_x, v_z) in [-1, 1] -> (v m/s, w rad/s)."""
     a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
     return a * np.array([config.v_max_mps, config.w_max_rps])

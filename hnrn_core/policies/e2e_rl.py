@@ -1,4 +1,4 @@
-"""End-to-end RL baseline (Long et al. 2018 style; SPEC 6): one network maps laser history +
+"""End-to-end RL baseline (Long et al. 2018 style): one network maps laser history +
 target + own velocity straight to (v_x, v_z). Trained with PPO (`hnrn train e2e-rl`,
 `hnrn_core/training/e2e_rl.py`); evaluated here with numpy only (no torch import), through the
 same MLP evaluator as the HNRN actor (`NumpyActor`), using the Gaussian policy's mean.

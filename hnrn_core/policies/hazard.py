@@ -1,4 +1,4 @@
-"""Hazard evaluator (SPEC 2.3): a ranked Gaussian HMM over down-sampled laser scans, and the
+"""Hazard evaluator: a ranked Gaussian HMM over down-sampled laser scans, and the
 per-robot online forward filter that turns each new scan into a hazard coefficient lambda_s.
 
 numpy only: the HMM is fitted with hmmlearn offline (`hnrn_core.training.hmm_fit`), but the

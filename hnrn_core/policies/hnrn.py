@@ -1,9 +1,11 @@
-"""The HNRN policy (SPEC 2): target controller + DDPG collision actor + HMM hazard, fused by eq 9.
+"""The HNRN policy: target controller + DDPG collision actor + HMM hazard, fused by eq 9.
 
     v = clip(lambda1 * v_target + lambda2 * lambda_s * v_collision, -1, 1),  lambda1 = 1, lambda2 = 0.4
 
 numpy only (no torch, no numba): this is what a deployed agent runs. Weights come from
-`hnrn_core/weights/` (actor.npz, hmm.npz) unless `weights_dir` says otherwise.
+`hnrn_core/weights/` unless `weights_dir` says otherwise: `hnrn` runs the memory actor
+(actor.npz, hnrn_core/policies/actor_memory.py), `hnrn-paper` and `ddpg` the paper's scan-only
+actor (actor_paper.npz); both with the HMM (hmm.npz).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from hnrn_core.errors import UserError
+from hnrn_core.policies.actor_memory import ScanHistory, frame_of, is_memory_actor, memory_features
 from hnrn_core.policies.approach import ClearApproach
 from hnrn_core.policies.base import Observation
 from hnrn_core.policies.hazard import HazardFilter, HazardModel
@@ -27,22 +30,34 @@ LAMBDA1 = 1.0
 LAMBDA2 = 0.4
 LAMBDA_MODES = ("rank", "expected", "fixed")
 LAMBDA_MAX = 5.0
-"""The shipped `hnrn`'s cap on lambda_s.
-Session 4 (its actor and recovery; seeds 1000+, random-20 50 episodes, random-32 30; success /
-robots arrived): no cap 0.68/0.982 and 0.17/0.923, cap 5 0.74/0.984 and 0.20/0.947, cap 6
-0.72/0.986 and 0.27/0.950, fixed lambda_s 5 0.70/0.980 and 0.10/0.943; 6 was shipped.
-Session 6 (session 5's actor, session 6's recovery; random-32 / random-20 / circle-16 success):
-seeds 1000-1049 cap 4 0.54/0.92/0.76 (3.9 % of robots collide on circle-16), cap 5
-0.44/0.96/1.00, cap 6 0.42/0.96/1.00, cap 7 0.30/0.92/1.00; seeds 1100-1199 cap 5
-0.52/0.91/1.00 against cap 6 0.43/0.88/1.00, and faster (random-32 42 against 45 s), and
-cap 4.5 0.47/0.93/0.96 (0.5 % of robots collide on circle-16). At 6 a
-moderate brake of the actor (-0.32) times 0.4 x 6 cancels a target pull of cos 40 degrees:
-robots stood between two parked ones 1.3 m apart. Not for `hnrn-plus` and `hnrn-scripted`
-(PLUS_LAMBDA_MAX): each avoidance has the cap it was measured best with."""
+"""The shipped `hnrn`'s cap on lambda_s (ours; the paper's ranks run 1..10). At 5 the avoidance
+term can move the fused command by up to 0.4 x 5 = 2, the whole range of a component, so the
+actor can steer anywhere; above it the avoidance outweighs the target so far that a robot in a
+crowd drives wherever the avoidance pushes it. `hnrn-paper` has no cap."""
 PLUS_LAMBDA_MAX = 6.0
-"""The cap of `hnrn-plus` and `hnrn-scripted` (sessions 4-5's). At 5, seeds 1000-1049 (session 6):
-`hnrn-plus` circle-16 0.96 -> 0.82 with 2.5 % of robots colliding (random-32 0.88 -> 0.94);
-`hnrn-scripted` circle-16 0.86 -> 0.54 with 7 % colliding (random-32 0.34 both)."""
+"""The cap of `hnrn-plus` and `hnrn-scripted`: each avoidance has the cap it measured best with
+(at 5, `hnrn-scripted` collided more on circle-16)."""
+
+
+class Engagement:
+    """Robot-steps (active robots only) in which each addition engaged: `recovery` (in a stall
+    detour or its turn in place), `approach` (lambda_s lowered by the clear approach), `guard`
+    (the speed guard changed the fused command). `counting` False skips the bookkeeping (an
+    agent process, every step)."""
+
+    NAMES = ("recovery", "approach", "guard")
+
+    def __init__(self, counting: bool = True):
+        self.counting = counting
+        self.steps = 0
+        self.counts = dict.fromkeys(self.NAMES, 0)
+
+    def add(self, name: str, active: np.ndarray, engaged: np.ndarray) -> None:
+        self.counts[name] += int(np.count_nonzero(np.asarray(engaged, bool) & np.asarray(active, bool)))
+
+    def shares(self) -> dict[str, float]:
+        """{name: share of active robot-steps}; NaN before any step."""
+        return {f"{k}_share": (v / self.steps if self.steps else float("nan")) for k, v in self.counts.items()}
 
 
 def fuse(v_target: np.ndarray, v_collision: np.ndarray, hazard: np.ndarray,
@@ -95,6 +110,10 @@ class HNRNPolicy:
         """Clear approach (hnrn_core/policies/approach.py): lambda_s lowered where the straight way
         to the steering point is free; on and off like `recovery`."""
         self._seed = seed
+        self._history = ScanHistory()
+        self.engagement = Engagement()
+        """How often each addition changed what eq 9 alone would do, over every act() since
+        construction (not cleared by `reset`: an evaluation reads it after all its episodes)."""
         self.reset(1, seed)
 
     def reset(self, n_robots: int, seed: int = 0) -> None:
@@ -105,6 +124,8 @@ class HNRNPolicy:
         self.last_hazard = np.ones(n_robots)
         self.last_actor_input = None
         self._noise = None
+        self._history = ScanHistory()
+        self._last_goal = None
         if self.recovery is not None:
             self.recovery.reset(n_robots)
 
@@ -122,15 +143,37 @@ class HNRNPolicy:
         hazard = self._filter.update(feats, obs.active)
         return hazard if self.lambda_max is None else np.minimum(hazard, self.lambda_max)
 
-    def actor_features(self, obs: Observation, v_target: np.ndarray) -> np.ndarray:
-        """What the actor sees: the scan only (SPEC 2.2)."""
-        return actor_input(obs.scan, obs.range_max_m)
+    @property
+    def memory(self) -> bool:
+        """The actor sees the scan history and the fusion's terms (actor_memory.py), not the
+        present scan alone."""
+        return self.actor is not None and is_memory_actor(self.actor.input_dim)
 
-    def collision_action(self, obs: Observation, v_target: np.ndarray | None = None) -> np.ndarray:
+    def actor_features(self, obs: Observation, v_target: np.ndarray, hazard: np.ndarray | None = None) -> np.ndarray:
+        """What the actor sees: the present scan (the paper's actor), or the scan history, the
+        target command, the robot's velocity and lambda_s (a memory actor; this call keeps the
+        frame)."""
+        if not self.memory:
+            return actor_input(obs.scan, obs.range_max_m)
+        stack = self._history.push(frame_of(obs.scan, obs.range_max_m))
+        return memory_features(stack, v_target, obs.velocity, self.last_hazard if hazard is None else hazard)
+
+    def peek_actor_input(self, obs: Observation) -> np.ndarray:
+        """What the actor would see at `obs` (the next state of a transition) without keeping the
+        frame; a memory actor's lambda_s and steering point are the last ones (the hazard filter
+        and the stall recovery move on at `act`)."""
+        if not self.memory:
+            return actor_input(obs.scan, obs.range_max_m)
+        goal = obs.goal if self._last_goal is None or self._last_goal.shape != obs.goal.shape else self._last_goal
+        stack = self._history.peek(frame_of(obs.scan, obs.range_max_m))
+        return memory_features(stack, target_velocity(obs.pose, goal), obs.velocity, self.last_hazard)
+
+    def collision_action(self, obs: Observation, v_target: np.ndarray | None = None,
+                         hazard: np.ndarray | None = None) -> np.ndarray:
         """The DDPG action (with exploration noise when training), in [-1, 1]."""
         if v_target is None:
             v_target = target_velocity(obs.pose, obs.goal)
-        x = self.actor_features(obs, v_target)
+        x = self.actor_features(obs, v_target, hazard)
         self.last_actor_input = x
         a = self.actor(x)
         if self.exploration_noise > 0:
@@ -155,19 +198,34 @@ class HNRNPolicy:
     def act(self, obs: Observation) -> np.ndarray:
         one = obs.n_robots == 1  # an agent process: eqs 6-9 on floats, the same values (one_robot.py)
         goal = obs.goal if self.recovery is None else self.recovery.targets(obs)
+        self._last_goal = goal
         v_target = target_velocity_one(obs.pose, goal) if one else target_velocity(obs.pose, goal)
-        a_col = self.collision_action(obs, v_target)
         hazard = self._hazard(obs)
+        count = self.engagement.counting
         if self.approach is not None:
             pose = obs.pose
             distance = np.hypot(goal[:, 0] - pose[:, 0], goal[:, 1] - pose[:, 1])
+            hmm_hazard = hazard
             hazard = self.approach(hazard, obs.scan, v_target, distance, obs.radius, obs.range_max_m)
+            if count:
+                self.engagement.add("approach", obs.active, hazard < hmm_hazard)
+        a_col = self.collision_action(obs, v_target, hazard)
         self.last_collision_action = a_col
         self.last_hazard = hazard
         v = (fuse_one if one else fuse)(v_target, a_col, hazard, self.lambda1, self.lambda2)
         if self.guard is not None:
+            fused = v
             v = self.guard(v, obs.scan, obs.radius)
-        return v if self.recovery is None else self.recovery.turn_in_place(v)
+            if count:
+                self.engagement.add("guard", obs.active, np.any(v != fused, axis=1))
+        if self.recovery is None:
+            if count:
+                self.engagement.steps += int(np.count_nonzero(obs.active))
+            return v
+        if count:
+            self.engagement.add("recovery", obs.active, self.recovery.detouring | (self.recovery.turning != 0.0))
+            self.engagement.steps += int(np.count_nonzero(obs.active))
+        return self.recovery.turn_in_place(v)
 
 
 PLUS_EXTRA = 4
@@ -177,7 +235,7 @@ PLUS_EXTRA = 4
 def command_and_velocity(obs: Observation, v_target: np.ndarray, v_max_mps: float = 1.0,
                          w_max_rps: float = 1.0) -> np.ndarray:
     """(N, PLUS_EXTRA) float32: the target controller's command and the robot's own velocity over
-    its limits (SPEC 2.5 defaults 1 m/s, 1 rad/s)."""
+    its limits (defaults 1 m/s, 1 rad/s)."""
     vel = np.asarray(obs.velocity, float) / np.array([v_max_mps, w_max_rps])
     return np.concatenate([np.asarray(v_target, np.float32), vel.astype(np.float32)], axis=1)
 
@@ -202,7 +260,7 @@ class HNRNPlusPolicy(HNRNPolicy):
 
     name = "hnrn-plus"
 
-    def actor_features(self, obs: Observation, v_target: np.ndarray) -> np.ndarray:
+    def actor_features(self, obs: Observation, v_target: np.ndarray, hazard: np.ndarray | None = None) -> np.ndarray:
         return residual_input(obs, v_target)
 
 
@@ -236,26 +294,27 @@ RECOVERY_MODES = {
 }
 """The stall recovery's variants: `full` (shipped) stalls a robot standing still for 3 s, turns
 it in place before a detour, and detours along the free corridor nearest the target bearing;
-`side` is session 6's, the detour perpendicular to the target bearing; `window` is session 5's,
-the 8 s window only (ablations)."""
+`side` detours perpendicular to the target bearing; `window` stalls a robot only after 8 s
+without progress and does not turn in place (ablations)."""
 
 
 def additions(recovery: bool = True, guard: bool = True, lambda_max: float | None = LAMBDA_MAX,
-              side_guard: bool = False, recovery_mode: str = "full", approach: bool = True) -> dict:
+              side_guard: bool = False, recovery_mode: str = "full", approach: bool = True,
+              front_guard: bool = False) -> dict:
     """The factories' options for our additions to the paper's hierarchy, as constructor
     arguments: stall recovery (`recovery_mode`, see RECOVERY_MODES), speed guard (its side limit
     only with `side_guard`), the cap on lambda_s (None: no cap), the clear approach."""
     if recovery_mode not in RECOVERY_MODES:
         raise UserError(f"unknown recovery mode {recovery_mode!r}: use one of {', '.join(RECOVERY_MODES)}")
     return {"recovery": StallRecovery(RECOVERY_MODES[recovery_mode]) if recovery else None,
-            "guard": SpeedGuard(side=side_guard) if guard else None, "lambda_max": lambda_max,
+            "guard": SpeedGuard(side=side_guard, front=front_guard) if guard else None, "lambda_max": lambda_max,
             "approach": ClearApproach() if approach else None}
 
 
 def pop_additions(options: dict) -> dict:
     """Take `additions`' options out of a factory's keyword options (defaults for the missing
     ones) and return the constructor arguments they make."""
-    names = ("recovery", "guard", "lambda_max", "side_guard", "recovery_mode", "approach")
+    names = ("recovery", "guard", "lambda_max", "side_guard", "recovery_mode", "approach", "front_guard")
     return additions(**{k: options.pop(k) for k in names if k in options})
 
 
@@ -269,13 +328,19 @@ def _make_fused(cls, actor_file: str, weights_dir, lambda_mode: str, exploration
 
 def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
               fixed_lambda: float | None = None, **kw) -> HNRNPolicy:
+    """The shipped `hnrn`: the memory actor, the HMM's lambda_s (capped), and every addition: stall
+    recovery, clear approach, speed guard with its front limit (the one the actor trained with)."""
+    kw.setdefault("front_guard", True)
     return _make_fused(HNRNPolicy, "actor.npz", weights_dir, lambda_mode, exploration_noise, seed, fixed_lambda, **kw)
 
 
-def make_hnrn_paper(**kw) -> HNRNPolicy:
-    """Ablation `hnrn-paper`: the paper's hierarchy exactly (memoryless eq 9, lambda_s over the
-    full 1..10, no stall recovery, no speed guard), with the shipped weights."""
-    return make_hnrn(recovery=False, guard=False, lambda_max=None, approach=False, **kw)
+def make_hnrn_paper(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
+                    fixed_lambda: float | None = None, **kw) -> HNRNPolicy:
+    """Ablation `hnrn-paper`: the paper's hierarchy exactly (its scan-only actor trained with the
+    collision-only reward, actor_paper.npz; memoryless eq 9, lambda_s over the full 1..10; no
+    stall recovery, speed guard or clear approach)."""
+    kw.update(recovery=False, guard=False, lambda_max=None, approach=False)
+    return _make_fused(HNRNPolicy, "actor_paper.npz", weights_dir, lambda_mode, exploration_noise, seed, fixed_lambda, **kw)
 
 
 def make_hnrn_plus(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
@@ -290,4 +355,4 @@ def make_hnrn_plus(weights_dir=None, lambda_mode: str = "rank", exploration_nois
 
 
 def make_ddpg_only(weights_dir=None, exploration_noise: float = 0.0, seed: int = 0, **_ignored) -> ActorOnlyPolicy:
-    return ActorOnlyPolicy(NumpyActor.from_npz(_dir(weights_dir) / "actor.npz"), exploration_noise, seed)
+    return ActorOnlyPolicy(NumpyActor.from_npz(_dir(weights_dir) / "actor_paper.npz"), exploration_noise, seed)

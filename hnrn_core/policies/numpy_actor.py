@@ -1,4 +1,4 @@
-"""Torch-free inference of the collision-avoidance actor (SPEC 2.2), for agent processes.
+"""Torch-free inference of the collision-avoidance actor (the paper's actor input), for agent processes.
 
 The trained torch actor is exported as plain arrays (npz); this module evaluates the same MLP
 with numpy so that an agent starts fast and stays small. It must never import torch.

@@ -4,10 +4,11 @@ Why it exists. Eq 9 is memoryless: the fused command is a function of the curren
 target bearing only, and such a field has fixed points and limit cycles. A robot facing a wall
 with its target to the left stands still when the avoidance's right turn cancels the target's
 left turn; a robot whose target lies 1 m from a robot that has already arrived circles that robot
-until the time cap (random-20, session 4's actor, 20 episodes: every failure was one of the two).
-With session 5's corridor-prior actor, two robots meeting exactly head-on brake for each other
-and stand still the same way. Nothing in the scan tells the actor it has been there for ten
-seconds.
+until the time cap; with the paper's scan-only actor two robots meeting exactly head-on brake
+for each other and stand still the same way. Nothing in one scan tells the actor it has been
+there for ten seconds. The shipped memory actor resolves most encounters itself
+(`hnrn evaluate --json` reports `recovery_share`, the share of robot-steps in a detour); the
+recovery stays as the safety net for the rest.
 
 What it does (our addition to the paper's hierarchy, measured by `hnrn evaluate --no-recovery`;
 the ablation `hnrn-paper` has none of the additions).
@@ -43,8 +44,7 @@ class RecoveryConfig:
     still_s: float | None = 3.0
     """A robot that has not moved `still_m` from where it stood for this long counts as stalled
     at once, without waiting out `window_s` (None: only the window). See `targets`. With the
-    turn in place (session 6, seeds 1000-1049, random-20 / random-32, cap 6): 2, 3 and 4 s all
-    0.96/0.42 against 0.94/0.34 without either; without the turn it was no better (session 5)."""
+    turn in place, 2, 3 and 4 s measured alike (random-20 / random-32, the scan-only actor)."""
     still_m: float = 0.1
     detour_s: float = 3.0
     detour_m: float = 1.5

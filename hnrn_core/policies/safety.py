@@ -60,6 +60,36 @@ class SpeedGuard:
     success 0.30/0.15/0.93/0.70 without the side limit, 0.95/0.65/0.97/0.80 with it; a 0.3 m
     ramp with 0.05 m margin, and a 60-120 degree sector, did worse on hetero-16."""
 
+    front: bool = False
+    """Limit the forward speed so that no laser return ahead comes within the robot's radius +
+    `front_margin_m` during the step (`front_limit`). Off in the paper's hierarchy."""
+    front_margin_m: float = 0.12
+    """Clearance the front limit keeps straight ahead: one step of a neighbour driving at 1 m/s
+    (0.1 m) plus a little, so two robots closing in on each other within one step still do not
+    touch."""
+    front_margin_beside_m: float = 0.02
+    """Clearance kept from a return straight beside; in between, the margin follows the cosine
+    of the return's bearing. Why: what is ahead closes in at both robots' speeds, what is beside
+    only at the little the step turns towards it, and a full margin beside stops robots that
+    pass each other close, as crowds do."""
+
+    def front_limit(self, scan_m: np.ndarray, radius_m: np.ndarray, dt_s: float = 0.1, v_max_mps: float = 1.0) -> np.ndarray:
+        """(N,) the largest normalized forward speed after which every return of the forward half
+        (beam directions within +-90 degrees of the heading) stays at least R = radius + margin(b)
+        from the robot's centre: for a return at range d and bearing b, straight travel s is
+        allowed while (d cos b - s)^2 + (d sin b)^2 >= R^2. A return already nearer than R stops
+        forward travel. Driving straight over one step stands for the step's arc."""
+        scan = np.asarray(scan_m, float)
+        cb, sb, idx = _front_geometry(scan.shape[1])
+        d = scan[:, idx]
+        R = (np.asarray(radius_m, float).reshape(-1, 1) + self.front_margin_beside_m
+             + (self.front_margin_m - self.front_margin_beside_m) * cb)
+        along, off = d * cb, np.abs(d * sb)
+        beside = off >= R
+        s = along - np.sqrt(np.maximum(R * R - off * off, 0.0))
+        s = np.where(beside, np.inf, np.maximum(s, 0.0))
+        return np.clip(s.min(axis=1) / (dt_s * v_max_mps), 0.0, 1.0)
+
     def rear_beams(self, beams: int) -> np.ndarray:
         """Beam indices of the rear sector for a scan of `beams` beams (beam 0 ahead, ccw)."""
         return _sector_beams(beams, ((180.0 - self.rear_half_width_deg, 180.0 + self.rear_half_width_deg),))
@@ -81,9 +111,14 @@ class SpeedGuard:
         """(N, 2) normalized (v_x, v_z) -> the same with v_x bounded by the free space."""
         scan = np.asarray(scan_m, float)
         if scan.ndim == 2 and scan.shape[0] == 1:
-            return self._one(action, scan, radius_m)
+            out = self._one(action, scan, radius_m)
+            if self.front:
+                np.minimum(out[:, 0], self.front_limit(scan, radius_m), out=out[:, 0])
+            return out
         radius = np.asarray(radius_m, float)
         out = np.array(action, dtype=float)
+        if self.front:
+            np.minimum(out[:, 0], self.front_limit(scan, radius), out=out[:, 0])
         rear_free = self.rear_clearance(scan) - radius - self.rear_margin_m
         np.maximum(out[:, 0], -np.clip(rear_free / self.rear_ramp_m, 0.0, 1.0), out=out[:, 0])
         if self.side:
@@ -112,6 +147,17 @@ class SpeedGuard:
             if not (v < limit or v != v):  # np.minimum(v, limit)
                 v = limit
         return np.array([[v, w]])
+
+
+@lru_cache(maxsize=8)
+def _front_geometry(beams: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """cos and sin of the forward half's beam directions and their indices (beam 0 ahead, ccw)."""
+    idx = _sector_beams(beams, ((0.0, 89.0), (271.0, 359.0)))
+    a = idx * (2.0 * np.pi / beams)
+    cb, sb = np.cos(a), np.sin(a)
+    cb.setflags(write=False)
+    sb.setflags(write=False)
+    return cb, sb, idx
 
 
 def _clip01(x: float) -> float:

@@ -105,7 +105,7 @@ class CorridorAvoidance:
     """
 
     radius_m: float = 0.225
-    """The robot's own radius (SPEC default): the gap is measured from its front."""
+    """The robot's own radius (the default 0.225 m): the gap is measured from its front."""
     margin_m: float = 0.15
     edge_m: float = 0.15
     turn_range_m: float = 1.0
@@ -163,7 +163,8 @@ class ScriptedHNRNPolicy(HNRNPolicy):
         self.last_avoidance: np.ndarray | None = None
         """The avoidance of the last act() before exploration noise: what an imitation learns."""
 
-    def collision_action(self, obs: Observation, v_target: np.ndarray | None = None) -> np.ndarray:
+    def collision_action(self, obs: Observation, v_target: np.ndarray | None = None,
+                         hazard: np.ndarray | None = None) -> np.ndarray:
         a = self.last_avoidance = self.avoidance(obs.scan)
         if self.exploration_noise > 0:
             a = a + self._exploration(a.shape)

@@ -1,4 +1,4 @@
-"""Supervised baseline (SPEC 6): a small MLP imitating ORCA's command from what a robot senses.
+"""Supervised baseline: a small MLP imitating ORCA's command from what a robot senses.
 
 Input per robot: the actor's laser preprocessing (`numpy_actor.actor_input`, 60 min-pooled
 sectors / max range), the target in the robot frame (distance / GOAL_SCALE_M clipped to 1,

@@ -12,7 +12,7 @@ def target_velocity(pose: np.ndarray, goal: np.ndarray) -> np.ndarray:
     """(forward, turn) = (cos a, sin a) with a the bearing of the target in the robot frame.
 
     The paper writes arctan((Xt - Xa) / (Yt - Ya)); we use atan2 on (dy, dx) with the x-axis
-    convention of the yaw, wrapped to [-pi, pi] (SPEC 2.1), which is what the paper means.
+    convention of the yaw, wrapped to [-pi, pi], which is what the paper means.
     """
     pose = np.asarray(pose, dtype=np.float64).reshape(-1, 3)
     goal = np.asarray(goal, dtype=np.float64).reshape(-1, 2)

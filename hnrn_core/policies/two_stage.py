@@ -1,4 +1,4 @@
-"""Target-aware DDPG actors (SPEC 3 (a), (b); Fig 4): the same MLP as HNRN's collision actor,
+"""Target-aware DDPG actors (Fig 4 regimes (a), (b)): the same MLP as HNRN's collision actor,
 but its input also carries the target and the robot's own velocity, and it alone drives the
 robot (no target controller, no hazard fusion). Two trained variants ship:
 - `two-stage` (two_stage.npz): first trained obstacle-free with a target, then in the

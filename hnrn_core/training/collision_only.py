@@ -1,13 +1,15 @@
-"""The collision-only training regime used inside HNRN (SPEC 3 (c)), in-process.
+"""HNRN's DDPG training recipe (the paper's regime (c) and the shipped memory variant).
 
-Several multi-robot worlds are stepped at once through `World.step` (the one way to step); every
+`Trainer` is the recipe; where its rows come from is a sampler (samplers.py): several worlds
+stepped at once in this process through `World.step` (the one way to step), or a fleet of agent
+processes over Zenoh (services/fleet_sampler.py). Every
 robot runs the HNRN policy with exploration noise on its collision action, all robots share one
 actor, and each step adds one transition per active robot: (actor input, collision action,
 eq-5 coverage + collision penalty, next actor input, terminated, truncated). Collision =
 terminated (no bootstrap); the 30-step cap (Table 1) and arrival = truncated (bootstrap: the
 collision-only reward has no target term, so arriving does not end the value of a state).
 
-Design choices (ours, within the SPEC):
+Design choices (ours, within what the paper leaves open):
 - Behaviour is the fused HNRN policy (target + noisy actor weighted by the HMM's lambda_s), so the
   actor learns in the situations it meets when deployed: robots driving to targets through each
   other. `behaviour="actor"` trains on the actor alone instead (pure avoidance roll-outs).
@@ -28,20 +30,22 @@ import numpy as np
 from hnrn_core.errors import UserError
 
 from hnrn_core.metrics import aggregate
-from hnrn_core.policies.base import to_cmd_vel
+from hnrn_core.policies.actor_memory import MEMORY_DIM
 from hnrn_core.policies.hazard import HazardModel
-from hnrn_core.policies.hnrn import (LAMBDA_MAX, PLUS_EXTRA, PLUS_LAMBDA_MAX, ActorOnlyPolicy, HNRNPlusPolicy, HNRNPolicy,
-                                    additions, command_and_velocity, residual_input)
+from hnrn_core.policies.hnrn import (LAMBDA_MAX, PLUS_EXTRA, PLUS_LAMBDA_MAX, HNRNPlusPolicy, HNRNPolicy, additions,
+                                    command_and_velocity)
+from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, NumpyActor
 from hnrn_core.policies.target import target_velocity
-from hnrn_core.training.hybrid_reward import HybridReward
-from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, NumpyActor, actor_input
-from hnrn_core.rollout import observe, run_episode
+from hnrn_core.rollout import run_episode
 from hnrn_core.scenarios import make_scenario
 from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Obstacles, Scenario
 from hnrn_core.scenarios.sampling import sample_points
 from hnrn_core.training.ddpg import DDPG, DDPGConfig
 from hnrn_core.training.logs import command_line
-from hnrn_core.training.rewards import COLLISION_PENALTY, REWARD_RANGE_M, collision_reward
+from hnrn_core.training.memory import VARIANTS, distill_orca, memory_student
+from hnrn_core.training.rewards import COLLISION_PENALTY, REWARD_RANGE_M
+from hnrn_core.training.samplers import InProcessSampler, SamplerEnded
+from hnrn_core.training.transitions import noise_at
 from hnrn_core.world import World
 
 
@@ -53,7 +57,8 @@ class TrainConfig:
     max_wall_s: float = 1800.0
     """...or after this much wall time (the 30-minute budget), whichever comes first."""
     worlds: int = 4
-    """Worlds stepped side by side."""
+    """Worlds stepped side by side (a fleet: world services, world j running the j-th scenario of
+    the mix in turn)."""
     episode_steps: int = 30
     """Training episode cap (Table 1): a robot's episode is truncated (bootstrapped) every 30 steps."""
     world_steps: int = 30
@@ -62,12 +67,18 @@ class TrainConfig:
     episodes start mid-run, among robots already parked on their targets (which the evaluation
     is full of and fresh layouts never show)."""
     scenario_mix: tuple[str, ...] = ("random-24", "random-32", "dense-16", "ring-12", "ring-8", "obstacles-16")
-    """Registry names, plus `ring-N` (N robots on a 1.2-3 m circle) and `dense-N` (random in a 6-8 m square)."""
+    """Registry names, plus `ring-N` (N robots on a 1.2-3 m circle), `crossing-N` (on a 2-5 m circle
+    anywhere in the arena) and `dense-N` (random in a 6-8 m square); all cross to the opposite or a
+    random point."""
     behaviour: str = "hnrn"
     """'hnrn' (fused, as deployed) or 'actor' (actor alone)."""
     variant: str = "hnrn"
     """'hnrn': the paper's scan-only actor, collision-only reward. 'plus': the hnrn-plus actor
-    (scan + target command in, hybrid reward: progress, arrival and collision)."""
+    (scan + target command in, hybrid reward: progress, arrival and collision). 'memory': the
+    shipped `hnrn` actor (hnrn_core/policies/actor_memory.py: three scans, the target command, the
+    velocity and lambda_s in), trained inside the deployed fused loop (clear approach, speed
+    guard, lambda_s cap; no stall recovery, so that the actor learns to resolve encounters
+    itself) with the progress + arrival + collision reward (memory_reward says why)."""
     lambda_mode: str = "rank"
     reward_range_m: float | None = REWARD_RANGE_M
     """Eq-5 coverage of the reward on the scan clipped at this range (None = the full 3.5 m).
@@ -84,10 +95,10 @@ class TrainConfig:
     coverage reward is <= 0, so with a terminal collision a robot stuck in clutter can stop the
     negative stream by crashing, which is why the penalty must be as large as -100; bootstrapped,
     a crash never ends what the state it leaves (touching something) goes on costing, and a
-    milder penalty (e.g. SPEC 3's -10) can no longer teach crashing."""
+    milder penalty (e.g. -10) can no longer teach crashing."""
     critic_sees_target: bool = True
     """Asymmetric actor-critic (variant hnrn): the critic also sees the target controller's command
-    and the robot's own velocity; the actor still sees the scan only (SPEC 2.2). Design choice
+    and the robot's own velocity; the actor still sees the scan only (the paper's actor input). Design choice
     (ours): the fused command is v_target + lambda2 lambda_s a, so what an avoidance action leads to
     depends on where the target pulls, which a scan-only critic cannot see: to it turning aside
     and braking look alike, and braking is the safe bet. Knowing the pull, it can tell that
@@ -105,7 +116,9 @@ class TrainConfig:
     prior_episodes: int = 90
     """Roll-outs of the scripted HNRN policy whose states the imitation learns from."""
     prior_updates: int = 8_000
-    """Regression steps of the imitation (batch 512)."""
+    """Regression steps of the imitation (batch 512); prior 'orca': after each DAgger round."""
+    prior_rounds: int = 5
+    """Prior 'orca': DAgger rounds (the first driven by ORCA alone)."""
     critic_warmup: int = 0
     """The first this many DDPG updates train the critic only. Why: a fresh critic's gradient is
     noise, and following it would erase an imitated actor before the critic knows what it does."""
@@ -121,7 +134,9 @@ class TrainConfig:
     updates_per_step: int = 1
     """Gradient steps per step of all worlds."""
     sync_every: int = 10
-    """Steps between actor weight pushes to the behaviour policies (as the learner publishes)."""
+    """Steps between actor weight pushes to the in-process behaviour policies. A fleet's agents
+    (services/fleet_sampler.py) get an actor only when it beats theirs on the periodic
+    evaluation: there the robots' safety while training comes first."""
     log_every: int = 500
     """Updates between CSV rows."""
     eval_every: int = 5_000
@@ -132,7 +147,7 @@ class TrainConfig:
     ddpg: DDPGConfig = field(default_factory=lambda: DDPGConfig(critic_lr=1e-3, tau=0.01))
     """Table 1 except the critic's learning rate: with Adam, a critic lr of 1e-5 moves Q by ~1e-5
     per step and cannot reach returns of -20..-100 within the 30-minute budget; 1e-3 (the usual
-    DDPG value) does. tau = 0.01, the faster of the two values SPEC 3 allows."""
+    DDPG value) does. tau = 0.01, the faster of the two usual values (0.001, 0.01)."""
 
 
 def parse_scenario_mix(text: str) -> tuple[str, ...]:
@@ -147,13 +162,16 @@ def parse_scenario_mix(text: str) -> tuple[str, ...]:
 
 
 def parse_eval_scenarios(text: str) -> str:
-    """The periodic evaluation's comma-separated scenarios, each checked now (not at the first
-    evaluation, minutes into a run)."""
+    """The periodic evaluation's comma-separated scenarios (registry names or the training layouts
+    of `training_scenario`), each checked now (not at the first evaluation, minutes into a run)."""
     names = [s.strip() for s in text.split(",") if s.strip()]
     if not names:
         raise UserError("--eval-scenarios is empty: name at least one scenario, e.g. random-20")
     for name in names:
-        make_scenario(name, 0)
+        try:
+            training_scenario(name, 0)
+        except (ValueError, UserError) as exc:
+            raise UserError(f"bad evaluation scenario {name!r}: {exc}") from None
     return ",".join(names)
 
 
@@ -169,6 +187,16 @@ def training_scenario(name: str, seed: int) -> Scenario:
         starts = r * np.stack([np.cos(ang), np.sin(ang)], 1) + rng.uniform(-2, 2, 2)
         yaws = ang + np.pi + rng.uniform(-0.5, 0.5, n)
         return Scenario(name=name, seed=seed, starts=starts, yaws=yaws, goals=2 * starts.mean(0) - starts, radii=radii)
+    if family == "crossing":
+        # a symmetric crossing at the scale of the arena: N robots on a 2-5 m circle somewhere
+        # in it, each heading for the opposite point; all of them meet mid-way at full speed
+        r = rng.uniform(max(2.0, 0.6 * n / np.pi), 5.0)
+        room = max(0.0, 5.5 - r)
+        centre = rng.uniform(-room, room, 2)
+        ang = rng.uniform(0, 2 * np.pi) + 2 * np.pi * np.arange(n) / n
+        starts = r * np.stack([np.cos(ang), np.sin(ang)], 1) + centre
+        yaws = ang + np.pi + rng.uniform(-0.3, 0.3, n)
+        return Scenario(name=name, seed=seed, starts=starts, yaws=yaws, goals=2 * centre - starts, radii=radii)
     if family == "dense":
         half = rng.uniform(3.0, 4.0)
         low, high = np.full(2, -half), np.full(2, half)
@@ -176,6 +204,11 @@ def training_scenario(name: str, seed: int) -> Scenario:
         goals = sample_points(rng, radii, low, high, 0.5, Obstacles(), avoid=starts, avoid_min_m=0.5)
         return Scenario(name=name, seed=seed, starts=starts, yaws=rng.uniform(-np.pi, np.pi, n), goals=goals, radii=radii)
     return make_scenario(name, seed)
+
+
+def actor_dim(variant: str) -> int:
+    """The actor's input size of a training variant."""
+    return {"hnrn": ACTOR_BEAMS, "plus": ACTOR_BEAMS + PLUS_EXTRA, "memory": MEMORY_DIM}[variant]
 
 
 CRITIC_EXTRA = PLUS_EXTRA
@@ -190,17 +223,18 @@ def critic_features(obs) -> np.ndarray:
 class Trainer:
     """Holds the DDPG agent, the worlds and their policies; `run()` trains, resumable."""
 
-    def __init__(self, cfg: TrainConfig, hazard: HazardModel | None, run_dir: Path, log=None, eval_fn: Callable | None = None):
+    def __init__(self, cfg: TrainConfig, hazard: HazardModel | None, run_dir: Path, log=None, eval_fn: Callable | None = None,
+                 sampler: Callable | None = None):
+        """`sampler(trainer)` makes the experience source (default `InProcessSampler`)."""
         self.cfg = cfg
         self.hazard = hazard
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        if cfg.variant not in ("hnrn", "plus"):
-            raise ValueError(f"unknown variant {cfg.variant!r}")
+        if cfg.variant not in VARIANTS:
+            raise ValueError(f"unknown variant {cfg.variant!r}: use one of {', '.join(VARIANTS)}")
         self.critic_extra = CRITIC_EXTRA if (cfg.variant == "hnrn" and cfg.critic_sees_target) else 0
-        self.agent = DDPG(ACTOR_BEAMS + (PLUS_EXTRA if cfg.variant == "plus" else 0), 2, cfg.ddpg, cfg.seed,
-                          critic_extra=self.critic_extra)
-        self.hybrid = HybridReward()
+        obs_dim = actor_dim(cfg.variant)
+        self.agent = DDPG(obs_dim, 2, cfg.ddpg, cfg.seed, critic_extra=self.critic_extra)
         self.rng = np.random.default_rng(cfg.seed + 7)
         self.log = log
         self.eval_fn = eval_fn
@@ -214,83 +248,23 @@ class Trainer:
         self.history: list[dict] = []
         self.command: str = command_line()
         """The command line that started this run (a resume restores it from the checkpoint)."""
-        self._slots = [self._new_slot(k) for k in range(cfg.worlds)]
+        self.ended: str | None = None
+        """Why the sampler ended the run early (None: it did not)."""
+        self.sampler = (sampler or InProcessSampler)(self)
+        """Where the rows come from (samplers.py): worlds in this process, or a fleet of agents."""
 
-    # --- worlds -----------------------------------------------------------------------------
-    def _policy(self, seed: int):
-        actor = NumpyActor.from_params(self.agent.actor_params())
-        if self.cfg.behaviour == "actor":
-            return ActorOnlyPolicy(actor, self.cfg.noise, seed)
-        cls = HNRNPlusPolicy if self.cfg.variant == "plus" else HNRNPolicy
-        return cls(actor, self.hazard, lambda_mode=self.cfg.lambda_mode, exploration_noise=self.cfg.noise, seed=seed,
-                   noise_correlation=self.cfg.noise_correlation)
-
-    def _new_slot(self, k: int) -> dict:
-        seed = int(self.rng.integers(0, 2**31))
-        name = self.cfg.scenario_mix[int(self.rng.integers(len(self.cfg.scenario_mix)))]
-        world = World(training_scenario(name, seed))
-        policy = self._policy(seed)
-        policy.reset(world.n_robots, seed)
-        self.episodes += 1
-        movers = self.rng.random(world.n_robots) < self.cfg.movers
-        return {"world": world, "policy": policy, "t": 0, "obs": observe(world), "movers": movers}
-
-    def _noise(self) -> float:
-        frac = min(1.0, self.agent.updates / max(1, self.cfg.updates))
-        return self.cfg.noise + (self.cfg.noise_final - self.cfg.noise) * frac
+    # --- experience ---------------------------------------------------------------------
+    def noise_std(self) -> float:
+        """The exploration noise std now: `noise` decaying linearly to `noise_final` over `updates`."""
+        return noise_at(self.cfg.noise, self.cfg.noise_final, self.agent.updates, self.cfg.updates)
 
     def step_worlds(self) -> float:
-        """One step of every world; returns the mean reward of the rows added."""
-        rewards = []
-        sync = self.steps % self.cfg.sync_every == 0
-        params = self.agent.actor_params() if sync else None
-        for k, slot in enumerate(self._slots):
-            world, policy, obs = slot["world"], slot["policy"], slot["obs"]
-            if sync:
-                policy.set_actor_params(params, self.agent.updates)
-            policy.exploration_noise = self._noise()
-            action = policy.act(obs)
-            movers = slot["movers"]
-            if movers.any():
-                action[movers] = target_velocity(obs.pose[movers], obs.goal[movers])
-            x = policy.last_actor_input
-            a_col = policy.last_collision_action
-            cmd = to_cmd_vel(action, world.config)
-            active = obs.active
-            cmd[~active] = 0.0
-            d_prev = np.hypot(*(obs.goal - obs.pose[:, :2]).T)
-            ev = world.step(cmd)
-            slot["t"] += 1
-            scans = world.scans()
-            nobs = observe(world, scans)
-            hit = np.zeros(world.n_robots, bool)
-            hit[ev.collided] = True
-            arrived = np.zeros(world.n_robots, bool)
-            arrived[ev.arrived] = True
-            cap = slot["t"] % self.cfg.episode_steps == 0
-            if self.cfg.variant == "plus":
-                # hnrn-plus: arrival is the goal of this reward, so it ends the robot's episode.
-                d_now = np.hypot(*(nobs.goal - nobs.pose[:, :2]).T)
-                r = self.hybrid(d_prev, d_now, arrived, hit, world.state.w)
-                terminated = hit | arrived
-                nx = residual_input(nobs, target_velocity(nobs.pose, nobs.goal))
-            else:
-                r = collision_reward(scans, hit, nobs.range_max_m, self.cfg.reward_range_m, self.cfg.collision_penalty)
-                terminated = hit if self.cfg.collision_terminal else np.zeros_like(hit)
-                nx = actor_input(scans, nobs.range_max_m)
-                if self.critic_extra:
-                    x = np.concatenate([x, critic_features(obs)], axis=1)
-                    nx = np.concatenate([nx, critic_features(nobs)], axis=1)
-            truncated = (arrived | cap) & ~terminated
-            a = active & ~movers
-            self.agent.add(x[a], a_col[a], r[a], nx[a], terminated[a], truncated[a])
-            rewards.append(r[a])
-            if slot["t"] >= max(self.cfg.world_steps, self.cfg.episode_steps) or world.all_done:
-                self._slots[k] = self._new_slot(k)
-            else:
-                slot["obs"] = nobs
+        """One step of the sampler's worlds (rows added to the agent); the mean reward of its rows."""
+        if self.steps % self.cfg.sync_every == 0:
+            self.sampler.set_actor(self.agent.actor_params(), self.agent.updates)
+        r = self.sampler.step()
         self.steps += 1
-        return float(np.concatenate(rewards).mean()) if rewards else float("nan")
+        return r
 
     # --- loop -------------------------------------------------------------------------------
     def evaluate(self) -> dict | None:
@@ -307,7 +281,7 @@ class Trainer:
 
     def checkpoint(self, wall_s: float) -> None:
         extra = {"steps": self.steps, "episodes": self.episodes, "wall_s": wall_s, "best": list(self.best), "best_key": list(self.best_key), "command": self.command,
-                 "prior_fit": self.prior_fit,
+                 "prior_fit": self.prior_fit, "world_episodes": list(getattr(self.sampler, "world_episodes", [])),
                  "rng": self.rng.bit_generator.state, "train_config": asdict(self.cfg)}
         self.agent.save(self.run_dir / "checkpoint.pt", extra)
 
@@ -325,7 +299,12 @@ class Trainer:
         self.prior_fit = extra.get("prior_fit")
         if "rng" in extra:
             self.rng.bit_generator.state = extra["rng"]
-        self._slots = [self._new_slot(k) for k in range(self.cfg.worlds)]
+        if extra.get("world_episodes") and hasattr(self.sampler, "world_episodes"):
+            # every world goes on with its next layout, none repeated
+            done = list(extra["world_episodes"])
+            self.sampler.world_episodes = (done + [0] * self.cfg.worlds)[:self.cfg.worlds]
+        self.sampler.set_actor(self.agent.actor_params(), self.agent.updates)  # the resumed actor drives
+        self.sampler.reset()
         return True
 
     def apply_prior(self) -> None:
@@ -333,16 +312,18 @@ class Trainer:
         update-0 row of the curve, a candidate for the best actor like any later one)."""
         if not self.cfg.prior or self.prior_fit is not None or self.agent.updates:
             return
-        from hnrn_core.training.prior import start_from_prior
+        if self.cfg.prior == "orca":
+            self.prior_fit = distill_orca(self.agent, self.hazard, self.cfg, self.log_line)
+        else:
+            from hnrn_core.training.prior import start_from_prior
 
-        fit = start_from_prior(self.agent, self.cfg.prior, self.hazard, self.cfg.scenario_mix,
-                               self.cfg.prior_episodes, self.cfg.prior_updates, self.cfg.seed + 11)
-        self.prior_fit = {"prior": self.cfg.prior, "rows": fit.rows, "episodes": fit.episodes, "mse": fit.mse}
+            fit = start_from_prior(self.agent, self.cfg.prior, self.hazard, self.cfg.scenario_mix,
+                                   self.cfg.prior_episodes, self.cfg.prior_updates, self.cfg.seed + 11)
+            self.prior_fit = {"prior": self.cfg.prior, "rows": fit.rows, "episodes": fit.episodes, "mse": fit.mse}
         params = self.agent.actor_params()
         # Kept so that what DDPG added can be measured against the imitation alone.
         NumpyActor.from_params(params).save_npz(self.run_dir / "actor_prior.npz")
-        for slot in self._slots:
-            slot["policy"].set_actor_params(params, 0)
+        self.sampler.set_actor(params, 0)
         summary = self.evaluate()
         if summary is not None:
             self._consider_best(summary, 0)
@@ -350,6 +331,13 @@ class Trainer:
                           "critic_loss": float("nan"), "reward": float("nan"),
                           "eval_success_rate": float(summary["success_rate"]),
                           "eval_robot_success_rate": float(summary["robot_success_rate"])})
+
+    def log_line(self, row: dict) -> None:
+        """A progress line of a long phase (the distillation's rounds), to stderr."""
+        import json
+        import sys
+
+        print(json.dumps(row), file=sys.stderr, flush=True)
 
     def _record(self, row: dict) -> None:
         """One curve row: kept in `history` and written to the CSV log."""
@@ -363,17 +351,35 @@ class Trainer:
         key = (float(summary["success_rate"]), float(summary["robot_success_rate"]))
         if key >= tuple(self.best_key):
             self.best, self.best_key = (key[0], u), key
-            NumpyActor.from_params(self.agent.actor_params()).save_npz(self.run_dir / "actor_best.npz")
+            params = self.agent.actor_params()
+            NumpyActor.from_params(params).save_npz(self.run_dir / "actor_best.npz")
+            self.sampler.offer_best(params, key, u)
 
     def run(self, progress=None) -> dict:
-        cfg = self.cfg
         t0 = self._t0 = time.time() - self.wall_offset
         self.apply_prior()
+        try:
+            self._loop(progress)
+        finally:
+            self.sampler.close()
+        wall = time.time() - t0
+        self.checkpoint(wall)
+        NumpyActor.from_params(self.agent.actor_params()).save_npz(self.run_dir / "actor_final.npz")
+        return {"updates": self.agent.updates, "wall_s": wall, "steps": self.steps, "best": self.best,
+                "transitions": self.agent.buffer.added, **({"prior_fit": self.prior_fit} if self.prior_fit else {}),
+                **self.sampler.stats(), **({"sampler_ended": self.ended} if self.ended else {})}
+
+    def _loop(self, progress) -> None:
+        cfg, t0 = self.cfg, self._t0
         losses: list[dict] = []
         rewards: list[float] = []
         last_log = self.agent.updates
         while self.agent.updates < cfg.updates and time.time() - t0 < cfg.max_wall_s:
-            rewards.append(self.step_worlds())
+            try:
+                rewards.append(self.step_worlds())
+            except SamplerEnded as exc:
+                self.ended = str(exc)
+                break
             if len(self.agent.buffer) < max(cfg.learning_starts, cfg.ddpg.batch_size):
                 continue
             before = self.agent.updates
@@ -403,18 +409,13 @@ class Trainer:
                 losses, rewards, last_log = [], [], u
             if cfg.checkpoint_every and (u // cfg.checkpoint_every) > (before // cfg.checkpoint_every):
                 self.checkpoint(wall)
-        wall = time.time() - t0
-        self.checkpoint(wall)
-        NumpyActor.from_params(self.agent.actor_params()).save_npz(self.run_dir / "actor_final.npz")
-        return {"updates": self.agent.updates, "wall_s": wall, "steps": self.steps, "best": self.best,
-                "transitions": self.agent.buffer.added, **({"prior_fit": self.prior_fit} if self.prior_fit else {})}
 
 
 def evaluation_summary(policy, scenario: str, episodes: int, seed: int = 10_000) -> dict:
     """`aggregate` metrics of `episodes` of each scenario of the comma-separated `scenario`, pooled,
     seeds seed, seed+1, ... (the periodic evaluation: distinct from the final evaluation's 0-99)."""
     names = [s.strip() for s in scenario.split(",") if s.strip()]
-    return aggregate([run_episode(World(make_scenario(name, seed + e)), policy, seed=seed + e).metrics
+    return aggregate([run_episode(World(training_scenario(name, seed + e)), policy, seed=seed + e).metrics
                       for name in names for e in range(episodes)])
 
 
@@ -426,6 +427,11 @@ def make_eval_fn(hazard: HazardModel | None, scenario: str, episodes: int, seed:
     that the best-actor choice is made on the policy that will run it."""
 
     def fn(actor: NumpyActor) -> dict:
+        if variant == "memory":
+            # the deployed `hnrn` without its stall recovery: the best actor is the one that
+            # resolves encounters itself
+            pol = memory_student(actor, hazard, lambda_mode)
+            return evaluation_summary(pol, scenario, episodes, seed)
         plus = variant == "plus"
         extra = additions(side_guard=plus, lambda_max=PLUS_LAMBDA_MAX if plus else LAMBDA_MAX) if with_additions else {}
         pol = (HNRNPlusPolicy if plus else HNRNPolicy)(actor, hazard, lambda_mode=lambda_mode, **extra)

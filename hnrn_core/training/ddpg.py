@@ -1,4 +1,4 @@
-"""DDPG for the collision-avoidance actor (SPEC 3), cleanrl style: one config, two nets,
+"""DDPG for the collision-avoidance actor, cleanrl style: one config, two nets,
 one update function. Table 1 values, with the printed tau/gamma swap fixed."""
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ class DDPGConfig:
     batch_size: int = 128
     """Table 1."""
     gamma: float = 0.99
-    """Discount. Table 1 prints 'tau 0.99, gamma 0.001': the two are swapped (SPEC 3)."""
+    """Discount. Table 1 prints 'tau 0.99, gamma 0.001': the two are swapped."""
     tau: float = 0.001
     """Soft target update rate (the 0.001 that Table 1 prints as gamma)."""
     buffer_size: int = 200_000

@@ -1,4 +1,4 @@
-"""Fit the hazard evaluator (SPEC 2.3): hmmlearn GaussianHMM, 10 states, diagonal covariances,
+"""Fit the hazard evaluator: hmmlearn GaussianHMM, 10 states, diagonal covariances,
 on per-robot laser sequences; then rank the states by the mean eq-5 reward of the scans each
 state explains (Viterbi assignment): the most open state gets rank 1, the most cluttered 10."""
 

@@ -1,4 +1,4 @@
-"""The hybrid reward of end-to-end navigation RL (Long et al. 2018; SPEC 6): target and
+"""The hybrid reward of end-to-end navigation RL (Long et al. 2018): target and
 avoidance in one scalar. Used by the e2e-rl baseline (PPO) and by the DDPG regimes `hybrid`
 and `two-stage` of Fig 4; HNRN itself uses the collision-only reward (`rewards.py`).
 

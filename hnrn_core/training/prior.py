@@ -4,7 +4,7 @@ Why: trained from a random actor with the collision-only reward, DDPG first lear
 (always safe), and eq 9 then makes robots stall face to face; in every such run the robot
 arrival rate peaked early and drifted down. Starting the actor from an avoidance with a sense of
 rotation (`hnrn_core.policies.scripted.AVOIDANCES`: the shipped actor started from
-`CorridorAvoidance`, sessions 3-4's from `TurnAndDrive`) puts DDPG where eq 9 works, and the
+`CorridorAvoidance`, an earlier one from `TurnAndDrive`) puts DDPG where eq 9 works, and the
 paper's reward then tunes it (less caution where there is room, more where there is not).
 
 The imitation is plain regression: roll out the scripted HNRN policy (with correlated noise, so

@@ -1,4 +1,4 @@
-"""The two comparison regimes of Fig 4 (SPEC 3 (a), (b)), next to HNRN's collision-only one:
+"""The two comparison regimes of Fig 4 ((a) hybrid, (b) two-stage), next to HNRN's collision-only one:
 
 - `hybrid`: end-to-end DDPG. The actor sees scan + target + own velocity (65 inputs,
   `policies/two_stage.py`) and alone drives the robot; reward = the hybrid reward (arrival +15,

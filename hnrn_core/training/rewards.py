@@ -1,4 +1,4 @@
-"""The collision-only reward used inside HNRN (SPEC 3): eq 5 coverage + a collision penalty.
+"""The collision-only reward used inside HNRN: eq 5 coverage + a collision penalty.
 Nothing about the target: the target controller handles that."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from hnrn_core.policies.hazard import HAZARD_RANGE_M
 COLLISION_PENALTY = -100.0
 """Reward of the step on which a robot touches anything; the robot's episode ends there.
 
-Design choice (ours): SPEC 3 suggests e.g. -10, but every coverage reward is negative, so with
+Design choice (ours): a penalty of e.g. -10 looks natural, but every coverage reward is negative, so with
 gamma = 0.99 living on is worth about coverage / (1 - gamma), e.g. -0.2 / 0.01 = -20 in a normal
 scan and -40 in clutter: a -10 crash that ends the episode would be the *better* return and the
 actor would learn to crash. -100 = -1 / (1 - gamma) is below the value of living on in any scan

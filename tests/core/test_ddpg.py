@@ -159,7 +159,7 @@ def test_eval_fn_runs_the_paper_hierarchy_or_the_deployed_policy(monkeypatch):
     seen = []
     monkeypatch.setattr(co, "evaluation_summary", lambda pol, *a: seen.append(pol) or {})
     hmm = HazardModel.load(WEIGHTS_DIR / "hmm.npz")
-    actor = NumpyActor.from_npz(WEIGHTS_DIR / "actor.npz")
+    actor = NumpyActor.from_npz(WEIGHTS_DIR / "actor_paper.npz")
     co.make_eval_fn(hmm, "circle-2", 1)(actor)
     co.make_eval_fn(hmm, "circle-2", 1, with_additions=True)(actor)
     bare, deployed = seen

@@ -45,14 +45,21 @@ def _cli_json(capsys, *argv) -> dict:
     return json.loads(capsys.readouterr().out)
 
 
-def test_cli_switches_each_hnrn_addition_off(capsys):
-    """--no-recovery --no-guard --lambda-max 10 --no-approach is the paper's hierarchy
-    (hnrn-paper); on random-5 seed 7 the shipped additions change the episode."""
+def test_cli_switches_each_hnrn_addition_off(capsys, tmp_path):
+    """--no-recovery --no-guard --lambda-max 10 --no-approach is the paper's hierarchy: with the
+    paper's scan-only actor it is hnrn-paper; on random-5 seed 7 the additions change the episode."""
+    import shutil
+
+    from hnrn_core.policies.hnrn import WEIGHTS_DIR
+
+    shutil.copy(WEIGHTS_DIR / "actor_paper.npz", tmp_path / "actor.npz")
+    shutil.copy(WEIGHTS_DIR / "hmm.npz", tmp_path / "hmm.npz")
     common = ["--scenario", "random-5", "--episodes", "1", "--seed", "7"]
     paper = _cli_json(capsys, "--method", "hnrn-paper", *common)
     off = _cli_json(capsys, "--method", "hnrn", "--no-recovery", "--no-guard", "--lambda-max", "10", "--no-approach",
-                    *common)
-    shipped = _cli_json(capsys, "--method", "hnrn", *common)
+                    "--weights-dir", str(tmp_path), *common)
+    shipped = _cli_json(capsys, "--method", "hnrn", "--weights-dir", str(tmp_path), *common)
+    off["options"].pop("weights_dir")
     assert off["options"] == {"recovery": False, "guard": False, "lambda_max": 10.0, "approach": False}
     keys = ("success_rate", "robot_success_rate", "collision_rate", "path_length_m", "time_spent_s")
     assert [off[k] for k in keys] == [paper[k] for k in keys]

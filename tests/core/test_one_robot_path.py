@@ -167,7 +167,7 @@ class Recording:
 
 
 @pytest.mark.parametrize("method, scenario, seed, steps, detours, guarded", [
-    ("hnrn", "circle-4", 0, 150, True, False),  # the four meet in the centre, stand off, turn in place and detour
+    ("hnrn", "random-8", 1, 150, True, True),  # two detours, the front and rear limits engage
     ("hnrn", "random-20", 0, 150, True, True),  # the rear limit engages, and robots detour
     ("hnrn-plus", "random-8", 3, 150, True, True),  # the side limit too, and a detour
 ])

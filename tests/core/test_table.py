@@ -24,7 +24,8 @@ def test_table_tiny_budget(tmp_path, capsys, workers):
         ("orca-paper", "circle-2"), ("orca-paper", "random-4"), ("orca-tuned", "circle-2"), ("orca-tuned", "random-4")]
     for r in rows:
         assert r["status"] == "ok" and r["episodes"] == 1
-        for k in ("success_rate", "collision_rate", "timeout_rate", "time_spent_s", "path_length_m"):
+        for k in ("success_rate", "collision_rate", "timeout_rate", "time_spent_s", "path_length_m", "extra_time_s",
+                  "mean_speed_mps", "extra_distance_m"):
             assert isinstance(r[k], float), (r["method"], r["scenario"], k)
         assert r["success_rate"] == 1.0  # ORCA solves these small crossings
     with (tmp_path / "tiny.csv").open() as f:
@@ -32,7 +33,8 @@ def test_table_tiny_budget(tmp_path, capsys, workers):
     assert len(csv_rows) == 4 and all(c["time_spent_s"] != "" for c in csv_rows)
     md = (tmp_path / "tiny.md").read_text()
     assert "n/a" not in md and "missing" not in md
-    assert md.count("| orca-tuned |") == 7  # one row per metric block + two time-ratio rows
+    assert md.count("| orca-tuned |") == 10  # one row per metric block (8) + two time-ratio rows
+    assert "Extra time per robot (s)" in md and "Average speed (m/s)" in md and "Extra distance per robot (m)" in md
     text = doc.read_text()
     assert "old" not in text and text.startswith("intro") and text.rstrip().endswith("after") and "orca-paper" in text
 

@@ -11,12 +11,13 @@ import pytest
 
 
 def random_hnrn_weights(directory: Path, seed: int = 0) -> Path:
-    """An untrained (random) actor next to the shipped HMM: exercises the whole HNRN path."""
+    """An untrained (random) memory actor next to the shipped HMM: exercises the whole HNRN path,
+    the per-robot scan history included."""
+    from hnrn_core.policies.actor_memory import MEMORY_DIM
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
-    from hnrn_core.policies.numpy_actor import ACTOR_BEAMS
 
     rng = np.random.default_rng(seed)
-    sizes = [ACTOR_BEAMS, 64, 64, 2]
+    sizes = [MEMORY_DIM, 64, 64, 2]
     params = {}
     for i in range(len(sizes) - 1):
         params[f"w{i}"] = (rng.standard_normal((sizes[i + 1], sizes[i])) / np.sqrt(sizes[i])).astype(np.float32)

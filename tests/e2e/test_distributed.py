@@ -16,11 +16,10 @@ from deploy.launch import LaunchConfig, launch
 
 pytestmark = pytest.mark.slow
 
-SCENARIO, SEED, STEPS = "random-5", 14, 150
-"""Seed 14 (with the test's random actor): robots 1 and 2 stall and detour (stall recovery) within
-the 150 steps, and clear approaches lower lambda_s, so the lockstep check covers the policy's
-per-robot memory and every addition. (Seed 7, used until session 6, no longer stalls: session 7's
-gap-seeking detours and clear approach changed its episode.)"""
+SCENARIO, SEED, STEPS = "random-5", 21, 150
+"""Seed 21 (with the test's random memory actor): robot 2 stalls and detours (stall recovery)
+within the 150 steps and clear approaches lower lambda_s, so the lockstep check covers the
+policy's per-robot memory (scan history, hazard filter, stall state) and every addition."""
 
 
 @pytest.fixture(scope="module")
