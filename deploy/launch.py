@@ -32,6 +32,7 @@ from pathlib import Path
 
 import psutil
 
+from deploy.launch_summary import summary_lines  # noqa: F401  (the launcher's report, imported from here too)
 from deploy.supervisor import Death, RestartPolicy, Supervisor, agent_cpus  # noqa: F401  (agent_cpus: used here and by the soak)
 from hnrn_core.errors import UserError
 
@@ -44,8 +45,9 @@ EXIT_INTERRUPTED = 130
 RESPAWNED_ROLES = ("agent", "learner", "recorder", "foxglove")
 FATAL_ROLES = ("world", "router")
 
-WORLD_SEED_STRIDE = 10007
-"""World j of a scale-out run uses seed + j * stride (episodes then add their index)."""
+# World j of a run uses seed + j * WORLD_SEED_STRIDE (episodes then add their index), as the
+# in-process training sampler numbers its worlds' layouts.
+from hnrn_core.training.transitions import WORLD_SEED_STRIDE  # noqa: E402
 
 
 @dataclass
@@ -82,6 +84,15 @@ class LaunchConfig:
     restart_policy: RestartPolicy = field(default_factory=RestartPolicy)
     env: dict = field(default_factory=dict)
     """Extra environment of every child."""
+    world_scenarios: list[str] | None = None
+    """One scenario per world (w0, w1, ...) instead of `scenario` for all (a training mix)."""
+    external_learner: bool = False
+    """With `learn`: the learner is the calling process (`hnrn train ddpg --distributed`), not a
+    child; the worlds still wait for its liveliness token."""
+    port: int | None = None
+    """The router's port (default a free one)."""
+    agent_args: list[str] = field(default_factory=list)
+    """Extra arguments of every agent (e.g. its reward spec)."""
 
 
 @dataclass
@@ -162,8 +173,8 @@ class AgentRss:
                 self.max_mb = r if self.max_mb is None else max(self.max_mb, r)
 
 
-def _world_argv(cfg: LaunchConfig, world: str, seed: int, endpoint: str, result: Path) -> list[str]:
-    argv = ["world", "--world", world, "--scenario", cfg.scenario, "--seed", str(seed), "--mode", cfg.mode,
+def _world_argv(cfg: LaunchConfig, world: str, seed: int, endpoint: str, result: Path, scenario: str) -> list[str]:
+    argv = ["world", "--world", world, "--scenario", scenario, "--seed", str(seed), "--mode", cfg.mode,
             "--episodes", str(cfg.episodes), "--backend", cfg.backend, "--connect", endpoint, "--result", str(result),
             "--startup-timeout", str(cfg.startup_timeout_s), "--start-without-missing"]
     if cfg.max_steps is not None:
@@ -177,6 +188,18 @@ def _world_argv(cfg: LaunchConfig, world: str, seed: int, endpoint: str, result:
     return argv + list(cfg.extra_world_args)
 
 
+def _learner_variant(learner_args: list[str]) -> str:
+    """The learner service's variant (services/learner.py `resolve_variant`) from its arguments."""
+    from hnrn_core.policies.numpy_actor import NumpyActor
+    from hnrn_core.training.transitions import actor_variant
+
+    if "--variant" in learner_args:
+        return learner_args[learner_args.index("--variant") + 1]
+    if "--init-actor" in learner_args:
+        return actor_variant(NumpyActor.from_npz(learner_args[learner_args.index("--init-actor") + 1]).input_dim)
+    return "memory"
+
+
 def _check_ros2(cfg: LaunchConfig) -> None:
     import importlib.util
 
@@ -186,14 +209,19 @@ def _check_ros2(cfg: LaunchConfig) -> None:
         raise UserError("--ros2 needs ROS 2's rclpy: install the ros2 extra: pip install -e '.[ros2]'")
 
 
-def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
-    """Run the whole system once; always leaves no process behind."""
+def launch(cfg: LaunchConfig, out=sys.stderr, stop=None) -> LaunchResult:
+    """Run the whole system once; always leaves no process behind. `stop` (a threading.Event):
+    once set, the worlds are stopped and the run ends as at `duration_s`."""
     from deploy.observer import FleetObserver
     from services.transport import free_port, wait_for_port
 
-    cfg.scenario, n = resolve_scenario(cfg.scenario, cfg.agents)
+    cfg.scenario, _ = resolve_scenario(cfg.scenario, cfg.agents)
     if cfg.worlds < 1:
         raise UserError(f"--worlds must be >= 1, got {cfg.worlds}")
+    scenarios = list(cfg.world_scenarios or [cfg.scenario] * cfg.worlds)
+    if len(scenarios) != cfg.worlds:
+        raise UserError(f"{len(scenarios)} world scenarios for {cfg.worlds} worlds")
+    counts = [resolve_scenario(sc, None)[1] for sc in scenarios]
     if cfg.mode not in ("lockstep", "realtime"):
         raise UserError(f"unknown mode {cfg.mode!r}: use lockstep or realtime")
     if cfg.ros2:
@@ -210,14 +238,14 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
         policy, policy_options = "hnrn", {**cfg.policy_options, "weights_dir": str(init)}
         learner_args += ["--init-actor", str(init / "actor.npz")]
         warning = f"no trained actor: agents and learner start from DDPG's initial actor ({init})"
-    elif cfg.learn and policy == "hnrn" and "--init-actor" not in learner_args:
+    elif cfg.learn and policy == "hnrn" and "--init-actor" not in learner_args and not cfg.external_learner:
         from hnrn_core.policies.hnrn import WEIGHTS_DIR
 
         # The learner continues from the actor the agents start with (unless it has a checkpoint).
         learner_args += ["--init-actor", str(Path(policy_options.get("weights_dir") or WEIGHTS_DIR) / "actor.npz")]
     if warning:
         print(f"hnrn launch: {warning}", file=out)
-    port = free_port()
+    port = cfg.port or free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     worlds = [f"w{j}" for j in range(cfg.worlds)]
     if cfg.respawn and cfg.learn and "--checkpoint-dir" not in learner_args:
@@ -256,7 +284,7 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
         sup.spawn("router", "router", ["router", "--listen", endpoint])
         if not wait_for_port("127.0.0.1", port, 10.0):
             raise UserError(f"the zenoh router did not come up on {endpoint}: see {log_dir}/router.log")
-        expected = {(w, f"robot{i}") for w in worlds for i in range(n)}
+        expected = {(w, f"robot{i}") for j, w in enumerate(worlds) for i in range(counts[j])}
         observer = FleetObserver(endpoint, worlds, clock=cfg.progress, events=True, expected_live=expected)
         if cfg.record:
             Path(cfg.record).parent.mkdir(parents=True, exist_ok=True)
@@ -269,23 +297,32 @@ def launch(cfg: LaunchConfig, out=sys.stderr) -> LaunchResult:
             sup.spawn("ros2", "ros2-bridge", ["ros2-bridge", "--world", worlds[0], "--connect", endpoint,
                                               "--result", str(log_dir / "ros2-bridge-result.json")])
             print("hnrn launch: the fleet on ROS 2 (/robotN/scan, /robotN/odom, /clock, ...; docs/ros2.md)", file=out)
-        if cfg.learn:
+        if cfg.learn and not cfg.external_learner:
             sup.spawn("learner", "learner", ["learner", "--connect", endpoint, "--worlds", ",".join(worlds), "--result",
                                              str(log_dir / "learner-result.json"), *learner_args])
         # Agents first: the world's numba laser import would slow their start.
         agent_argv = ["--policy", policy, "--policy-options", json.dumps(policy_options), "--connect", endpoint]
         if cfg.learn:
             agent_argv.append("--learn")
-        cpus = agent_cpus(len(worlds) * n) if cfg.pin_agents else [None] * (len(worlds) * n)
+        agent_argv += list(cfg.agent_args)
+        if cfg.learn and "--reward" not in agent_argv:
+            # the learner's variant's reward (hnrn_core.training.transitions.RewardSpec, the
+            # trainer's defaults), as `hnrn train ddpg` would compute it
+            from hnrn_core.training.transitions import RewardSpec
+
+            agent_argv += ["--reward", json.dumps(RewardSpec(variant=_learner_variant(learner_args)).as_dict())]
+        total = sum(counts)
+        cpus = agent_cpus(total) if cfg.pin_agents else [None] * total
         for j, w in enumerate(worlds):
-            for i in range(n):
+            for i in range(counts[j]):
                 sup.spawn("agent", f"{w}-robot{i}", ["agent", "--world", w, "--robot", f"robot{i}", *agent_argv],
-                          cpu=cpus[j * n + i], robot=f"robot{i}")
+                          cpu=cpus[sum(counts[:j]) + i], robot=f"robot{i}")
         result_files = {}
         for j, w in enumerate(worlds):
             result_files[w] = log_dir / f"{w}-result.json"
-            sup.spawn("world", w, _world_argv(cfg, w, cfg.seed + j * WORLD_SEED_STRIDE, endpoint, result_files[w]))
-        rc, max_rss = _supervise(cfg, sup, observer, worlds, t0, out)
+            sup.spawn("world", w, _world_argv(cfg, w, cfg.seed + j * WORLD_SEED_STRIDE, endpoint, result_files[w],
+                                              scenarios[j]))
+        rc, max_rss = _supervise(cfg, sup, observer, worlds, t0, out, stop)
         for c in sup.children.values():
             used = sup.cpu_s(c.name)
             if used is not None:
@@ -354,7 +391,7 @@ def _sigterm_as_interrupt():
         return None
 
 
-def _supervise(cfg: LaunchConfig, sup: Supervisor, observer, worlds, t0, out) -> tuple[int, float | None]:
+def _supervise(cfg: LaunchConfig, sup: Supervisor, observer, worlds, t0, out, stop=None) -> tuple[int, float | None]:
     bar = None
     if cfg.progress:
         from tqdm import tqdm
@@ -372,7 +409,7 @@ def _supervise(cfg: LaunchConfig, sup: Supervisor, observer, worlds, t0, out) ->
                     return EXIT_FAILED, rss.max_mb
             if all(not c.alive() for c in sup.of_role("world")):
                 return EXIT_OK, rss.max_mb
-            if cfg.duration_s is not None and time.monotonic() - t0 > cfg.duration_s:
+            if (cfg.duration_s is not None and time.monotonic() - t0 > cfg.duration_s) or (stop is not None and stop.is_set()):
                 sup.stop(("world",), 10.0)
                 return EXIT_OK, rss.max_mb
             seen = observer.seen
@@ -390,39 +427,6 @@ def _supervise(cfg: LaunchConfig, sup: Supervisor, observer, worlds, t0, out) ->
     finally:
         if bar is not None:
             bar.close()
-
-
-def summary_lines(res: LaunchResult) -> list[str]:
-    lines = []
-    for w in res.worlds:
-        for ep in w["episodes"]:
-            m = ep["metrics"]
-            sps = ep["steps"] / ep["wall_s"] if ep["wall_s"] > 0 else float("nan")
-            lines.append(f"{w['world']} episode {ep['episode']} seed {ep['seed']}: success={m['success']} "
-                         f"robot_success={m['robot_success_rate']:.3f} collision_rate={m['collision_rate']:.3f} "
-                         f"steps={ep['steps']} time_spent_s={m['time_spent_s']:.1f} lost={ep['lost']} "
-                         f"({sps:.1f} steps/s)")
-        lat = w.get("latency_ms_p50")
-        if lat is not None:
-            lines.append(f"{w['world']} scan->cmd latency p50 {lat:.2f} ms p99 {w['latency_ms_p99']:.2f} ms, "
-                         f"deadline misses {w['deadline_misses']}")
-    if res.startup_s is not None:
-        lines.append(f"all agents live after {res.startup_s:.2f} s; max agent RSS "
-                     f"{res.agent_rss_mb:.1f} MB" if res.agent_rss_mb else f"all agents live after {res.startup_s:.2f} s")
-    if res.experience_per_s:
-        lines.append(f"experience {res.experience_per_s:.0f} transitions/s")
-    if res.record:
-        lines.append(f"recording: {', '.join(res.recordings or [res.record])}")
-    lines.append(f"logs: {res.log_dir}")
-    if res.deaths:
-        lines.append(f"processes that died: {len(res.deaths)}")
-        lines += [f"  {d['line']}" for d in res.deaths]
-    if res.returncode == EXIT_COMPLETED_WITH_FAILURES:
-        lines.append(f"hnrn launch: completed with failures (exit code {EXIT_COMPLETED_WITH_FAILURES}): "
-                     f"{len(res.deaths)} process death(s) above; their logs are in {res.log_dir}")
-    elif res.returncode == EXIT_FAILED:
-        lines.append(f"hnrn launch: failed (exit code {EXIT_FAILED}): see the messages above and {res.log_dir}")
-    return lines
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

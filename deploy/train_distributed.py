@@ -1,20 +1,22 @@
-"""`hnrn train --distributed`: DDPG through the learner service, one agent process per robot.
+"""The fleet behind `hnrn train ddpg --distributed`: world services and one agent process per
+robot, started as `hnrn launch --learn` starts them (deploy/launch.py, deploy/supervisor.py),
+with the trainer process as their learner (services/fleet_sampler.py).
 
-The run: an initial actor (DDPG's own initialisation for `--seed`) is written next to the shipped
-HMM; `hnrn launch --learn` starts `--worlds` world services (training episodes of `--max-steps`,
-default the 30 steps of Table 1, each episode a new seed), their agents running HNRN with
-exploration noise on the collision action and publishing experience, and one learner that
-trains on all of it and publishes versioned weights the agents swap in. At the end the learned
-actor is exported (`actor.npz`) and the HNRN policy is evaluated in-process with the initial and
-the learned actor on the same seeds, so the report says whether the success rate rose.
+The trainer runs the recipe of `hnrn train ddpg` (its prior in-process, then DDPG); only its
+rows come from here. World j runs the j-th scenario of the training mix (in turn) with the
+scenario seeds the in-process sampler would give its world j (`transitions.episode_seed`), each
+episode `max(world_steps, episode_steps)` steps long. The agents run the training policy
+(`memory_student` for variant memory: the deployed `hnrn` without its stall recovery; the paper's
+hierarchy for variant hnrn) around the trainer's actor at the fleet's start, with the run's
+exploration noise (decaying with the update count of every actor they swap in), and send each
+transition with the run's reward (`--reward`, a `RewardSpec`).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
-import time
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -22,103 +24,129 @@ import numpy as np
 from hnrn_core.errors import UserError
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    g = parser.add_argument_group("distributed training (with --distributed)")
-    g.add_argument("--seed", type=int, default=0, help="derives the initial actor, the worlds' episodes and the noise")
-    g.add_argument("--scenario", default="random-8", help="training scenario (a new seed each episode)")
-    g.add_argument("--worlds", type=int, default=1, help="world services feeding the one learner")
-    g.add_argument("--duration", type=float, default=120.0, help="seconds of training")
-    g.add_argument("--max-steps", type=int, default=30, help="training episode cap (Table 1: 30)")
-    g.add_argument("--exploration-noise", type=float, default=0.3)
-    g.add_argument("--updates-per-transition", type=float, default=0.25)
-    g.add_argument("--run-dir", default="runs/train-distributed")
-    g.add_argument("--eval-scenario", default=None, help="in-process evaluation before/after (default the training scenario)")
-    g.add_argument("--eval-episodes", type=int, default=5)
-    g.add_argument("--json", action="store_true")
-
-
-def evaluate(weights_dir: Path, scenario: str, episodes: int, seed: int) -> dict:
-    """HNRN with these weights, in-process, on seeds no training episode used (seed + 50000 + k)."""
-    from hnrn_core.metrics import aggregate
-    from hnrn_core.policies.registry import make_policy
-    from hnrn_core.rollout import run_scenario
-
-    eps = [run_scenario(scenario, make_policy("hnrn", weights_dir=str(weights_dir)), seed=seed + 50_000 + k).metrics
-           for k in range(episodes)]
-    agg = aggregate(eps)
-    return {k: agg[k] for k in ("success_rate", "robot_success_rate", "collision_rate", "timeout_rate")}
-
-
-def initial_weights(run_dir: Path, seed: int) -> Path:
-    """DDPG's initial actor for `seed` next to the shipped HMM: what agents and learner start from."""
+def initial_weights(run_dir: Path, seed: int, variant: str = "memory") -> Path:
+    """DDPG's initial actor of `variant` for `seed`, next to the shipped HMM (what `hnrn launch
+    --learn` starts agents and learner from when no trained actor exists)."""
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
-    from hnrn_core.policies.numpy_actor import ACTOR_BEAMS
-    from hnrn_core.training.collision_only import TrainConfig
+    from hnrn_core.training.collision_only import TrainConfig, actor_dim
     from hnrn_core.training.ddpg import DDPG
 
     if not (WEIGHTS_DIR / "hmm.npz").exists():
         raise UserError(f"{WEIGHTS_DIR}/hmm.npz missing: run `hnrn train hmm --out {WEIGHTS_DIR}` first")
     init = Path(run_dir) / "init"
     init.mkdir(parents=True, exist_ok=True)
-    np.savez(init / "actor.npz", **DDPG(ACTOR_BEAMS, 2, TrainConfig().ddpg, seed=seed).actor_params())
+    np.savez(init / "actor.npz", **DDPG(actor_dim(variant), 2, TrainConfig().ddpg, seed=seed).actor_params())
     shutil.copy(WEIGHTS_DIR / "hmm.npz", init / "hmm.npz")
     return init
 
 
-def learning_run(scenario: str, worlds: int, duration_s: float, run_dir: Path, seed: int = 0, max_steps: int = 30,
-                 exploration_noise: float = 0.3, updates_per_transition: float = 0.25, progress: bool = True):
-    """`hnrn launch --learn` with `worlds` worlds feeding one learner, from `initial_weights`."""
-    from deploy.launch import LaunchConfig, launch
+def check_distributed(cfg) -> None:
+    """What the fleet cannot do of a TrainConfig, said before anything starts."""
+    from hnrn_core.scenarios import make_scenario
 
-    run_dir = Path(run_dir)
-    init = initial_weights(run_dir, seed)
-    return launch(LaunchConfig(
-        scenario=scenario, learn=True, seed=seed, episodes=0, duration_s=duration_s, max_steps=max_steps,
-        policy="hnrn", policy_options={"weights_dir": str(init), "exploration_noise": exploration_noise},
-        worlds=worlds, log_dir=str(run_dir / "logs"), progress=progress,
-        learner_args=["--checkpoint-dir", str(run_dir / "checkpoint"), "--init-actor", str(init / "actor.npz"),
-                      "--seed", str(seed), "--log", str(run_dir / "learner.csv"),
-                      "--updates-per-batch", str(updates_per_transition)]))
+    if cfg.variant == "plus":
+        raise UserError("--distributed trains variants memory and hnrn (the agents send no hnrn-plus residual input)")
+    if cfg.variant == "hnrn" and cfg.critic_sees_target:
+        raise UserError("--distributed --variant hnrn needs --scan-only-critic (the agents send the actor's input only)")
+    if cfg.behaviour != "hnrn" or cfg.movers:
+        raise UserError("--distributed runs the fused policy on every robot: no --behaviour actor, no --movers")
+    bad = []
+    for name in cfg.scenario_mix:
+        try:
+            make_scenario(name, 0)
+        except UserError:
+            bad.append(name)
+    if bad:
+        raise UserError(f"--distributed: the world services run registry scenarios only, not {', '.join(bad)} "
+                        "(`hnrn scenarios` lists them): pass --scenarios with registry names")
 
 
-def run(args) -> int:
-    from hnrn_core.policies.hnrn import WEIGHTS_DIR
-    from hnrn_core.training.ddpg import DDPG
+class Fleet:
+    """Starts the fleet in a thread of this process (the launcher supervises it there) and stops it."""
 
-    from deploy.launch import summary_lines
+    def __init__(self, cfg, run_dir: Path, hmm_path: Path, worlds: int, mode: str = "lockstep",
+                 lockstep_timeout_s: float = 30.0, progress: bool = False):
+        self.cfg, self.run_dir, self.hmm_path = cfg, Path(run_dir), Path(hmm_path)
+        self.n_worlds, self.mode, self.lockstep_timeout_s = int(worlds), mode, float(lockstep_timeout_s)
+        self.progress = progress
+        self.stop_event = threading.Event()
+        self.thread: threading.Thread | None = None
+        self.result = None
+        self.error: BaseException | None = None
+        self.names = [f"w{j}" for j in range(self.n_worlds)]
 
-    seed = int(args.seed)
-    if args.duration <= 0 or args.worlds < 1:
-        raise UserError("--duration must be > 0 and --worlds >= 1")
-    run_dir = Path(args.run_dir)
-    init = run_dir / "init"
-    ckpt = run_dir / "checkpoint"
-    t0 = time.monotonic()
-    res = learning_run(args.scenario, args.worlds, args.duration, run_dir, seed, args.max_steps,
-                       args.exploration_noise, args.updates_per_transition)
-    if res.returncode != 0:
-        for line in summary_lines(res):
-            print(line)
-        return res.returncode
-    learned = run_dir / "learned"
-    learned.mkdir(exist_ok=True)
-    np.savez(learned / "actor.npz", **DDPG.from_checkpoint(ckpt / "learner.pt").actor_params())
-    shutil.copy(WEIGHTS_DIR / "hmm.npz", learned / "hmm.npz")
-    eval_scenario = args.eval_scenario or args.scenario
-    report = {
-        "command": "hnrn train --distributed", "seed": seed, "scenario": args.scenario, "worlds": args.worlds,
-        "duration_s": args.duration, "wall_s": round(time.monotonic() - t0, 1),
-        "learner": res.learner, "experience_per_s": res.experience_per_s,
-        "episodes": sum(len(w["episodes"]) for w in res.worlds),
-        "eval_scenario": eval_scenario, "eval_episodes": args.eval_episodes,
-        "eval_initial_actor": evaluate(init, eval_scenario, args.eval_episodes, seed),
-        "eval_learned_actor": evaluate(learned, eval_scenario, args.eval_episodes, seed),
-        "actor": str(learned / "actor.npz"), "log": str(run_dir / "learner.csv"),
-    }
-    (run_dir / "report.json").write_text(json.dumps(report, indent=1, default=str))
-    if args.json:
-        print(json.dumps(report, default=str))
-    else:
-        for k, v in report.items():
-            print(f"{k}: {v}")
-    return 0
+    def launch_config(self, weights: Path, port: int, noise: float, skip: int = 0):
+        from deploy.launch import LaunchConfig
+        from hnrn_core.training.samplers import reward_spec
+        from hnrn_core.training.transitions import train_seed_base
+
+        cfg = self.cfg
+        mix = list(cfg.scenario_mix)
+        scenarios = [mix[j % len(mix)] for j in range(self.n_worlds)]
+        options = {"weights_dir": str(weights), "lambda_mode": cfg.lambda_mode, "exploration_noise": float(noise),
+                   "noise_correlation": float(cfg.noise_correlation)}
+        policy = "hnrn" if cfg.variant == "memory" else "hnrn-paper"
+        if cfg.variant == "memory":
+            options["recovery"] = False  # memory_student: the deployed hnrn without its stall recovery
+        agent_args = ["--experience-batch", "1", "--reward", json.dumps(reward_spec(cfg).as_dict()),
+                      "--noise-schedule", f"{cfg.noise},{cfg.noise_final},{cfg.updates}"]
+        return LaunchConfig(
+            scenario=scenarios[0], world_scenarios=scenarios, worlds=self.n_worlds, mode=self.mode, learn=True,
+            external_learner=True, port=port, seed=train_seed_base(cfg.seed) + int(skip), episodes=0,
+            max_steps=max(cfg.world_steps, cfg.episode_steps), policy=policy, policy_options=options,
+            log_dir=str(self.run_dir / "fleet" / "logs"), progress=self.progress, agent_args=agent_args,
+            extra_world_args=["--lockstep-timeout", str(self.lockstep_timeout_s)])
+
+    def start(self, params: dict, noise: float, skip: int = 0) -> str:
+        """Write the agents' first actor, start the fleet (its worlds' first `skip` layouts
+        skipped: a resumed run's were learned from); the router's endpoint."""
+        from hnrn_core.policies.numpy_actor import NumpyActor
+        from services.transport import free_port, wait_for_port
+
+        weights = self.run_dir / "fleet" / "weights"
+        weights.mkdir(parents=True, exist_ok=True)
+        NumpyActor.from_params(params).save_npz(weights / ("actor.npz" if self.cfg.variant == "memory" else "actor_paper.npz"))
+        shutil.copy(self.hmm_path, weights / "hmm.npz")
+        port = free_port()
+        lc = self.launch_config(weights, port, noise, skip)
+
+        def body():
+            from deploy.launch import launch
+
+            try:
+                self.result = launch(lc, stop=self.stop_event)
+            except BaseException as exc:  # reported by alive() / the trainer
+                self.error = exc
+
+        self.thread = threading.Thread(target=body, name="fleet", daemon=False)
+        self.thread.start()
+        if not wait_for_port("127.0.0.1", port, 30.0):
+            self.stop()
+            raise UserError(f"the fleet's router did not come up: see {lc.log_dir}")
+        return f"tcp/127.0.0.1:{port}"
+
+    def alive(self) -> bool:
+        return self.thread is not None and self.thread.is_alive()
+
+    def stop(self) -> None:
+        self.stop_event.set()
+        if self.thread is not None:
+            self.thread.join(120.0)
+
+
+def fleet_sampler(cfg, run_dir: Path, hmm_path: Path, worlds: int, progress: bool = False):
+    """The `sampler` argument of `Trainer` for a fleet of `worlds` world services."""
+    from services.fleet_sampler import FleetSampler
+
+    check_distributed(cfg)
+    fleet = Fleet(cfg, run_dir, hmm_path, worlds, progress=progress)
+
+    def make(trainer):
+        def start(params):
+            return fleet.start(params, trainer.noise_std(), max(s.world_episodes, default=0))
+
+        s = FleetSampler(trainer, fleet.names, start, fleet.alive, fleet.stop)
+        s.fleet = fleet
+        return s
+
+    return make

@@ -35,6 +35,8 @@ from services.input_guard import InputGuard
 from services.transport import (AGENT_HEARTBEAT_S, ZenohConfig, check_zenoh_config, declare_recorded_publisher,
                                 open_session, stop_on_signals, use_agent_runtime)
 from services.weights_verify import WeightsGate
+from hnrn_core.training.rewards import COLLISION_PENALTY, REWARD_RANGE_M
+from hnrn_core.training.transitions import RewardSpec, goal_distance, noise_at, robot_seed  # noqa: F401  (robot_seed: the agent's own)
 
 
 @dataclass
@@ -48,6 +50,13 @@ class AgentConfig:
     """Publish transitions on `experience` for the learner."""
     experience_batch: int = 10
     """Transitions per experience message (and always at an episode's end)."""
+    reward: dict | None = None
+    """The training run's `hnrn_core.training.transitions.RewardSpec` (as a dict): the reward,
+    what is terminal and the episode cap of every transition sent. None: the paper's
+    collision-only reward, terminal on collision."""
+    noise_schedule: list | None = None
+    """[start, final, total_updates]: on every swap the exploration noise becomes the schedule's
+    value at the new actor's update count (the trainer's linear decay). None: the policy's own."""
     n_beams: int = 360
     diagnostics_every_s: float = 1.0
     """At most one diagnostics report per this long (only when the rejected counts changed)."""
@@ -92,11 +101,6 @@ def command(action: np.ndarray, v_max_mps: float, w_max_rps: float) -> tuple[flo
     return clip_unit(v) * v_max_mps, clip_unit(w) * w_max_rps
 
 
-def robot_seed(seed: int, index: int) -> int:
-    """Each robot's generator comes from the run seed and its index (STYLE 6)."""
-    return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
-
-
 def check_config(config: AgentConfig):
     """Everything that can be wrong with an agent's config, before any session is opened;
     returns the policy (its weights loaded and checked)."""
@@ -111,6 +115,13 @@ def check_config(config: AgentConfig):
         raise UserError("n_beams must be >= 1 and diagnostics_every_s positive")
     if not isinstance(config.policy_options, dict):
         raise UserError(f"--policy-options must be a JSON object, got {config.policy_options!r}")
+    if config.reward is not None:
+        try:
+            RewardSpec.from_dict(config.reward)
+        except (TypeError, ValueError) as exc:
+            raise UserError(f"--reward {config.reward!r}: {exc}") from None
+    if config.noise_schedule is not None and (len(config.noise_schedule) != 3 or config.noise_schedule[2] < 1):
+        raise UserError(f"--noise-schedule takes START,FINAL,UPDATES, got {config.noise_schedule!r}")
     return make_policy(config.policy, **config.policy_options)
 
 
@@ -131,6 +142,11 @@ class Agent:
         self._robot_ids = np.array([self.index])
         self._robot_ids.setflags(write=False)  # the same every step: made once
         self.policy = policy
+        self._reward = RewardSpec.from_dict(config.reward) if config.reward is not None else RewardSpec(
+            variant="hnrn", collision_penalty=COLLISION_PENALTY, reward_range_m=REWARD_RANGE_M, episode_steps=None)
+        engagement = getattr(policy, "engagement", None)
+        if engagement is not None:  # evaluation bookkeeping: nothing reads it in an agent
+            engagement.counting = False
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._wake = wake if wake is not None else threading.Event()
@@ -228,6 +244,9 @@ class Agent:
             return
         self.policy.set_actor_params(w.params, w.version)
         self.weight_version = int(w.version)
+        if self.cfg.noise_schedule is not None and hasattr(self.policy, "exploration_noise"):
+            start, final, total = self.cfg.noise_schedule
+            self.policy.exploration_noise = noise_at(start, final, w.updates, total)
 
     def _step(self, state: msg.RobotState) -> None:
         """One observation in, one command out (a repeated observation is ignored; a step going
@@ -300,16 +319,21 @@ class Agent:
         if self._prev is None:
             return
         from hnrn_core.policies.numpy_actor import actor_input
-        from hnrn_core.training.rewards import REWARD_RANGE_M, collision_reward
 
-        x0, a0, _ = self._prev
+        x0, a0, prev = self._prev
         self._prev = None
-        x1 = actor_input(obs.scan, obs.range_max_m).reshape(-1)
-        collided = state.status == msg.STATUS_COLLIDED
-        reward = float(collision_reward(obs.scan, np.array([collided]), obs.range_max_m, REWARD_RANGE_M)[0])
-        terminated = collided
-        truncated = not terminated and (state.status != msg.STATUS_ACTIVE or state.final)
-        self._rows.append((x0, a0, reward, x1, terminated, truncated))
+        peek = getattr(self.policy, "peek_actor_input", None)
+        x1 = (actor_input(obs.scan, obs.range_max_m) if peek is None else peek(obs)).reshape(-1)
+        collided = np.array([state.status == msg.STATUS_COLLIDED])
+        arrived = np.array([state.status == msg.STATUS_ARRIVED])
+        # the in-process sampler's arithmetic, on the same float64 values (hnrn_core/training/samplers.py)
+        d_prev = goal_distance(np.array([[prev.x, prev.y, prev.yaw]]), np.array([[prev.goal_x, prev.goal_y]]))
+        r, terminated = self._reward(d_prev, goal_distance(obs.pose, obs.goal), arrived, collided,
+                                     np.array([state.w_rps]), obs.scan, obs.range_max_m)
+        terminated = bool(terminated[0])
+        cap = self._reward.episode_steps
+        ends = state.status != msg.STATUS_ACTIVE or state.final or (cap is not None and state.step % cap == 0)
+        self._rows.append((x0, a0, float(r[0]), x1, terminated, not terminated and ends))
         if len(self._rows) >= self.cfg.experience_batch:
             self._flush_experience(state)
 

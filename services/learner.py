@@ -11,6 +11,7 @@ keeps counting up) and the canonical sha256 the agents check before swapping.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import queue
@@ -45,13 +46,32 @@ class LearnerConfig:
     seed: int = 0
     init_actor: str | None = None
     """An actor npz to start from (ignored when a checkpoint exists)."""
+    variant: str | None = None
+    """The actor trained, as `hnrn train ddpg --variant` names it: 'memory' (the shipped `hnrn`
+    actor) or 'hnrn' (the paper's scan-only one). It sets the experience's input size. None:
+    the variant of `init_actor` (by its input size), else memory."""
     obs_dim: int | None = None
-    """Actor input size; default the numpy actor's (hnrn_core.policies.numpy_actor.ACTOR_BEAMS)."""
+    """Actor input size; default the variant's (`collision_only.actor_dim`)."""
     max_updates: int = 0
     """Stop after this many updates (0 = until stopped)."""
     log_csv: str | None = None
     result_file: str | None = None
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+
+
+def resolve_variant(cfg: LearnerConfig) -> str:
+    """The variant a learner trains: its own, else its initial actor's, else memory."""
+    if cfg.variant is not None:
+        return cfg.variant
+    if cfg.init_actor and os.path.isfile(cfg.init_actor):
+        from hnrn_core.policies.numpy_actor import NumpyActor
+        from hnrn_core.training.transitions import actor_variant
+
+        try:
+            return actor_variant(NumpyActor.from_npz(cfg.init_actor).input_dim)
+        except ValueError as exc:
+            raise UserError(f"--init-actor {cfg.init_actor}: {exc}") from None
+    return "memory"
 
 
 def _load_actor_into(ddpg, path: str) -> None:
@@ -75,17 +95,27 @@ class Learner:
     def __init__(self, cfg: LearnerConfig, session, stop):
         import torch
 
-        from hnrn_core.policies.numpy_actor import ACTOR_BEAMS
-        from hnrn_core.training.collision_only import TrainConfig
+        from hnrn_core.training.collision_only import TrainConfig, actor_dim
         from hnrn_core.training.ddpg import DDPG
 
         torch.set_num_threads(1)  # two cores shared by every process of the run
         self.cfg = cfg
         self.session = session
         self.stop = stop
-        self.obs_dim = cfg.obs_dim or ACTOR_BEAMS
-        # The same DDPG hyper-parameters as the in-process collision-only trainer.
-        self.ddpg = DDPG(self.obs_dim, 2, TrainConfig().ddpg, seed=cfg.seed)
+        self.variant = resolve_variant(cfg)
+        self.obs_dim = cfg.obs_dim or actor_dim(self.variant)
+        # The same DDPG hyper-parameters as the in-process trainer; the layers of the actor it
+        # continues from.
+        ddpg_cfg = TrainConfig().ddpg
+        if cfg.init_actor and os.path.isfile(cfg.init_actor):
+            with np.load(cfg.init_actor) as data:
+                ws = sorted((k for k in data.files if k.startswith("w")), key=lambda k: int(k[1:]))
+                shapes = [data[k].shape for k in ws]
+            if shapes[0][1] != self.obs_dim:
+                raise UserError(f"--init-actor {cfg.init_actor} takes {shapes[0][1]} inputs, variant {self.variant} "
+                                f"{self.obs_dim}: pass the matching --variant")
+            ddpg_cfg = dataclasses.replace(ddpg_cfg, hidden=tuple(int(s[0]) for s in shapes[:-1]))
+        self.ddpg = DDPG(self.obs_dim, 2, ddpg_cfg, seed=cfg.seed)
         self.version = 0
         self.rows = 0
         self.ckpt = Path(cfg.checkpoint_dir) / "learner.pt" if cfg.checkpoint_dir else None
@@ -277,6 +307,8 @@ def check_config(config: LearnerConfig) -> None:
     for name in ("updates_per_transition", "learning_starts", "max_updates", "seed"):
         if getattr(config, name) < 0:
             raise UserError(f"{name} must be >= 0, got {getattr(config, name)}")
+    if config.variant not in (None, "memory", "hnrn"):
+        raise UserError(f"--variant {config.variant!r}: use memory or hnrn")
     if config.max_updates_per_round < 1:
         raise UserError(f"max_updates_per_round must be >= 1, got {config.max_updates_per_round}")
     if config.init_actor and not os.path.isfile(config.init_actor):

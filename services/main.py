@@ -83,6 +83,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--policy-options", default="{}", help="JSON dict of policy options, e.g. '{\"exploration_noise\": 0.1}'")
     p.add_argument("--learn", action="store_true", help="publish experience for the learner")
     p.add_argument("--experience-batch", type=int, default=10)
+    p.add_argument("--reward", default=None, metavar="JSON",
+                   help="the training run's reward spec (hnrn_core.training.transitions.RewardSpec as a JSON object; "
+                        "default: the paper's collision-only reward)")
+    p.add_argument("--noise-schedule", default=None, metavar="START,FINAL,UPDATES",
+                   help="exploration noise after each weights swap: linear from START to FINAL over UPDATES updates")
     p.add_argument("--no-inline", action="store_true", help="act in the main thread instead of the Zenoh callback")
     _zenoh_args(p, "client")
 
@@ -96,6 +101,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--max-updates", type=_positive(int), default=0, help="stop after this many updates (0 = never)")
     p.add_argument("--log", default=None, metavar="CSV", help="training log")
     p.add_argument("--learning-starts", type=_positive(int), default=2000, help="transitions before the first update")
+    p.add_argument("--variant", choices=("memory", "hnrn"), default=None,
+                   help="the actor trained (hnrn train ddpg --variant): memory = the shipped hnrn actor, hnrn = the "
+                        "paper's scan-only actor; sets the experience's input size (default: --init-actor's, else memory)")
     p.add_argument("--result", default=None, metavar="FILE", help="write the final statistics as JSON here")
     _zenoh_args(p, "client")
 
@@ -147,9 +155,16 @@ def run(args) -> int:
             options = json.loads(args.policy_options)
         except json.JSONDecodeError as exc:
             raise UserError(f"--policy-options is not JSON ({exc}): pass e.g. '{{\"exploration_noise\": 0.1}}'") from None
+        try:
+            reward = None if args.reward is None else json.loads(args.reward)
+            schedule = None if args.noise_schedule is None else [float(x) for x in args.noise_schedule.split(",")]
+        except (json.JSONDecodeError, ValueError) as exc:
+            raise UserError(f"--reward must be a JSON object and --noise-schedule START,FINAL,UPDATES ({exc})") from None
+        if reward is not None and not isinstance(reward, dict):
+            raise UserError(f"--reward must be a JSON object, got {args.reward!r}")
         return main(AgentConfig(world=args.world, robot=args.robot, policy=args.policy, policy_options=options,
                                 learn=args.learn, experience_batch=args.experience_batch, inline=not args.no_inline,
-                                zenoh=_zenoh_from(args)))
+                                reward=reward, noise_schedule=schedule, zenoh=_zenoh_from(args)))
     if role == "learner":
         from services.learner import LearnerConfig, main
 
@@ -157,7 +172,7 @@ def run(args) -> int:
             worlds=args.worlds, checkpoint_dir=args.checkpoint_dir, publish_every_s=args.publish_every,
             updates_per_transition=args.updates_per_batch, seed=args.seed, init_actor=args.init_actor,
             max_updates=args.max_updates, log_csv=args.log, learning_starts=args.learning_starts,
-            result_file=args.result, zenoh=_zenoh_from(args)))
+            result_file=args.result, variant=args.variant, zenoh=_zenoh_from(args)))
     if role == "recorder":
         from services.recorder import RecorderConfig, main
 

@@ -46,7 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--weights-dir", default=None, help="HNRN weights (actor.npz, hmm.npz) to use instead of the shipped ones")
     parser.add_argument("--pings", type=int, default=2000, help="Zenoh round trips to time")
     parser.add_argument("--scale-out", default=None, metavar="1,2,4",
-                        help="instead: learning runs with this many worlds feeding one learner; experience/s for each")
+                        help="instead: `hnrn train ddpg --distributed` runs with this many world services feeding the trainer; "
+                             "experience/s and updates/s for each")
     parser.add_argument("--scale-agents", type=int, default=4, help="agents per world in --scale-out runs")
     parser.add_argument("--scale-duration", type=float, default=40.0, help="seconds per --scale-out run")
     parser.add_argument("--repeat", type=int, default=1, metavar="N",
@@ -154,20 +155,38 @@ def in_process_final_pose(scenario: str, seed: int, steps: int, policy: str, opt
 
 
 def scale_out(worlds_list: list[int], agents: int, duration_s: float, seed: int) -> dict:
-    """Experience/s reaching the learner with k worlds (distinct <world> keys) of `agents` each."""
+    """`hnrn train ddpg --distributed`'s recipe (variant memory, from DDPG's initial actor, no
+    evaluation) with k world services of `agents` robots each, for `duration_s` of training:
+    the transitions per second that reached the trainer and its DDPG updates per second."""
+    import shutil
     import tempfile
+    from pathlib import Path
 
-    from deploy.train_distributed import learning_run
+    import torch
 
+    from deploy.train_distributed import fleet_sampler
+    from hnrn_core.policies.hazard import HazardModel
+    from hnrn_core.policies.hnrn import WEIGHTS_DIR
+    from hnrn_core.training.collision_only import Trainer, TrainConfig
+
+    torch.set_num_threads(1)
+    hmm = WEIGHTS_DIR / "hmm.npz"
+    hazard = HazardModel.load(hmm)
     rows = []
     for k in worlds_list:
-        res = learning_run(f"random-{agents}", k, duration_s, tempfile.mkdtemp(prefix=f"hnrn-scale{k}-"), seed, progress=False)
-        learner = res.learner or {}
-        rows.append({"worlds": k, "agents": k * agents, "experience_per_s": learner.get("experience_per_s"),
-                     "rows": learner.get("rows"),
-                     "updates": learner.get("updates"), "weight_version": learner.get("version"),
-                     "startup_s": res.startup_s, "returncode": res.returncode})
-    return {"scale_out": rows, "agents_per_world": agents, "duration_s": duration_s}
+        run_dir = Path(tempfile.mkdtemp(prefix=f"hnrn-scale{k}-"))
+        cfg = TrainConfig(seed=seed, updates=10**9, max_wall_s=duration_s, worlds=k, scenario_mix=(f"random-{agents}",),
+                          variant="memory", learning_starts=1000, eval_every=0, checkpoint_every=0, world_steps=150)
+        trainer = Trainer(cfg, hazard, run_dir, sampler=fleet_sampler(cfg, run_dir, hmm, k))
+        out = trainer.run()
+        fleet = out.get("fleet", {})
+        rows.append({"worlds": k, "agents": k * agents, "experience_per_s": fleet.get("experience_per_s"),
+                     "updates_per_s": fleet.get("updates_per_s"), "rows": fleet.get("rows"), "updates": out["updates"],
+                     "catch_up_steps": fleet.get("catch_up_steps"), "late_rows": fleet.get("late_rows"),
+                     "wall_s": round(out["wall_s"], 1)})
+        shutil.rmtree(run_dir, ignore_errors=True)
+    return {"scale_out": rows, "agents_per_world": agents, "duration_s": duration_s,
+            "recipe": "hnrn train ddpg --distributed --variant memory (initial actor, no evaluation, updates_per_step 1)"}
 
 
 def load_average_1min() -> float | None:

@@ -12,7 +12,7 @@ from hnrn_core.errors import UserError
 # (name, module, help); each module provides add_arguments(parser) and run(args)
 MODELS: list[tuple[str, str, str]] = [
     ("hmm", "tools.train_hmm", "fit the HNRN hazard evaluator (Gaussian HMM, 10 states) on roll-out scans"),
-    ("ddpg", "tools.train_ddpg", "train the HNRN collision-avoidance actor (DDPG, collision-only reward)"),
+    ("ddpg", "tools.train_ddpg", "train the HNRN collision-avoidance actor (DDPG; in-process, or --distributed over agent processes)"),
     ("supervised", "tools.train_supervised", "train the supervised baseline (imitate ORCA)"),
     ("e2e-rl", "tools.train_e2e_rl", "train the end-to-end RL baseline (Long et al. 2018)"),
     ("two-stage", "tools.train_two_stage", "train the two-stage DRL baseline"),
@@ -20,12 +20,6 @@ MODELS: list[tuple[str, str, str]] = [
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--distributed", action="store_true",
-                        help="train through the Zenoh learner service, one agent process per robot (see --distributed --help)")
-    if "--distributed" in sys.argv[2:]:
-        from deploy import train_distributed
-
-        train_distributed.add_arguments(parser)
     sub = parser.add_subparsers(dest="model", metavar="MODEL")
     wanted = sys.argv[2] if len(sys.argv) > 2 else None
     parser.set_defaults(_train_modules={})
@@ -43,10 +37,6 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    if getattr(args, "distributed", False):
-        from deploy import train_distributed
-
-        return int(train_distributed.run(args) or 0)
     if not getattr(args, "model", None):
         raise UserError("say which model to train: hnrn train {" + ",".join(m[0] for m in MODELS) + "} (see --help)")
     return int(args._train_modules[args.model].run(args) or 0)

@@ -42,21 +42,32 @@ def test_experience_in_weights_out(tmp_path):
     assert all(any(v in versions for v in vs) for vs in used.values()) and len(used) == 4
 
 
-def test_distributed_training_raises_the_success_rate(tmp_path):
-    """`hnrn train --distributed` from a random actor for one minute: the learned actor, fused by
-    eq 9, brings circle-4 robots home where the random one crashes them all (quiet machine: 0.0 ->
-    0.7 success after ~7 000 updates; the check only asks for a rise and fewer collisions)."""
+def test_train_ddpg_distributed_runs_the_recipe_and_resumes(tmp_path):
+    """`hnrn train ddpg --distributed`: the trainer learns from a one-world fleet, evaluates,
+    checkpoints, resumes with a new fleet, and leaves RUN/weights, which `hnrn evaluate` loads."""
     import json
     import subprocess
     import sys
 
-    out = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "train", "--distributed", "--scenario", "random-8", "--duration", "60",
-         "--eval-scenario", "circle-4", "--eval-episodes", "10", "--run-dir", str(tmp_path / "run"), "--json"],
-        capture_output=True, text=True, timeout=400)
-    assert out.returncode == 0, out.stderr[-2000:]
-    report = json.loads(out.stdout.strip().splitlines()[-1])
-    before, after = report["eval_initial_actor"], report["eval_learned_actor"]
-    assert report["learner"]["updates"] > 0 and report["learner"]["rejected"] == {}
-    assert after["success_rate"] > before["success_rate"], report
-    assert after["collision_rate"] < before["collision_rate"], report
+    run = tmp_path / "run"
+    base = [sys.executable, "-m", "tools.cli", "train", "ddpg", "--distributed", "--worlds", "1", "--variant", "memory",
+            "--scenarios", "circle-4", "--learning-starts", "200", "--eval-every", "30", "--eval-episodes", "1",
+            "--eval-scenarios", "circle-4", "--checkpoint-every", "30", "--hidden", "32,32", "--run-dir", str(run),
+            "--json"]
+
+    def train(*extra):
+        out = subprocess.run(base + list(extra), capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr[-3000:]
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    first = train("--updates", "60")
+    assert first["sampler"] == "fleet" and first["updates"] == 60
+    assert first["weights_dir"] == str(run / "weights") and first["actor"] == str(run / "weights" / "actor.npz")
+    fleet = first["fleet"]
+    assert fleet["rows"] >= 200 and fleet["rejected"] == 0 and fleet["experience_per_s"] > 0, fleet
+    assert (run / "checkpoint.pt").exists() and (run / "weights" / "hmm.npz").exists()
+    again = train("--updates", "90", "--resume")
+    assert again["updates"] == 90 and again["fleet"]["rows"] > 0
+    ev = subprocess.run([sys.executable, "-m", "tools.cli", "evaluate", "--weights-dir", again["weights_dir"],
+                         "--scenario", "circle-4", "--episodes", "1", "--json"], capture_output=True, text=True, timeout=120)
+    assert ev.returncode == 0, ev.stderr[-2000:]

@@ -20,7 +20,7 @@ from services import messages as msg
 from tools.faults import Cluster, Observer
 
 pytestmark = pytest.mark.slow
-D = 60  # the actor input size the learner expects (numpy_actor.ACTOR_BEAMS)
+D = 60  # the actor input size the learner expects (--variant hnrn: numpy_actor.ACTOR_BEAMS)
 
 
 def _batch(rows, robot="robot0", dim=D, action=0.5, reward=0.1):
@@ -72,7 +72,7 @@ def test_learner_keeps_exactly_the_valid_rows(tmp_path):
 
     valid_rows = bad = 0
     with Cluster(tmp_path) as cluster, Observer(cluster.endpoint, states=False, cmds=False) as obs:
-        cluster.start("learner", "learner", ["--worlds", "w0", "--learning-starts", "1000000",
+        cluster.start("learner", "learner", ["--worlds", "w0", "--variant", "hnrn", "--learning-starts", "1000000",
                                              "--result", str(tmp_path / "learner.json")])
         deadline = time.monotonic() + 90
         while "hnrn/w0/learner/alive" not in obs.live_tokens() and time.monotonic() < deadline:

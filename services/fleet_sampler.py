@@ -1,0 +1,227 @@
+"""The trainer's experience from a fleet: agent processes over Zenoh, fed by world services.
+
+`FleetSampler` is a sampler of `hnrn_core.training.collision_only.Trainer` (the interface is in
+hnrn_core/training/samplers.py): the trainer process becomes the fleet's learner. It declares
+the learner's liveliness token of every world (the worlds wait for it before step 0), takes
+the agents' transitions from `hnrn/<world>/*/experience`, and publishes on
+`hnrn/<world>/learner/actor` the actors the trainer's periodic evaluation chose, and only those
+that beat the one the agents run (they check every version, layout and sha256 before swapping).
+
+Order. The trainer must see the rows in an order that does not depend on message timing: with
+one world in lockstep, the in-process sampler's. Each agent sends one transition per message
+(the training fleet runs them with --experience-batch 1), tagged with the (episode, step) of the
+state it ends in. A world's step is released once a message of a step two later has come (in
+lockstep every agent sent its transition into step s before the world could publish step s + 1,
+so all of step s's rows are in by then), or after `quiet_s` without any message from that world
+(its last step). Released steps go to the trainer in release order, each step's rows in robot
+index order, `len(worlds)` world steps per trainer step (the in-process sampler steps every
+world once per trainer step). A row arriving after its step went out is still learned from, and
+counted (`late_rows`).
+
+When the trainer falls behind (an evaluation, or updates slower than the fleet produces), more
+than `max_backlog` world steps wait: the next trainer step then takes them all, so the
+backlog never grows without bound (counted in `catch_up_steps`).
+"""
+
+from __future__ import annotations
+
+import queue
+import time
+from typing import Callable
+
+import numpy as np
+
+from hnrn_core.training.samplers import SamplerEnded
+from services import messages as msg
+from services.transport import ZenohConfig, declare_recorded_publisher, open_session
+
+
+class FleetEnded(SamplerEnded):
+    """The fleet stopped producing experience (a world or the router ended)."""
+
+
+class FleetSampler:
+    def __init__(self, trainer, worlds: list[str], start: Callable[[dict], str], alive: Callable[[], bool],
+                 stop: Callable[[], None], quiet_s: float = 1.0, max_backlog: int = 200, wait_s: float = 120.0):
+        """`start(params)` starts the fleet with these actor parameters (its agents' first actor)
+        and returns the router endpoint; `alive()` says whether it still runs; `stop()` ends it.
+        `wait_s`: how long a trainer step may wait for experience before the fleet counts as gone."""
+        self.trainer = trainer
+        self.worlds = list(worlds)
+        self._start, self._alive, self._stop = start, alive, stop
+        self.quiet_s, self.max_backlog, self.wait_s = float(quiet_s), int(max_backlog), float(wait_s)
+        self.obs_dim = trainer.agent.obs_dim
+        self.session = None
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.pending: dict[str, dict[tuple[int, int], dict[int, msg.Experience]]] = {w: {} for w in self.worlds}
+        self.top: dict[str, tuple[int, int] | None] = {w: None for w in self.worlds}
+        self.heard: dict[str, float] = {w: 0.0 for w in self.worlds}
+        self.released: dict[str, set] = {w: set() for w in self.worlds}
+        self.ready: list[tuple[str, tuple[int, int], list]] = []
+        self.version = 0
+        self.published_key: tuple[float, float] | None = None
+        self.published: list[dict] = []
+        self.rejected = 0
+        self.late_rows = 0
+        self.catch_up_steps = 0
+        self.rows = 0
+        self.first_row_t: float | None = None
+        self.last_row_t: float | None = None
+        self.started_t: float | None = None
+        self.updates_at_start = 0
+        self.world_episodes = [0] * len(self.worlds)
+        """Per world, the episodes whose rows came (a resumed run's fleet starts past them)."""
+
+    # --- the interface of a sampler ---------------------------------------------------------
+    def reset(self) -> None:
+        pass  # the fleet's worlds run their own episodes
+
+    def set_actor(self, params, updates: int) -> None:
+        pass  # agents only ever get evaluated actors (offer_best)
+
+    def offer_best(self, params, key, updates: int) -> None:
+        key = (float(key[0]), float(key[1]))
+        if self.session is None:
+            # Before the fleet starts: the evaluation of the actor it will start with.
+            self.published_key = key
+            return
+        if self.published_key is not None and not key > self.published_key:
+            return
+        self.version += 1
+        payload = msg.encode_actor(self.version, params, int(updates), "learner", time.time_ns())
+        for pub in self.pubs.values():
+            pub.put(payload)
+        self.published_key = key
+        self.published.append({"version": self.version, "update": int(updates), "success_rate": key[0],
+                               "robot_success_rate": key[1]})
+
+    def stats(self) -> dict:
+        span = (self.last_row_t or 0.0) - (self.first_row_t or 0.0)
+        train_s = time.monotonic() - self.started_t if self.started_t else 0.0
+        updates = self.trainer.agent.updates - self.updates_at_start
+        return {"fleet": {"worlds": self.worlds, "rows": self.rows,
+                          "experience_per_s": self.rows / span if span > 0 else None,
+                          "updates_per_s": updates / train_s if train_s > 0 else None,
+                          "late_rows": self.late_rows, "catch_up_steps": self.catch_up_steps,
+                          "rejected": self.rejected, "published": self.published}}
+
+    def close(self) -> None:
+        try:
+            self._stop()
+        finally:
+            if self.session is not None:
+                for sub in self.subs:
+                    sub.undeclare()
+                self.session.close()
+                self.session = None
+
+    def step(self) -> float:
+        if self.session is None:
+            self._open()
+        deadline = time.monotonic() + self.wait_s
+        want = len(self.worlds)
+        while len(self.ready) < want:
+            self._drain()
+            self._release(time.monotonic())
+            if len(self.ready) >= want:
+                break
+            if not self._alive() or time.monotonic() > deadline:
+                error = getattr(getattr(self, "fleet", None), "error", None)
+                raise FleetEnded(f"the fleet stopped ({error or 'its worlds ended'})" if not self._alive()
+                                 else f"no experience for {self.wait_s:.0f} s")
+            time.sleep(0.002)
+        take = len(self.ready) if len(self.ready) > self.max_backlog else want
+        if take > want:
+            self.catch_up_steps += take - want
+        batch, self.ready = self.ready[:take], self.ready[take:]
+        rewards = []
+        for _, _, rows in batch:
+            for e in rows:
+                self.trainer.agent.add(e.obs, e.action, e.reward, e.next_obs, e.terminated, e.truncated)
+                rewards.append(e.reward)
+                self.rows += e.rows
+        r = np.concatenate(rewards) if rewards else np.zeros(0)
+        return float(r.mean()) if r.size else float("nan")
+
+    # --- Zenoh ------------------------------------------------------------------------------
+    def _open(self) -> None:
+        import zenoh
+
+        from hnrn_core.policies.numpy_actor import NumpyActor
+
+        t = self.trainer
+        best = t.run_dir / "actor_best.npz"
+        if best.exists() and t.best_key[0] >= 0:
+            # The agents start with the best actor so far (a resumed run: not necessarily the
+            # trainer's current one), and a new one must beat its evaluation.
+            params = NumpyActor.from_npz(best).params
+            self.published_key = (float(t.best_key[0]), float(t.best_key[1]))
+        else:
+            params = t.agent.actor_params()
+            if t.eval_fn is not None:
+                # the agents' first actor gets an evaluation for a later one to beat
+                t._consider_best(t.evaluate(), t.agent.updates)
+        endpoint = self._start(params)
+        self.session = open_session(ZenohConfig(mode="client", connect=[endpoint]))
+        self.pubs = {w: declare_recorded_publisher(
+            self.session, msg.actor_key(w), zenoh.Encoding(msg.MESSAGE_TYPES["actor"].zenoh_encoding),
+            zenoh.CongestionControl.BLOCK, cache_samples=1) for w in self.worlds}
+        self.subs = [self.session.declare_subscriber(f"hnrn/{w}/*/experience", self._on_experience) for w in self.worlds]
+        # Declared last: once the worlds see these, the subscribers are in place.
+        self.tokens = [self.session.liveliness().declare_token(msg.alive_key(w, "learner")) for w in self.worlds]
+        self.started_t = time.monotonic()
+        self.updates_at_start = t.agent.updates
+
+    def _on_experience(self, sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            e = msg.decode_experience(sample.payload.to_bytes(), key, obs_dim=self.obs_dim)
+            world, robot = key.split("/")[1:3]
+            index = msg.robot_index(robot)
+        except msg.DecodeError:
+            self.rejected += 1
+            return
+        self.inbox.put((world, index, e))
+
+    def _drain(self) -> None:
+        now = time.monotonic()
+        while True:
+            try:
+                world, index, e = self.inbox.get_nowait()
+            except queue.Empty:
+                return
+            if world not in self.pending:
+                continue
+            self.first_row_t = self.first_row_t or now
+            self.last_row_t = now
+            self.heard[world] = now
+            k = (int(e.episode), int(e.step))
+            j = self.worlds.index(world)
+            self.world_episodes[j] = max(self.world_episodes[j], k[0] + 1)
+            if k in self.released[world]:
+                # its step already went to the trainer: learned from all the same
+                self.late_rows += e.rows
+                self.ready.append((world, k, [e]))
+                continue
+            self.pending[world].setdefault(k, {})[index] = e
+            top = self.top[world]
+            if top is None or k > top:
+                if top is not None:
+                    self._release_below(world, top)
+                self.top[world] = k
+
+    def _release_below(self, world: str, bound) -> None:
+        pend = self.pending[world]
+        for k in sorted(k for k in pend if bound is None or k < bound):
+            rows = pend.pop(k)
+            self.ready.append((world, k, [rows[i] for i in sorted(rows)]))
+            done = self.released[world]
+            done.add(k)
+            if len(done) > 4096:  # only recent steps can still see late rows
+                for old in sorted(done)[:2048]:
+                    done.discard(old)
+
+    def _release(self, now: float) -> None:
+        for w in self.worlds:
+            if self.pending[w] and now - self.heard[w] > self.quiet_s:
+                self._release_below(w, None)
