@@ -70,6 +70,9 @@ def add_table_arguments(p) -> None:
                    help="keep the cells of other methods from an existing <out-dir>/<name>.csv of the same episodes and seed "
                         "(re-run only the methods whose weights changed)")
     g.add_argument("--doc", default=None, help="also rewrite the generated block <!-- table:NAME --> of this Markdown file")
+    g.add_argument("--headline", default=None,
+                   help="also rewrite the block <!-- table:headline --> of this Markdown file (README.md): hnrn against "
+                        "orca-tuned and the paper, per scenario")
 
 
 def _task(job: tuple) -> dict:
@@ -229,6 +232,29 @@ two-stage regime has no row of its own in the paper, so it is shown against that
 TIME_REFERENCE = "orca-tuned"
 
 
+def headline_markdown(rows: list[dict], episodes: int, seed: int) -> str:
+    """README's headline: per scenario, hnrn's and orca-tuned's success and time spent, hnrn's
+    time as a ratio of orca-tuned's, and the paper's HNRN success and its time ratio to its ORCA."""
+    by = {(r["method"], r["scenario"]): r for r in rows}
+    n_of = dict(zip(PAPER_SCENARIOS, PAPER_N))
+    lines = [f"Seeds {seed}..{seed + episodes - 1}; success / time spent (s, last arrival); ratio = hnrn time / orca-tuned time.",
+             "", "| scenario | hnrn | orca-tuned | ratio | paper HNRN (success, time / its ORCA) |", "|---|---|---|---|---|"]
+    for sc in PAPER_SCENARIOS:
+        h, o = by.get(("hnrn", sc)), by.get((TIME_REFERENCE, sc))
+        if h is None or o is None:
+            continue
+        th, to = _num(h.get("time_spent_s")), _num(o.get("time_spent_s"))
+        ratio = "n/a" if math.isnan(th) or math.isnan(to) else f"{th / to:.2f}"
+        i = PAPER_N.index(n_of[sc])
+        paper = (f"{PAPER_TABLE2['success_rate']['HNRN'][i]:.2f}, "
+                 f"{PAPER_TABLE2['time_spent_s']['HNRN'][i] / PAPER_TABLE2['time_spent_s']['ORCA'][i]:.2f}")
+        def cell(success, t):
+            return f"{_num(success):.2f} / " + ("n/a" if math.isnan(t) else f"{t:.1f}")
+
+        lines.append(f"| {sc} | {cell(h['success_rate'], th)} | {cell(o['success_rate'], to)} | {ratio} | {paper} |")
+    return "\n".join(lines) + "\n"
+
+
 def comparison_markdown(rows: list[dict]) -> str:
     """Paper vs ours, cell by cell ("paper / ours"), for the methods the paper has, on its N.
     Time is compared as the ratio against each side's own ORCA (the paper's absolute times are not reproducible from its text);
@@ -378,6 +404,8 @@ def run_table(args) -> int:
         if tuple(scenarios) == PAPER_SCENARIOS:
             replace_block(Path(args.doc), "paper", paper_markdown())
             replace_block(Path(args.doc), "compare", comparison_markdown(rows))
+    if getattr(args, "headline", None) and tuple(scenarios) == PAPER_SCENARIOS:
+        replace_block(Path(args.headline), "headline", headline_markdown(rows, args.episodes, args.seed))
     if args.json:
         print(json.dumps({"rows": [{k: _clean(r.get(k)) for k in ROW_KEYS if k in r and r.get(k) != ""} for r in rows],
                           "wall_s": round(wall, 1), "workers": workers}, sort_keys=True))

@@ -107,3 +107,16 @@ def test_comparison_shows_the_paper_success_against_both_of_ours():
     per_robot = next(i for i, l in enumerate(md) if l.startswith("| Success rate (ours: per robot)"))
     assert "0.941 / 0.250" in md[every + len(PAPER_OF) - 1]  # HNRN row, N=20
     assert "0.941 / 0.875" in md[per_robot + len(PAPER_OF) - 1]
+
+
+def test_headline_block_gives_hnrn_against_orca_tuned_and_the_paper():
+    from tools.table import headline_markdown
+
+    rows = [{"method": "hnrn", "scenario": "circle-8", "success_rate": 1.0, "time_spent_s": 12.0},
+            {"method": "orca-tuned", "scenario": "circle-8", "success_rate": 1.0, "time_spent_s": 10.0},
+            {"method": "hnrn", "scenario": "random-32", "success_rate": 0.5, "time_spent_s": float("nan")},
+            {"method": "orca-tuned", "scenario": "random-32", "success_rate": 0.9, "time_spent_s": 17.0}]
+    md = headline_markdown(rows, 100, 0)
+    assert "| circle-8 | 1.00 / 12.0 | 1.00 / 10.0 | 1.20 | 1.00, 0.75 |" in md  # paper: 6.242 / 8.354
+    assert "| random-32 | 0.50 / n/a | 0.90 / 17.0 | n/a | 0.84, 0.65 |" in md
+    assert "circle-2" not in md  # scenarios without both rows are left out
