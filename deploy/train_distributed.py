@@ -125,6 +125,20 @@ class Fleet:
             raise UserError(f"the fleet's router did not come up: see {lc.log_dir}")
         return f"tcp/127.0.0.1:{port}"
 
+    def summary(self) -> dict:
+        """What the fleet's robots did while it trained (the worlds' episodes, noise and all):
+        per world, episodes, mean collision rate, robot success and episode success."""
+        out = {}
+        for w in (self.result.worlds if self.result is not None else []):
+            m = [e["metrics"] for e in w.get("episodes", [])]
+            if m:
+                out[w["world"]] = {"scenario": w.get("scenario"), "episodes": len(m),
+                                   "collision_rate": float(np.mean([x["collision_rate"] for x in m])),
+                                   "robot_success_rate": float(np.mean([x["robot_success_rate"] for x in m])),
+                                   "success_rate": float(np.mean([bool(x["success"]) for x in m]))}
+        deaths = self.result.deaths if self.result is not None else []
+        return {"while_training": out, "process_deaths": len(deaths), "logs": str(self.run_dir / "fleet" / "logs")}
+
     def alive(self) -> bool:
         return self.thread is not None and self.thread.is_alive()
 
@@ -145,7 +159,7 @@ def fleet_sampler(cfg, run_dir: Path, hmm_path: Path, worlds: int, progress: boo
         def start(params):
             return fleet.start(params, trainer.noise_std(), max(s.world_episodes, default=0))
 
-        s = FleetSampler(trainer, fleet.names, start, fleet.alive, fleet.stop)
+        s = FleetSampler(trainer, fleet.names, start, fleet.alive, fleet.stop, extra_stats=fleet.summary)
         s.fleet = fleet
         return s
 

@@ -42,10 +42,13 @@ class FleetEnded(SamplerEnded):
 
 class FleetSampler:
     def __init__(self, trainer, worlds: list[str], start: Callable[[dict], str], alive: Callable[[], bool],
-                 stop: Callable[[], None], quiet_s: float = 1.0, max_backlog: int = 200, wait_s: float = 120.0):
+                 stop: Callable[[], None], quiet_s: float = 1.0, max_backlog: int = 200, wait_s: float = 120.0,
+                 extra_stats: Callable[[], dict] | None = None):
         """`start(params)` starts the fleet with these actor parameters (its agents' first actor)
         and returns the router endpoint; `alive()` says whether it still runs; `stop()` ends it.
-        `wait_s`: how long a trainer step may wait for experience before the fleet counts as gone."""
+        `wait_s`: how long a trainer step may wait for experience before the fleet counts as gone;
+        `extra_stats()`: more of `stats()` (what the fleet's episodes were, once it stopped)."""
+        self.extra_stats = extra_stats
         self.trainer = trainer
         self.worlds = list(worlds)
         self._start, self._alive, self._stop = start, alive, stop
@@ -103,7 +106,8 @@ class FleetSampler:
                           "experience_per_s": self.rows / span if span > 0 else None,
                           "updates_per_s": updates / train_s if train_s > 0 else None,
                           "late_rows": self.late_rows, "catch_up_steps": self.catch_up_steps,
-                          "rejected": self.rejected, "published": self.published}}
+                          "rejected": self.rejected, "published": self.published,
+                          **(self.extra_stats() if self.extra_stats is not None else {})}}
 
     def close(self) -> None:
         try:

@@ -65,6 +65,9 @@ def test_train_ddpg_distributed_runs_the_recipe_and_resumes(tmp_path):
     assert first["weights_dir"] == str(run / "weights") and first["actor"] == str(run / "weights" / "actor.npz")
     fleet = first["fleet"]
     assert fleet["rows"] >= 200 and fleet["rejected"] == 0 and fleet["experience_per_s"] > 0, fleet
+    # what the robots did while the fleet trained: its episodes and their collision rate
+    ran = fleet["while_training"]["w0"]
+    assert ran["scenario"] == "circle-4" and ran["episodes"] >= 1 and 0.0 <= ran["collision_rate"] <= 1.0, fleet
     assert (run / "checkpoint.pt").exists() and (run / "weights" / "hmm.npz").exists()
     again = train("--updates", "90", "--resume")
     assert again["updates"] == 90 and again["fleet"]["rows"] > 0
