@@ -60,10 +60,11 @@ def add_arguments(p) -> None:
     p.add_argument("--weights-dir", default=None, help="weights directory (default: the shipped hnrn_core/weights)")
     p.add_argument("--no-recovery", dest="recovery", action="store_false", default=None,
                    help="HNRN without the stall recovery (ours; hnrn_core/policies/recovery.py)")
-    p.add_argument("--recovery-mode", choices=["full", "side", "window"], default=None,
-                   help="HNRN stall recovery: full (default: a robot standing still 3 s is stalled, turns in place "
-                        "and detours along the free corridor nearest its target), side (the detour perpendicular "
-                        "to the target bearing) or window (stalled by 8 s without progress only, no turn in place)")
+    p.add_argument("--recovery-mode", choices=["full", "quick", "side", "window"], default=None,
+                   help="HNRN stall recovery: full (hnrn's default: a robot standing still 4.5 s is stalled, turns in "
+                        "place and detours along the free corridor nearest its target), quick (the same from 3 s; "
+                        "hnrn-plus's and hnrn-scripted's default), side (the detour perpendicular to the target "
+                        "bearing) or window (stalled by 8 s without progress only, no turn in place)")
     p.add_argument("--no-approach", dest="approach", action="store_false", default=None,
                    help="HNRN without the clear approach (ours; hnrn_core/policies/approach.py: lambda_s 1 where "
                         "the straight way to a target under 3 m is free)")

@@ -288,14 +288,19 @@ def load_hazard(weights_dir, lambda_mode: str) -> HazardModel | None:
 
 
 RECOVERY_MODES = {
-    "full": RecoveryConfig(gap_step_deg=5.0),
+    "full": RecoveryConfig(gap_step_deg=5.0, still_s=4.5),
+    "quick": RecoveryConfig(gap_step_deg=5.0),
     "side": RecoveryConfig(),
     "window": RecoveryConfig(still_s=None, turn_first_deg=None),
 }
-"""The stall recovery's variants: `full` (shipped) stalls a robot standing still for 3 s, turns
-it in place before a detour, and detours along the free corridor nearest the target bearing;
-`side` detours perpendicular to the target bearing; `window` stalls a robot only after 8 s
-without progress and does not turn in place (ablations)."""
+"""The stall recovery's variants. `full` (hnrn's): a robot standing still for 4.5 s (or without
+progress for 8 s) is stalled, turns in place and detours along the free corridor nearest its
+target bearing; `quick` is the same from 3 s of standstill (hnrn-plus and hnrn-scripted, whose
+avoidance stands still only when stuck); `side` detours perpendicular to the target bearing;
+`window` stalls a robot only after 8 s without progress and does not turn in place (ablations).
+Why 4.5 s for hnrn: its memory actor waits for a crossing neighbour to clear the way and then
+drives on, which a 3 s trigger interrupts with a detour (decision seeds 20000-20019: circle-16
+17.8 -> 15.9 s, recovery active in 3.4 -> 0.8 % of robot-steps; random-32 success 0.85 -> 0.95)."""
 
 
 def additions(recovery: bool = True, guard: bool = True, lambda_max: float | None = LAMBDA_MAX,
@@ -346,6 +351,7 @@ def make_hnrn_paper(weights_dir=None, lambda_mode: str = "rank", exploration_noi
 def make_hnrn_plus(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
                    fixed_lambda: float | None = None, side_guard: bool = True, lambda_max: float | None = PLUS_LAMBDA_MAX,
                    **kw) -> HNRNPlusPolicy:
+    kw.setdefault("recovery_mode", "quick")
     """hnrn-plus with the speed guard's side limit on: it removes the residual actor's sideswipes
     (table seeds 0-99, circle-16 0.25 -> 0.93). For `hnrn` the side limit is off: there it
     changed circle-16 / random-20 / random-32 by -0.03 / +0.04 / -0.04, and it doubled the

@@ -183,5 +183,6 @@ def make_hnrn_scripted(weights_dir=None, lambda_mode: str = "rank", fixed_lambda
                        seed: int = 0, avoidance: str = "corridor", lambda_max: float | None = PLUS_LAMBDA_MAX,
                        **kw) -> ScriptedHNRNPolicy:
     kw["lambda_max"] = lambda_max
+    kw.setdefault("recovery_mode", "quick")
     return ScriptedHNRNPolicy(load_hazard(weights_dir, lambda_mode), scripted_avoidance(avoidance), lambda_mode=lambda_mode,
                               fixed_lambda=fixed_lambda, seed=seed, **pop_additions(kw), **kw)

@@ -168,7 +168,7 @@ class Recording:
 
 @pytest.mark.parametrize("method, scenario, seed, steps, detours, guarded", [
     ("hnrn", "random-8", 1, 150, True, True),  # two detours, the front and rear limits engage
-    ("hnrn", "random-20", 0, 150, True, True),  # the rear limit engages, and robots detour
+    ("hnrn", "random-20", 2, 150, True, True),  # the guard engages, and robots detour
     ("hnrn-plus", "random-8", 3, 150, True, True),  # the side limit too, and a detour
 ])
 def test_policy_batch_equals_one_policy_per_robot(method, scenario, seed, steps, detours, guarded):

@@ -172,12 +172,15 @@ def test_the_head_on_standoff_is_what_recovery_breaks(recovery):
         assert not st.arrived.any() and res.metrics.steps == 600
 
 
-def test_recovery_modes_select_the_shipped_and_the_earlier_recoveries():
+def test_recovery_modes_select_each_rule():
     from hnrn_core.errors import UserError
 
-    full, side, window = (make_policy("hnrn", recovery_mode=m).recovery.config for m in ("full", "side", "window"))
+    full, quick, side, window = (make_policy("hnrn", recovery_mode=m).recovery.config
+                                 for m in ("full", "quick", "side", "window"))
     assert make_policy("hnrn").recovery.config == full
-    assert (full.still_s, full.turn_first_deg, full.gap_step_deg) == (3.0, 20.0, 5.0)
+    assert make_policy("hnrn-plus").recovery.config == quick == make_policy("hnrn-scripted").recovery.config
+    assert (full.still_s, full.turn_first_deg, full.gap_step_deg) == (4.5, 20.0, 5.0)
+    assert (quick.still_s, quick.turn_first_deg, quick.gap_step_deg) == (3.0, 20.0, 5.0)
     assert (side.still_s, side.turn_first_deg, side.gap_step_deg) == (3.0, 20.0, None)
     assert (window.still_s, window.turn_first_deg, window.gap_step_deg) == (None, None, None)
     assert window.window_s == side.window_s == full.window_s
