@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 
 COLORS = {"hybrid": "tab:red", "two-stage": "tab:green", "collision-only": "tab:blue"}
+OTHER_COLORS = ("tab:orange", "tab:purple", "tab:brown", "tab:gray")
+"""Further logs (e.g. the shipped recipe's run) in these, in the order given."""
 
 
 def smooth(y: np.ndarray, window: int) -> np.ndarray:
@@ -76,7 +78,7 @@ def fig4(logs: dict[str, str], out, x: str = "update", window: int = 5, tol: flo
     for name, path in logs.items():
         d = load_log(path)
         xs = d[x]
-        color = COLORS.get(name)
+        color = COLORS.get(name) or OTHER_COLORS[sum(1 for k in list(logs)[:list(logs).index(name)] if k not in COLORS) % len(OTHER_COLORS)]
         ok = np.isfinite(d["actor_loss"])
         loss = smooth(d["actor_loss"][ok], window)
         top.plot(xs[ok], d["actor_loss"][ok], color=color, alpha=0.25, lw=0.8)

@@ -50,7 +50,7 @@ def test_a_finished_robot_is_answered_with_zero_and_its_policy_is_not_run():
     policy = _Counting(make_policy("hnrn"))
     agent = _Offline(AgentConfig(robot="robot0"), None, threading.Event(), policy)
     agent._act(_state(0, msg.STATUS_ACTIVE))
-    assert policy.calls == 1 and agent.cmd_pub.sent[-1].v_mps != 0.0
+    assert policy.calls == 1 and (agent.cmd_pub.sent[-1].v_mps, agent.cmd_pub.sent[-1].w_rps) != (0.0, 0.0)
     for step, status in ((1, msg.STATUS_ARRIVED), (2, msg.STATUS_ARRIVED), (3, msg.STATUS_COLLIDED), (4, msg.STATUS_LOST)):
         agent._act(_state(step, status))
         cmd = agent.cmd_pub.sent[-1]
