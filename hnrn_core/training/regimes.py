@@ -27,6 +27,7 @@ from hnrn_core.policies.numpy_actor import NumpyActor
 from hnrn_core.policies.two_stage import INPUT_DIM, TargetAwarePolicy, target_aware_input
 from hnrn_core.rollout import observe
 from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Scenario
+from hnrn_core.training.transitions import noise_at
 from hnrn_core.training.collision_only import (Trainer, TrainConfig, evaluation_summary, parse_eval_scenarios,
                                                parse_scenario_mix, training_scenario)
 from hnrn_core.training.ddpg import DDPG
@@ -105,7 +106,7 @@ class RegimeTrainer(Trainer):
             world, policy, obs = slot["world"], slot["policy"], slot["obs"]
             if sync:
                 policy.set_actor_params(params, self.agent.updates)
-            policy.exploration_noise = self._noise()
+            policy.exploration_noise = noise_at(self.cfg.noise, self.cfg.noise_final, self.agent.updates, self.cfg.updates)
             action = policy.act(obs)
             x, a_taken = policy.last_actor_input, policy.last_collision_action
             cmd = to_cmd_vel(action, world.config)

@@ -1,4 +1,4 @@
-"""`hnrn evaluate`: the JSON keys of SPEC 5, seeds S, S+1, ..., and clean user errors."""
+"""`hnrn evaluate`: the JSON keys of the navigation metrics, seeds S, S+1, ..., and clean user errors."""
 
 import json
 

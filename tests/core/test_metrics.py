@@ -1,4 +1,4 @@
-"""Episode metrics (SPEC 5) on hand-made episodes, their aggregation, and one real roll-out."""
+"""Episode metrics on hand-made episodes, their aggregation, and one real roll-out."""
 
 from __future__ import annotations
 

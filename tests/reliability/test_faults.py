@@ -175,7 +175,7 @@ def test_learner_killed_and_restarted_agents_keep_driving_versions_keep_rising(t
         for i in range(4):
             cluster.start(f"robot{i}", "agent", ["--robot", f"robot{i}", "--policy", "hnrn", "--policy-options", opts,
                                                   "--learn"])
-        cluster.start("learner", "learner", ["--worlds", "w0", "--checkpoint-dir", str(ckpt), "--publish-every", "0.5",
+        cluster.start("learner", "learner", ["--worlds", "w0", "--variant", "hnrn", "--checkpoint-dir", str(ckpt), "--publish-every", "0.5",
                                              "--learning-starts", "300"])
         cluster.start("world", "world", ["--scenario", "random-4", "--seed", "2", "--episodes", "0", "--max-steps", "150",
                                          "--wait-for", "learner"])

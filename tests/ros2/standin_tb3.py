@@ -70,6 +70,7 @@ class StandInTurtleBot3:
         self.collided = False
         self.commands: list[tuple[float, float, float]] = []  # (monotonic s, v, w) as received
         self.path_m = 0.0
+        self.track: list[tuple[float, float]] = []  # (x, y) after each physics step
         self._lock = threading.Lock()
         self._LaserScan, self._Odometry = LaserScan, Odometry
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -99,6 +100,7 @@ class StandInTurtleBot3:
             ny = self.y + self.v * dt * math.sin(self.yaw)
             self.path_m += math.hypot(nx - self.x, ny - self.y)
             self.x, self.y = nx, ny
+            self.track.append((nx, ny))
             self.yaw = math.remainder(self.yaw + self.w * dt, 2 * math.pi)
             if self.room.clearance(self.x, self.y) < 0.0:
                 self.collided = True

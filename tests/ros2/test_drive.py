@@ -74,7 +74,10 @@ def test_drive_brings_the_turtlebot_to_its_goal_round_an_obstacle_from_5_hz_scan
     assert res["cmd_vel_type"] == "TwistStamped"
     assert not bot.collided
     assert math.dist((x, y), (1.6, 0.0)) < 0.3 + 0.03  # the robot's own pose, not the bridge's idea of it
-    assert bot.path_m > 1.65  # it went round the obstacle (the straight line is 1.6 m)
+    # it went round the obstacle on the straight line ((0.8, 0.1), radius 0.15; the robot's 0.105):
+    # where it passed it, it was off the line by more than the obstacle reaches into it
+    beside = [abs(y) for x, y in bot.track if 0.6 <= x <= 1.0]
+    assert beside and max(beside) > 0.15
     # the policy ran at 10 Hz on 5 Hz scans: about two steps per scan, a command for each step
     assert 1.6 < res["steps"] / res["scans"] < 2.4
     assert res["commands"] >= 0.9 * res["steps"]
