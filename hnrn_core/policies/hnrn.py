@@ -30,10 +30,12 @@ LAMBDA1 = 1.0
 LAMBDA2 = 0.4
 LAMBDA_MODES = ("rank", "expected", "fixed")
 LAMBDA_MAX = 5.0
-"""The shipped `hnrn`'s cap on lambda_s (ours; the paper's ranks run 1..10). At 5 the avoidance
-term can move the fused command by up to 0.4 x 5 = 2, the whole range of a component, so the
-actor can steer anywhere; above it the avoidance outweighs the target so far that a robot in a
-crowd drives wherever the avoidance pushes it. `hnrn-paper` has no cap."""
+"""The cap on lambda_s of the memory actor's training roll-outs and of the scan-only actor with
+the additions (ours; the paper's ranks run 1..10). At 5 the avoidance term can move the fused
+command by up to 0.4 x 5 = 2, the whole range of a component, so the actor can steer anywhere;
+above it a scan-only avoidance outweighs the target so far that a robot in a crowd drives
+wherever it pushes. The shipped `hnrn` deploys without it (make_hnrn says why); `hnrn-paper` has
+none."""
 PLUS_LAMBDA_MAX = 6.0
 """The cap of `hnrn-plus` and `hnrn-scripted`: each avoidance has the cap it measured best with
 (at 5, `hnrn-scripted` collided more on circle-16)."""
@@ -333,9 +335,14 @@ def _make_fused(cls, actor_file: str, weights_dir, lambda_mode: str, exploration
 
 def make_hnrn(weights_dir=None, lambda_mode: str = "rank", exploration_noise: float = 0.0, seed: int = 0,
               fixed_lambda: float | None = None, **kw) -> HNRNPolicy:
-    """The shipped `hnrn`: the memory actor, the HMM's lambda_s (capped), and every addition: stall
-    recovery, clear approach, speed guard with its front limit (the one the actor trained with)."""
+    """The shipped `hnrn`: the memory actor, the HMM's lambda_s over the paper's full 1..10, and
+    the additions: stall recovery, clear approach, speed guard with its front limit (the one the
+    actor trained with). The actor trained with lambda_s capped at LAMBDA_MAX; deployed without
+    the cap it brings random-32 home more often with the recovery engaging less (decision seeds
+    20000-20019: success 0.95 -> 1.00, recovery 4.3 -> 1.8 % of robot-steps; circle-16 and
+    random-20 0.3-1.2 s slower). `--lambda-max 5` restores the cap."""
     kw.setdefault("front_guard", True)
+    kw.setdefault("lambda_max", None)
     return _make_fused(HNRNPolicy, "actor.npz", weights_dir, lambda_mode, exploration_noise, seed, fixed_lambda, **kw)
 
 

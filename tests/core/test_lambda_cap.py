@@ -1,4 +1,5 @@
-"""The cap on the HMM's lambda_s: the shipped hnrn's hazard is the paper's, clipped at LAMBDA_MAX."""
+"""The cap on the HMM's lambda_s: `--lambda-max` clips the paper's hazard and nothing else; the
+shipped hnrn runs uncapped, the scan-only and scripted avoidances with their caps."""
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from hnrn_core.policies.registry import make_policy
 
 def test_the_cap_clips_the_hmm_lambda_and_nothing_else():
     rng = np.random.default_rng(0)
-    capped, paper = make_policy("hnrn"), make_policy("hnrn-paper")
+    capped, paper = make_policy("hnrn", lambda_max=LAMBDA_MAX), make_policy("hnrn-paper")
     capped.reset(8)
     paper.reset(8)
     raw_seen = []
@@ -30,7 +31,8 @@ def test_the_cap_clips_the_hmm_lambda_and_nothing_else():
 def test_hnrn_and_hnrn_plus_have_their_own_caps():
     from hnrn_core.policies.hnrn import PLUS_LAMBDA_MAX
 
-    assert make_policy("hnrn").lambda_max == LAMBDA_MAX == 5.0
+    assert make_policy("hnrn").lambda_max is None and LAMBDA_MAX == 5.0
+    assert make_policy("hnrn", lambda_max=5.0).lambda_max == 5.0
     assert make_policy("hnrn-scripted").lambda_max == PLUS_LAMBDA_MAX
     assert make_policy("hnrn-scripted", lambda_max=10.0, guard=False).guard is None
     assert make_policy("hnrn-plus").lambda_max == PLUS_LAMBDA_MAX == 6.0

@@ -177,11 +177,14 @@ def test_policy_batch_equals_one_policy_per_robot(method, scenario, seed, steps,
     detour, with the speed guard engaged and clear approaches lowering lambda_s."""
     world = World(make_scenario(scenario, seed))
     n = world.n_robots
-    batch = make_policy(method)
+    # hnrn capped at lambda_s 5 (`--lambda-max 5`): its robots stall and detour within 150 steps,
+    # so the recovery's memory is compared too (uncapped they resolve these crossings themselves)
+    options = {"lambda_max": 5.0} if method == "hnrn" else {}
+    batch = make_policy(method, **options)
     batch.reset(n, seed)
     batch.guard = Recording(batch.guard)
     batch.approach = Recording(batch.approach)
-    alone = [make_policy(method) for _ in range(n)]
+    alone = [make_policy(method, **options) for _ in range(n)]
     for p in alone:
         p.reset(1, seed)
         p.approach = Recording(p.approach)
