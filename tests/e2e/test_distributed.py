@@ -16,8 +16,8 @@ from deploy.launch import LaunchConfig, launch
 
 pytestmark = pytest.mark.slow
 
-SCENARIO, SEED, STEPS = "random-5", 21, 150
-"""Seed 21 (with the test's random memory actor): robot 2 stalls and detours (stall recovery)
+SCENARIO, SEED, STEPS = "random-5", 4, 150
+"""Seed 4 (with the test's random memory actor): robots 0, 3 and 4 stall and detour (stall recovery)
 within the 150 steps and clear approaches lower lambda_s, so the lockstep check covers the
 policy's per-robot memory (scan history, hazard filter, stall state) and every addition."""
 
