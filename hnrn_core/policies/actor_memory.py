@@ -12,7 +12,7 @@ pulls and how much weight the hazard evaluator gives it. An actor blind to both 
 face. Seeing them, it learns the *correction* to the target command that passes the neighbour.
 
 The input of one robot, concatenated (MEMORY_DIM columns, float32):
-- `HISTORY` frames of `actor_input(scan)` (60 min-pooled sectors / max range), newest first; at
+- `HISTORY` frames of `numpy_actor.actor_input(scan)` (60 min-pooled sectors / max range), newest first; at
   the first step of an episode the first frame is repeated;
 - the target controller's command (eqs 6-8), 2 columns;
 - the robot's own velocity over its limits (v / v_max, w / w_max), 2 columns;
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, actor_input
+from hnrn_core.policies.numpy_actor import ACTOR_BEAMS
 
 HISTORY = 3
 MEMORY_EXTRA = 5
@@ -71,8 +71,3 @@ def memory_features(stack: np.ndarray, v_target: np.ndarray, velocity: np.ndarra
     lam = np.asarray(hazard, np.float64).reshape(-1, 1) / LAMBDA_SCALE
     return np.concatenate([np.asarray(stack, np.float32), np.asarray(v_target, np.float32).reshape(-1, 2),
                            vel.astype(np.float32), lam.astype(np.float32)], axis=1)
-
-
-def frame_of(scan_m: np.ndarray, range_max_m: float) -> np.ndarray:
-    """One laser frame as the history keeps it (the actor's scan preprocessing)."""
-    return actor_input(scan_m, range_max_m)

@@ -22,6 +22,7 @@ from hnrn_core.config import WorldConfig
 from hnrn_core.errors import MissingWeights, UserError
 from hnrn_core.geometry import wrap_angle
 from hnrn_core.policies.base import Observation
+from hnrn_core.policies.actor_memory import ScanHistory
 from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, NumpyActor, actor_input
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
@@ -63,19 +64,14 @@ class E2EInput:
         self.reset(n_robots)
 
     def reset(self, n_robots: int) -> None:
-        self._frames: np.ndarray | None = None  # (N, history, beams), newest first
+        self._history = ScanHistory(self.config.history)
         self._n = int(n_robots)
 
     def __call__(self, obs: Observation) -> np.ndarray:
         cfg = self.config
-        frame = actor_input(obs.scan, obs.range_max_m, cfg.beams)
-        n = frame.shape[0]
-        if self._frames is None or self._frames.shape[0] != n:
-            self._frames = np.repeat(frame[:, None, :], cfg.history, axis=1)
-        else:
-            self._frames = np.concatenate([frame[:, None, :], self._frames[:, :-1]], axis=1)
+        stack = self._history.push(actor_input(obs.scan, obs.range_max_m, cfg.beams))
         tf = target_features(obs.pose, obs.goal, obs.velocity, cfg.distance_scale_m)
-        return np.concatenate([self._frames.reshape(n, -1), tf], axis=1)
+        return np.concatenate([stack, tf], axis=1)
 
 
 def save_weights(path, params: dict[str, np.ndarray], input_config: E2EInputConfig, meta: dict | None = None) -> None:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from hnrn_core.errors import UserError
-from hnrn_core.policies.actor_memory import ScanHistory, frame_of, is_memory_actor, memory_features
+from hnrn_core.policies.actor_memory import ScanHistory, is_memory_actor, memory_features
 from hnrn_core.policies.approach import ClearApproach
 from hnrn_core.policies.base import Observation
 from hnrn_core.policies.hazard import HazardFilter, HazardModel
@@ -112,7 +112,6 @@ class HNRNPolicy:
         """Clear approach (hnrn_core/policies/approach.py): lambda_s lowered where the straight way
         to the steering point is free; on and off like `recovery`."""
         self._seed = seed
-        self._history = ScanHistory()
         self.engagement = Engagement()
         """How often each addition changed what eq 9 alone would do, over every act() since
         construction (not cleared by `reset`: an evaluation reads it after all its episodes)."""
@@ -157,7 +156,7 @@ class HNRNPolicy:
         frame)."""
         if not self.memory:
             return actor_input(obs.scan, obs.range_max_m)
-        stack = self._history.push(frame_of(obs.scan, obs.range_max_m))
+        stack = self._history.push(actor_input(obs.scan, obs.range_max_m))
         return memory_features(stack, v_target, obs.velocity, self.last_hazard if hazard is None else hazard)
 
     def peek_actor_input(self, obs: Observation) -> np.ndarray:
@@ -167,7 +166,7 @@ class HNRNPolicy:
         if not self.memory:
             return actor_input(obs.scan, obs.range_max_m)
         goal = obs.goal if self._last_goal is None or self._last_goal.shape != obs.goal.shape else self._last_goal
-        stack = self._history.peek(frame_of(obs.scan, obs.range_max_m))
+        stack = self._history.peek(actor_input(obs.scan, obs.range_max_m))
         return memory_features(stack, target_velocity(obs.pose, goal), obs.velocity, self.last_hazard)
 
     def collision_action(self, obs: Observation, v_target: np.ndarray | None = None,

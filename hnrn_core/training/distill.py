@@ -33,7 +33,6 @@ import numpy as np
 import torch
 
 from hnrn_core.policies.actor_memory import HISTORY, MEMORY_DIM
-from hnrn_core.policies.hazard import HazardModel
 from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, NumpyActor
 from hnrn_core.policies.orca import make_orca_tuned
 from hnrn_core.policies.base import to_cmd_vel
