@@ -112,18 +112,16 @@ class SpeedGuard:
         scan = np.asarray(scan_m, float)
         if scan.ndim == 2 and scan.shape[0] == 1:
             out = self._one(action, scan, radius_m)
-            if self.front:
-                np.minimum(out[:, 0], self.front_limit(scan, radius_m), out=out[:, 0])
-            return out
-        radius = np.asarray(radius_m, float)
-        out = np.array(action, dtype=float)
-        if self.front:
-            np.minimum(out[:, 0], self.front_limit(scan, radius), out=out[:, 0])
-        rear_free = self.rear_clearance(scan) - radius - self.rear_margin_m
-        np.maximum(out[:, 0], -np.clip(rear_free / self.rear_ramp_m, 0.0, 1.0), out=out[:, 0])
-        if self.side:
-            side_free = self.side_clearance(scan) - radius - self.side_margin_m
-            np.minimum(out[:, 0], np.clip(side_free / self.side_ramp_m, 0.0, 1.0), out=out[:, 0])
+        else:
+            radius = np.asarray(radius_m, float)
+            out = np.array(action, dtype=float)
+            rear_free = self.rear_clearance(scan) - radius - self.rear_margin_m
+            np.maximum(out[:, 0], -np.clip(rear_free / self.rear_ramp_m, 0.0, 1.0), out=out[:, 0])
+            if self.side:
+                side_free = self.side_clearance(scan) - radius - self.side_margin_m
+                np.minimum(out[:, 0], np.clip(side_free / self.side_ramp_m, 0.0, 1.0), out=out[:, 0])
+        if self.front:  # one numpy form for both paths: its bound is >= 0, the rear one's <= 0, so order is free
+            np.minimum(out[:, 0], self.front_limit(scan, radius_m), out=out[:, 0])
         return out
 
     def _one(self, action: np.ndarray, scan: np.ndarray, radius_m) -> np.ndarray:
