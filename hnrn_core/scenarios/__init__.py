@@ -50,7 +50,7 @@ def list_scenarios() -> list[Family]:
 
 
 # families register themselves on import
-from hnrn_core.scenarios import circle, doorway, hetero, obstacles, scatter  # noqa: E402,F401
+from hnrn_core.scenarios import circle, doorway, hetero, obstacles, scatter, training  # noqa: E402,F401
 
 __all__ = ["ARENA_HALF_M", "DEFAULT_RADIUS_M", "FAMILIES", "Obstacles", "Scenario", "UnknownScenario",
            "list_scenarios", "make_scenario", "parse_name"]

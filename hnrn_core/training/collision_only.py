@@ -38,8 +38,7 @@ from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, NumpyActor
 from hnrn_core.policies.target import target_velocity
 from hnrn_core.rollout import run_episode
 from hnrn_core.scenarios import make_scenario
-from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Obstacles, Scenario
-from hnrn_core.scenarios.sampling import sample_points
+from hnrn_core.scenarios.base import Scenario
 from hnrn_core.training.ddpg import DDPG, DDPGConfig
 from hnrn_core.training.logs import command_line
 from hnrn_core.training.memory import VARIANTS, distill_orca, memory_student
@@ -176,33 +175,7 @@ def parse_eval_scenarios(text: str) -> str:
 
 
 def training_scenario(name: str, seed: int) -> Scenario:
-    """A registry scenario, or one of the dense training layouts `ring-N` / `dense-N`."""
-    family, _, count = name.rpartition("-")
-    n = int(count)
-    rng = np.random.default_rng(seed)
-    radii = np.full(n, DEFAULT_RADIUS_M)
-    if family == "ring":
-        r = rng.uniform(max(1.2, 0.6 * n / np.pi), 3.0)
-        ang = rng.uniform(0, 2 * np.pi) + 2 * np.pi * np.arange(n) / n
-        starts = r * np.stack([np.cos(ang), np.sin(ang)], 1) + rng.uniform(-2, 2, 2)
-        yaws = ang + np.pi + rng.uniform(-0.5, 0.5, n)
-        return Scenario(name=name, seed=seed, starts=starts, yaws=yaws, goals=2 * starts.mean(0) - starts, radii=radii)
-    if family == "crossing":
-        # a symmetric crossing at the scale of the arena: N robots on a 2-5 m circle somewhere
-        # in it, each heading for the opposite point; all of them meet mid-way at full speed
-        r = rng.uniform(max(2.0, 0.6 * n / np.pi), 5.0)
-        room = max(0.0, 5.5 - r)
-        centre = rng.uniform(-room, room, 2)
-        ang = rng.uniform(0, 2 * np.pi) + 2 * np.pi * np.arange(n) / n
-        starts = r * np.stack([np.cos(ang), np.sin(ang)], 1) + centre
-        yaws = ang + np.pi + rng.uniform(-0.3, 0.3, n)
-        return Scenario(name=name, seed=seed, starts=starts, yaws=yaws, goals=2 * centre - starts, radii=radii)
-    if family == "dense":
-        half = rng.uniform(3.0, 4.0)
-        low, high = np.full(2, -half), np.full(2, half)
-        starts = sample_points(rng, radii, low, high, 0.5, Obstacles())
-        goals = sample_points(rng, radii, low, high, 0.5, Obstacles(), avoid=starts, avoid_min_m=0.5)
-        return Scenario(name=name, seed=seed, starts=starts, yaws=rng.uniform(-np.pi, np.pi, n), goals=goals, radii=radii)
+    """A registry scenario: an evaluation one or a training layout (hnrn_core/scenarios/training.py)."""
     return make_scenario(name, seed)
 
 

@@ -12,7 +12,8 @@ from hnrn_core.scenarios.base import ARENA_HALF_M
 from hnrn_core.world import World
 
 NAMES = ["circle-2", "circle-4", "circle-8", "circle-16", "random-20", "random-32", "obstacles-8", "obstacles-16",
-         "hetero-8", "hetero-16", "doorway-6", "doorway-12"]
+         "hetero-8", "hetero-16", "doorway-6", "doorway-12", "ring-2", "ring-12", "crossing-16", "dense-16",
+         "parked-8", "parked-20"]
 SEEDS = [0, 1, 7]
 
 
@@ -66,7 +67,7 @@ def test_valid_start(name, seed):
     assert sc.arena_half_m == ARENA_HALF_M
 
 
-@pytest.mark.parametrize("name", ["random-20", "random-32", "obstacles-16", "doorway-12"])
+@pytest.mark.parametrize("name", ["random-20", "random-32", "obstacles-16", "doorway-12", "parked-16"])
 def test_scattered_layouts_keep_0_5_m_between_robots_and_between_targets(name):
     sc = make_scenario(name, 0)
     r = sc.radii
@@ -107,3 +108,29 @@ def test_unknown_names_are_user_errors(bad):
 def test_overcrowded_scenario_is_a_user_error():
     with pytest.raises(UserError, match="too crowded"):
         make_scenario("random-400", 0)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_parked_targets_lie_among_standing_discs_as_close_as_random_n_packs_robots(seed):
+    sc = make_scenario("parked-16", seed)
+    discs = sc.obstacles.circles
+    assert discs.shape == (16, 3) and np.all(discs[:, 2] == sc.radii[0])
+    # the discs keep the spacing robots keep in random-N, and so do the targets from the discs
+    gap = np.hypot(*(discs[:, None, :2] - discs[None, :, :2]).transpose(2, 0, 1)) - 2 * discs[0, 2]
+    np.fill_diagonal(gap, np.inf)
+    assert gap.min() >= 0.5
+    to_disc = np.hypot(*(sc.goals[:, None, :] - discs[None, :, :2]).transpose(2, 0, 1)) - discs[0, 2] - sc.radii[0]
+    assert to_disc.min() >= 0.5
+    # "among": the median target has a disc within 1.2 m of free space, every one within 3 m
+    nearest = to_disc.min(axis=1)
+    assert np.median(nearest) < 1.2 and nearest.max() < 3.0
+    assert np.all(np.hypot(*(sc.goals - sc.starts).T) >= 1.5)
+
+
+def test_training_layouts_are_the_registry_scenarios():
+    from hnrn_core.training.collision_only import training_scenario
+
+    for name in ("ring-4", "crossing-8", "dense-16", "parked-8", "random-20"):
+        a, b = training_scenario(name, 3), make_scenario(name, 3)
+        np.testing.assert_array_equal(a.starts, b.starts)
+        np.testing.assert_array_equal(a.goals, b.goals)
