@@ -54,9 +54,7 @@ def run_episode(world: World, policy: Policy, seed: int = 0, max_steps: int | No
     cfg = world.config
     cap = max_steps if max_steps is not None else int(round(EVAL_CAP_S / cfg.dt_s))
     policy.reset(world.n_robots, seed)
-    set_scenario = getattr(policy, "set_scenario", None)  # optional hook: policies that use the map (ORCA)
-    if set_scenario is not None:
-        set_scenario(world.scenario)
+    policy.set_scenario(world.scenario)
     start = world.state.pose()[:, :2].copy()
     traj = Trajectory() if record else None
     if traj is not None:

@@ -27,8 +27,9 @@ import numpy as np
 
 from hnrn_core.config import WorldConfig
 from hnrn_core.errors import UserError
-from hnrn_core.policies.base import Observation
+from hnrn_core.policies.base import Observation, PolicyBase
 from hnrn_core.policies.one_robot import clip_unit
+from hnrn_core.policies.numpy_actor import actor_input
 from hnrn_core.policies.registry import make_policy
 from services import messages as msg
 from services.input_guard import InputGuard
@@ -126,7 +127,7 @@ def check_config(config: AgentConfig):
 
 
 class Agent:
-    def __init__(self, config: AgentConfig, session, stop, policy, wake: threading.Event | None = None,
+    def __init__(self, config: AgentConfig, session, stop, policy: PolicyBase, wake: threading.Event | None = None,
                  bulk_session=None):
         """`config` as `check_config` passed it, `policy` the one it loaded; `wake` is set on a
         stop as well (`stop_on_signals(also=wake)`): the main thread sleeps on it. `session`
@@ -144,7 +145,7 @@ class Agent:
         self.policy = policy
         self._reward = RewardSpec.from_dict(config.reward) if config.reward is not None else RewardSpec(
             variant="hnrn", collision_penalty=COLLISION_PENALTY, reward_range_m=REWARD_RANGE_M, episode_steps=None)
-        engagement = getattr(policy, "engagement", None)
+        engagement = policy.engagement
         if engagement is not None:  # evaluation bookkeeping: nothing reads it in an agent
             engagement.counting = False
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -154,9 +155,9 @@ class Agent:
         self._poll_stop_s = None if wake is not None else config.diagnostics_every_s
         """Without a `wake` that a stop sets, `run` looks at `stop` once per period (as before)."""
         self.guard = InputGuard(f"agent {config.robot}", on_reject=self._wake.set)
-        actor = getattr(self.policy, "actor", None)
-        self.gate = WeightsGate(reference=getattr(actor, "params", None), version=None)
-        self.weight_version = int(getattr(self.policy, "actor_version", 0) or 0)
+        actor = self.policy.actor
+        self.gate = WeightsGate(reference=None if actor is None else actor.params, version=None)
+        self.weight_version = int(self.policy.actor_version)
         self._weights = None  # latest ActorWeights message, swapped in between steps
         self.episode = -1
         self.steps_answered = 0
@@ -227,7 +228,7 @@ class Agent:
         except msg.DecodeError as exc:
             self.guard.reject(exc.reason, key, exc.detail)
             return
-        if not hasattr(self.policy, "set_actor_params"):
+        if not self.policy.takes_actor_updates:
             return
         # Checked on arrival (one subscriber: callbacks in sequence), so every bad update is
         # counted, not only the last before a step; the newest good one waits for the swap.
@@ -244,7 +245,7 @@ class Agent:
             return
         self.policy.set_actor_params(w.params, w.version)
         self.weight_version = int(w.version)
-        if self.cfg.noise_schedule is not None and hasattr(self.policy, "exploration_noise"):
+        if self.cfg.noise_schedule is not None:
             start, final, total = self.cfg.noise_schedule
             self.policy.exploration_noise = noise_at(start, final, w.updates, total)
 
@@ -304,26 +305,21 @@ class Agent:
 
     # -- experience ----------------------------------------------------------------------
     def _actor_input(self, obs: Observation) -> np.ndarray:
-        x = getattr(self.policy, "last_actor_input", None)
-        if x is None:
-            from hnrn_core.policies.numpy_actor import actor_input
-
+        x = self.policy.last_actor_input
+        if x is None:  # no actor ran: the scan input
             x = actor_input(obs.scan, obs.range_max_m)
         return np.asarray(x, np.float32).reshape(-1)
 
     def _collision_action(self, action: np.ndarray) -> np.ndarray:
-        a = getattr(self.policy, "last_collision_action", None)
+        a = self.policy.last_collision_action
         return np.asarray(action if a is None else a, np.float32).reshape(-1)
 
     def _record(self, state: msg.RobotState, obs: Observation) -> None:
         if self._prev is None:
             return
-        from hnrn_core.policies.numpy_actor import actor_input
-
         x0, a0, prev = self._prev
         self._prev = None
-        peek = getattr(self.policy, "peek_actor_input", None)
-        x1 = (actor_input(obs.scan, obs.range_max_m) if peek is None else peek(obs)).reshape(-1)
+        x1 = self.policy.peek_actor_input(obs).reshape(-1)
         collided = np.array([state.status == msg.STATUS_COLLIDED])
         arrived = np.array([state.status == msg.STATUS_ARRIVED])
         # the in-process sampler's arithmetic, on the same float64 values (hnrn_core/training/samplers.py)

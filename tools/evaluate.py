@@ -41,7 +41,7 @@ def evaluate_method(method: str, scenario: str, episodes: int, seed: int, progre
             world = World(make_scenario(scenario, s))
             results.append(run_episode(world, policy, seed=s, max_steps=max_steps).metrics)
     out = aggregate(results)
-    engagement = getattr(policy, "engagement", None)
+    engagement = policy.engagement
     if engagement is not None:  # HNRN: how often each of our additions engaged
         out.update(engagement.shares())
     out.update(method=method, scenario=scenario, seed=seed, options=options)

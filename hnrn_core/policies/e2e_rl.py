@@ -21,7 +21,7 @@ import numpy as np
 from hnrn_core.config import WorldConfig
 from hnrn_core.errors import MissingWeights, UserError
 from hnrn_core.geometry import wrap_angle
-from hnrn_core.policies.base import Observation
+from hnrn_core.policies.base import Observation, PolicyBase
 from hnrn_core.policies.actor_memory import ScanHistory
 from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, NumpyActor, actor_input
 
@@ -91,7 +91,7 @@ def load_weights(path) -> tuple[dict[str, np.ndarray], E2EInputConfig, dict]:
     return params, cfg, meta
 
 
-class E2EPolicy:
+class E2EPolicy(PolicyBase):
     """The trained Gaussian policy, acting with its mean (deterministic) or sampling (`stochastic`)."""
 
     name = "e2e-rl"

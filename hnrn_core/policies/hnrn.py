@@ -17,7 +17,7 @@ import numpy as np
 from hnrn_core.errors import UserError
 from hnrn_core.policies.actor_memory import ScanHistory, is_memory_actor, memory_features
 from hnrn_core.policies.approach import ClearApproach
-from hnrn_core.policies.base import Observation
+from hnrn_core.policies.base import ActorPolicy, Observation
 from hnrn_core.policies.hazard import HazardFilter, HazardModel
 from hnrn_core.policies.numpy_actor import NumpyActor, actor_input
 from hnrn_core.policies.one_robot import fuse_one, target_velocity_one
@@ -69,7 +69,7 @@ def fuse(v_target: np.ndarray, v_collision: np.ndarray, hazard: np.ndarray,
     return np.clip(lambda1 * np.asarray(v_target, float) + lambda2 * h * np.asarray(v_collision, float), -1.0, 1.0)
 
 
-class HNRNPolicy:
+class HNRNPolicy(ActorPolicy):
     """All robots of a batch at once; per-robot hazard filters keep their state between calls."""
 
     name = "hnrn"
@@ -129,11 +129,6 @@ class HNRNPolicy:
         self._last_goal = None
         if self.recovery is not None:
             self.recovery.reset(n_robots)
-
-    def set_actor_params(self, params: dict[str, np.ndarray], version: int) -> None:
-        """Swap the actor between steps (the learner publishes new versions); filters are kept."""
-        self.actor = NumpyActor.from_params(params)
-        self.actor_version = version
 
     def _hazard(self, obs: Observation) -> np.ndarray:
         if self.lambda_mode == "fixed":

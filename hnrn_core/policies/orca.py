@@ -4,7 +4,7 @@ ORCA is holonomic and centralized in what it sees: every robot knows the true po
 velocities of the others (as in the paper). Each control step we write the robots' true
 state into an RVO2 simulator, let RVO2 compute each robot's collision-free velocity, and
 steer the differential drive towards it (`holonomic_to_action`). Static obstacles and the
-arena walls come from the scenario (`set_scenario`, which `run_episode` calls when present).
+arena walls come from the scenario (`set_scenario`, which `run_episode` calls).
 
 Two configurations: `make_orca_paper` (the paper's Table 1) and `make_orca_tuned` (a time
 horizon that anticipates, each robot's own radius plus a margin, stopped robots as obstacles).
@@ -20,7 +20,7 @@ import numpy as np
 
 from hnrn_core.config import WorldConfig
 from hnrn_core.geometry import box_corners, wrap_angle
-from hnrn_core.policies.base import Observation
+from hnrn_core.policies.base import Observation, PolicyBase
 from hnrn_core.scenarios.base import ARENA_HALF_M, Obstacles, Scenario
 
 CIRCLE_POLYGON_SIDES = 12
@@ -153,7 +153,7 @@ def obstacle_polygons(obstacles: Obstacles, arena_half_m: float | None) -> list[
     return polys
 
 
-class OrcaPolicy:
+class OrcaPolicy(PolicyBase):
     """ORCA for all robots of one world, from their true states."""
 
     def __init__(self, config: OrcaConfig, name: str, world_config: WorldConfig | None = None):

@@ -2,7 +2,7 @@
 loading HNRN never imports torch, pyrvo or the other methods.
 
 Each factory takes keyword options (e.g. `weights_dir`) and returns an object following
-`hnrn_core.policies.base.Policy`.
+`hnrn_core.policies.base.Policy`, derived from `PolicyBase`.
 """
 
 from __future__ import annotations

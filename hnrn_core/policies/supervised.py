@@ -16,7 +16,7 @@ import numpy as np
 from hnrn_core.config import WorldConfig
 from hnrn_core.errors import MissingWeights
 from hnrn_core.geometry import wrap_angle
-from hnrn_core.policies.base import Observation
+from hnrn_core.policies.base import Observation, PolicyBase
 from hnrn_core.policies.numpy_actor import NumpyActor, actor_input
 
 WEIGHTS_FILE = "supervised.npz"
@@ -44,7 +44,7 @@ def supervised_features(obs: Observation, config: WorldConfig | None = None) -> 
     return np.concatenate([scan, extra.astype(np.float32)], axis=1)
 
 
-class SupervisedPolicy:
+class SupervisedPolicy(PolicyBase):
     """One batched numpy forward pass for all robots per step."""
 
     name = "supervised"

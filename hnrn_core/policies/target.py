@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from hnrn_core.geometry import wrap_angle
-from hnrn_core.policies.base import Observation
+from hnrn_core.policies.base import Observation, PolicyBase
 
 
 def target_velocity(pose: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -20,7 +20,7 @@ def target_velocity(pose: np.ndarray, goal: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(angle), np.sin(angle)], axis=1)
 
 
-class TargetPolicy:
+class TargetPolicy(PolicyBase):
     """The target controller alone: the best decision in the absence of obstacles."""
 
     name = "target"

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hnrn_core.policies.base import Observation
+from hnrn_core.policies.base import ActorPolicy, Observation
 from hnrn_core.policies.e2e_rl import TARGET_FEATURES, target_features
 from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, NumpyActor, actor_input
 
@@ -29,9 +29,9 @@ def target_aware_input(obs: Observation) -> np.ndarray:
     return np.concatenate([actor_input(obs.scan, obs.range_max_m), target_features(obs.pose, obs.goal, obs.velocity)], axis=1)
 
 
-class TargetAwarePolicy:
+class TargetAwarePolicy(ActorPolicy):
     """The actor's action is the command; Gaussian exploration noise when training. Same
-    training hooks as HNRNPolicy (`set_actor_params`, `last_actor_input`, `last_collision_action`)."""
+    training hooks as HNRNPolicy (`ActorPolicy`)."""
 
     def __init__(self, actor: NumpyActor, exploration_noise: float = 0.0, seed: int = 0, name: str = "two-stage"):
         self.name = name
@@ -44,10 +44,6 @@ class TargetAwarePolicy:
         self.rng = np.random.default_rng(seed)
         self.last_actor_input = None
         self.last_collision_action = np.zeros((n_robots, 2))
-
-    def set_actor_params(self, params: dict[str, np.ndarray], version: int) -> None:
-        self.actor = NumpyActor.from_params(params)
-        self.actor_version = version
 
     def act(self, obs: Observation) -> np.ndarray:
         x = target_aware_input(obs)

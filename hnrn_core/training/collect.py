@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hnrn_core.policies.base import Observation
+from hnrn_core.policies.base import Observation, PolicyBase
 from hnrn_core.policies.hazard import hazard_features
 from hnrn_core.policies.target import target_velocity
 from hnrn_core.rollout import run_episode
@@ -15,7 +15,7 @@ from hnrn_core.training.rewards import coverage_reward
 from hnrn_core.world import World
 
 
-class NoisyTargetPolicy:
+class NoisyTargetPolicy(PolicyBase):
     """The simple data-collection policy: the target controller plus Gaussian noise, so that
     robots meet each other head-on, swerve, brush walls and crash: every degree of clutter."""
 
