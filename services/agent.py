@@ -37,7 +37,7 @@ from services.transport import (AGENT_HEARTBEAT_S, ZenohConfig, check_zenoh_conf
                                 open_session, stop_on_signals, use_agent_runtime)
 from services.weights_verify import WeightsGate
 from hnrn_core.training.rewards import COLLISION_PENALTY, REWARD_RANGE_M
-from hnrn_core.training.transitions import RewardSpec, goal_distance, noise_at, robot_seed  # noqa: F401  (robot_seed: the agent's own)
+from hnrn_core.training.transitions import RewardSpec, Transition, goal_distance, noise_at, robot_seed  # noqa: F401  (robot_seed: the agent's own)
 
 
 @dataclass
@@ -163,8 +163,8 @@ class Agent:
         self.steps_answered = 0
         self._last_key: tuple[int, int] | None = None
         self._last_step = -1
-        self._prev = None  # (actor input, action, active) of the last step, for experience
-        self._rows: list[tuple] = []
+        self._prev = None  # (actor input, action, state) of the last step, for experience
+        self._rows: list[Transition] = []  # one robot's steps, each a row
         self._reported_total, self._reported_at = 0, -float("inf")
         self._cpu_at_first: float | None = None  # process CPU time at the first observation
         self._zenoh_at_first: dict[str, int] = {}  # Zenoh threads' CPU then (zenoh_thread_cpu_ns)
@@ -329,7 +329,7 @@ class Agent:
         terminated = bool(terminated[0])
         cap = self._reward.episode_steps
         ends = state.status != msg.STATUS_ACTIVE or state.final or (cap is not None and state.step % cap == 0)
-        self._rows.append((x0, a0, float(r[0]), x1, terminated, not terminated and ends))
+        self._rows.append(Transition(x0, a0, float(r[0]), x1, terminated, not terminated and ends))
         if len(self._rows) >= self.cfg.experience_batch:
             self._flush_experience(state)
 
@@ -339,9 +339,9 @@ class Agent:
         rows, self._rows = self._rows, []
         e = msg.Experience(
             state.stamp_ns, state.step, state.episode, self.cfg.robot, self.cfg.world, self.weight_version,
-            obs=np.stack([r[0] for r in rows]), action=np.stack([r[1] for r in rows]),
-            reward=np.array([r[2] for r in rows], np.float32), next_obs=np.stack([r[3] for r in rows]),
-            terminated=np.array([r[4] for r in rows]), truncated=np.array([r[5] for r in rows]))
+            obs=np.stack([r.obs for r in rows]), action=np.stack([r.action for r in rows]),
+            reward=np.array([r.reward for r in rows], np.float32), next_obs=np.stack([r.next_obs for r in rows]),
+            terminated=np.array([r.terminated for r in rows]), truncated=np.array([r.truncated for r in rows]))
         self.exp_pub.put(msg.encode_experience(e), attachment=msg.encode_attachment(state.stamp_ns, state.step, state.episode))
 
     # -- diagnostics ---------------------------------------------------------------------

@@ -141,7 +141,7 @@ class FleetSampler:
         rewards = []
         for _, _, rows in batch:
             for e in rows:
-                self.trainer.agent.add(e.obs, e.action, e.reward, e.next_obs, e.terminated, e.truncated)
+                self.trainer.agent.add(e.transition())
                 rewards.append(e.reward)
                 self.rows += e.rows
         r = np.concatenate(rewards) if rewards else np.zeros(0)

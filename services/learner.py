@@ -206,7 +206,7 @@ class Learner:
                 self.successes.append(item.detail.get("metrics", {}).get("success") is True)
                 continue
             self._serve(world)
-            self.ddpg.add(item.obs, item.action, item.reward, item.next_obs, item.terminated, item.truncated)
+            self.ddpg.add(item.transition())
             self.rows += item.rows
             self.rewards.extend(item.reward.tolist())
             self.budget += item.rows * self.cfg.updates_per_transition

@@ -29,6 +29,7 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap_protobuf.schema import build_file_descriptor_set
 
+from hnrn_core.training.transitions import Transition
 from services.keys import ROBOT_TOPICS, WORLD_TOPICS, DecodeError, parse_key
 
 SCHEMA_VERSION = 1
@@ -188,6 +189,10 @@ class Experience:
     @property
     def rows(self) -> int:
         return int(self.obs.shape[0])
+
+    def transition(self) -> Transition:
+        """The rows as the learner's replay buffer takes them."""
+        return Transition(self.obs, self.action, self.reward, self.next_obs, self.terminated, self.truncated)
 
 
 @own_message(version_field=10, wire_only=(WireField(6, UINT64, "rejected_total"),))

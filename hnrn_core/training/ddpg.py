@@ -13,6 +13,7 @@ import torch.nn.functional as F
 
 from hnrn_core.errors import MissingWeights, UserError
 from hnrn_core.training.replay import ReplayBuffer
+from hnrn_core.training.transitions import Transition
 
 
 @dataclass
@@ -120,8 +121,8 @@ class DDPG:
     def ready(self) -> bool:
         return len(self.buffer) >= self.config.batch_size
 
-    def add(self, obs, action, reward, next_obs, terminated, truncated) -> None:
-        self.buffer.add(obs, action, reward, next_obs, terminated, truncated)
+    def add(self, rows: Transition) -> None:
+        self.buffer.add(rows)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():

@@ -27,7 +27,7 @@ from hnrn_core.policies.numpy_actor import NumpyActor
 from hnrn_core.policies.two_stage import INPUT_DIM, TargetAwarePolicy, target_aware_input
 from hnrn_core.rollout import observe
 from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Scenario
-from hnrn_core.training.transitions import noise_at
+from hnrn_core.training.transitions import Transition, noise_at
 from hnrn_core.training.collision_only import (Trainer, TrainConfig, evaluation_summary, parse_eval_scenarios,
                                                parse_scenario_mix, training_scenario)
 from hnrn_core.training.ddpg import DDPG
@@ -126,7 +126,7 @@ class RegimeTrainer(Trainer):
             terminated = hit | arrived
             truncated = cap & ~terminated
             a = active
-            self.agent.add(x[a], a_taken[a], r[a], target_aware_input(nobs)[a], terminated[a], truncated[a])
+            self.agent.add(Transition(x[a], a_taken[a], r[a], target_aware_input(nobs)[a], terminated[a], truncated[a]))
             rewards.append(r[a])
             if cap or world.all_done:
                 slots[k] = self._new_stage1_slot() if stage1 else self._new_slot(k)

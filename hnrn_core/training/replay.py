@@ -3,22 +3,13 @@ arrival: bootstrap) apart all the way to the DDPG target, as stable-baselines3 d
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 
-
-class Batch(NamedTuple):
-    obs: np.ndarray  # (B, D) float32
-    action: np.ndarray  # (B, A)
-    reward: np.ndarray  # (B,)
-    next_obs: np.ndarray  # (B, D)
-    terminated: np.ndarray  # (B,) float32 1.0 = the state after has no value
-    truncated: np.ndarray  # (B,) float32 1.0 = cut by the cap, the state after still has value
+from hnrn_core.training.transitions import Transition
 
 
 class ReplayBuffer:
-    """Fixed-size ring of rows; `add` takes many rows at once (all robots of a step)."""
+    """Fixed-size ring of rows, float32; `add` takes many rows at once (all robots of a step)."""
 
     def __init__(self, obs_dim: int, action_dim: int, capacity: int):
         self.capacity = int(capacity)
@@ -36,28 +27,31 @@ class ReplayBuffer:
     def __len__(self) -> int:
         return self.size
 
-    def add(self, obs, action, reward, next_obs, terminated, truncated) -> None:
-        obs = np.asarray(obs, np.float32).reshape(-1, self.obs.shape[1])
+    def add(self, rows: Transition) -> None:
+        obs = np.asarray(rows.obs, np.float32).reshape(-1, self.obs.shape[1])
         n = obs.shape[0]
-        cols = dict(
+        cols = Transition(
             obs=obs,
-            action=np.asarray(action, np.float32).reshape(n, self.action.shape[1]),
-            reward=np.asarray(reward, np.float32).reshape(n),
-            next_obs=np.asarray(next_obs, np.float32).reshape(n, self.obs.shape[1]),
-            terminated=np.asarray(terminated, np.float32).reshape(n),
-            truncated=np.asarray(truncated, np.float32).reshape(n),
+            action=np.asarray(rows.action, np.float32).reshape(n, self.action.shape[1]),
+            reward=np.asarray(rows.reward, np.float32).reshape(n),
+            next_obs=np.asarray(rows.next_obs, np.float32).reshape(n, self.obs.shape[1]),
+            terminated=np.asarray(rows.terminated, np.float32).reshape(n),
+            truncated=np.asarray(rows.truncated, np.float32).reshape(n),
         )
-        for k, v in cols.items():
+        for k, v in zip(Transition._fields, cols):
             if not np.all(np.isfinite(v)):
                 raise ValueError(f"experience column {k} contains NaN or infinite values")
         idx = (self.pos + np.arange(n)) % self.capacity
-        for k, v in cols.items():
-            getattr(self, k)[idx] = v
+        for store, v in zip(self._columns(), cols):
+            store[idx] = v
         self.pos = int((self.pos + n) % self.capacity)
         self.size = int(min(self.capacity, self.size + n))
         self.added += n
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
+    def _columns(self) -> Transition:
+        return Transition(self.obs, self.action, self.reward, self.next_obs, self.terminated, self.truncated)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> Transition:
+        """`batch_size` rows drawn with replacement (float32 columns; flags as 0.0 / 1.0)."""
         idx = rng.integers(0, self.size, batch_size)
-        return Batch(self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx],
-                     self.terminated[idx], self.truncated[idx])
+        return Transition(*(column[idx] for column in self._columns()))

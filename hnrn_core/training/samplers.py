@@ -32,7 +32,8 @@ from hnrn_core.policies.numpy_actor import NumpyActor, actor_input
 from hnrn_core.policies.target import target_velocity
 from hnrn_core.rollout import observe
 from hnrn_core.training.memory import memory_student
-from hnrn_core.training.transitions import PerRobotNoise, RewardSpec, episode_seed, goal_distance, train_seed_base
+from hnrn_core.training.transitions import (PerRobotNoise, RewardSpec, Transition, episode_seed, goal_distance,
+                                           train_seed_base)
 from hnrn_core.world import World
 
 
@@ -152,7 +153,7 @@ class InProcessSampler:
                     nx = np.concatenate([nx, critic_features(nobs)], axis=1)
             truncated = (arrived | cap) & ~terminated
             a = active & ~movers
-            t.agent.add(x[a], a_col[a], r[a], nx[a], terminated[a], truncated[a])
+            t.agent.add(Transition(x[a], a_col[a], r[a], nx[a], terminated[a], truncated[a]))
             rewards.append(r[a])
             if slot["t"] >= max(cfg.world_steps, cfg.episode_steps) or world.all_done:
                 self.slots[k] = self._new_slot(k)

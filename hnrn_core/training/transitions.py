@@ -11,10 +11,31 @@ Numpy only: an agent process imports this module (no torch).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from hnrn_core.training.rewards import COLLISION_PENALTY, REWARD_RANGE_M
+
+class Transition(NamedTuple):
+    """Rows of experience: one robot's step, or many stacked (a world's step, an agent's batch,
+    a replay sample). As in stable-baselines3's buffers, `terminated` (nothing after it has value:
+    a collision) is kept apart from `truncated` (cut by the episode cap or an arrival: the state
+    after still has value, the target bootstraps)."""
+
+    obs: np.ndarray
+    """(R, D) the actor's input (with the critic's extra columns when the critic sees more)."""
+    action: np.ndarray
+    """(R, A) the action taken, exploration noise included."""
+    reward: np.ndarray
+    """(R,)"""
+    next_obs: np.ndarray
+    """(R, D) the input at the next step."""
+    terminated: np.ndarray
+    """(R,) 1 / True: no bootstrap."""
+    truncated: np.ndarray
+    """(R,) 1 / True: the episode was cut here, bootstrap."""
+
 
 TRAIN_SEED_BASE = 1_000_000
 """Training episodes use scenario seeds from here on: the evaluations use 0-99 (the final table)

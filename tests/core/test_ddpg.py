@@ -8,6 +8,7 @@ import torch
 from hnrn_core.errors import UserError
 from hnrn_core.training.ddpg import DDPG, DDPGConfig, td_target
 from hnrn_core.training.replay import ReplayBuffer
+from hnrn_core.training.transitions import Transition
 from hnrn_core.training.rewards import COLLISION_PENALTY, collision_reward, coverage_reward
 
 
@@ -21,7 +22,7 @@ def test_td_target_bootstraps_on_truncation_not_on_termination():
 def fill(agent, terminated: float, truncated: float, n=256):
     rng = np.random.default_rng(0)
     obs = rng.random((n, agent.obs_dim)).astype(np.float32)
-    agent.add(obs, rng.uniform(-1, 1, (n, 2)), np.ones(n), obs, np.full(n, terminated), np.full(n, truncated))
+    agent.add(Transition(obs, rng.uniform(-1, 1, (n, 2)), np.ones(n), obs, np.full(n, terminated), np.full(n, truncated)))
     return obs
 
 
@@ -70,11 +71,11 @@ def test_checkpoint_round_trip(tmp_path):
 def test_replay_ring_wraps_and_rejects_nan():
     buf = ReplayBuffer(3, 2, capacity=5)
     for i in range(3):
-        buf.add(np.full((2, 3), i), np.zeros((2, 2)), np.full(2, i), np.zeros((2, 3)), [0, 1], [1, 0])
+        buf.add(Transition(np.full((2, 3), i), np.zeros((2, 2)), np.full(2, i), np.zeros((2, 3)), [0, 1], [1, 0]))
     assert len(buf) == 5 and buf.added == 6 and buf.pos == 1
     assert buf.reward.tolist() == [2, 0, 1, 1, 2]
     with pytest.raises(ValueError, match="reward"):
-        buf.add(np.zeros((1, 3)), np.zeros((1, 2)), [np.nan], np.zeros((1, 3)), [0], [0])
+        buf.add(Transition(np.zeros((1, 3)), np.zeros((1, 2)), [np.nan], np.zeros((1, 3)), [0], [0]))
 
 
 def test_rewards_eq5_normalized_plus_penalty():
@@ -122,7 +123,7 @@ def test_asymmetric_critic_sees_extra_columns_the_actor_never_does(tmp_path):
     agent = DDPG(6, 2, cfg, seed=0, critic_extra=3)
     rng = np.random.default_rng(1)
     rows = rng.random((256, 9)).astype(np.float32)
-    agent.add(rows, rng.uniform(-1, 1, (256, 2)), rng.random(256), rows, np.zeros(256), np.zeros(256))
+    agent.add(Transition(rows, rng.uniform(-1, 1, (256, 2)), rng.random(256), rows, np.zeros(256), np.zeros(256)))
     agent.update(5)
     assert agent.actor.net[0].in_features == 6 and agent.critic.net[0].in_features == 9 + 2
     a = torch.zeros(4, 2)

@@ -9,6 +9,7 @@ from hnrn_core.errors import UserError
 from hnrn_core.policies.scripted import CorridorAvoidance, TurnAndDrive, scripted_avoidance
 from hnrn_core.rollout import run_scenario
 from hnrn_core.training.ddpg import DDPG, DDPGConfig
+from hnrn_core.training.transitions import Transition
 
 OPEN = 3.5
 
@@ -124,7 +125,7 @@ def test_critic_only_updates_leave_the_actor_alone():
     agent = DDPG(6, 2, cfg, seed=0)
     rng = np.random.default_rng(1)
     rows = rng.random((128, 6)).astype(np.float32)
-    agent.add(rows, rng.uniform(-1, 1, (128, 2)), rng.random(128), rows, np.zeros(128), np.zeros(128))
+    agent.add(Transition(rows, rng.uniform(-1, 1, (128, 2)), rng.random(128), rows, np.zeros(128), np.zeros(128)))
     actor = {k: v.clone() for k, v in agent.actor.state_dict().items()}
     target = {k: v.clone() for k, v in agent.actor_target.state_dict().items()}
     critic = {k: v.clone() for k, v in agent.critic.state_dict().items()}
@@ -179,7 +180,7 @@ def test_anchor_holds_the_actor_near_the_prior_and_survives_a_checkpoint(tmp_pat
     drift = {}
     for w in (0.0, 50.0):
         agent = DDPG(6, 2, DDPGConfig(critic_lr=1e-3, actor_lr=3e-3, batch_size=32, hidden=(16,), anchor_weight=w), seed=0)
-        agent.add(rows, acts, rews, rows, np.zeros(256), np.zeros(256))
+        agent.add(Transition(rows, acts, rews, rows, np.zeros(256), np.zeros(256)))
         start = agent.act(rows)
         agent.set_anchor()
         agent.update(300)

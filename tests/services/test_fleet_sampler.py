@@ -17,8 +17,8 @@ class _Agent:
     def __init__(self):
         self.rows = []
 
-    def add(self, obs, action, reward, next_obs, terminated, truncated):
-        self.rows.append((float(obs[0, 0]), float(reward[0])))
+    def add(self, rows):
+        self.rows.append((float(rows.obs[0, 0]), float(rows.reward[0])))
 
 
 class _Trainer:
