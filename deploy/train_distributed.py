@@ -28,7 +28,7 @@ def initial_weights(run_dir: Path, seed: int, variant: str = "memory") -> Path:
     """DDPG's initial actor of `variant` for `seed`, next to the shipped HMM (what `hnrn launch
     --learn` starts agents and learner from when no trained actor exists)."""
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
-    from hnrn_core.training.collision_only import TrainConfig, actor_dim
+    from hnrn_core.training.ddpg_loop import TrainConfig, actor_dim
     from hnrn_core.training.ddpg import DDPG
 
     if not (WEIGHTS_DIR / "hmm.npz").exists():

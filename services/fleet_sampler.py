@@ -1,6 +1,6 @@
 """The trainer's experience from a fleet: agent processes over Zenoh, fed by world services.
 
-`FleetSampler` is a sampler of `hnrn_core.training.collision_only.Trainer` (the interface is in
+`FleetSampler` is a sampler of `hnrn_core.training.ddpg_loop.Trainer` (the interface is in
 hnrn_core/training/samplers.py): the trainer process becomes the fleet's learner. It declares
 the learner's liveliness token of every world (the worlds wait for it before step 0), takes
 the agents' transitions from `hnrn/<world>/*/experience`, and publishes on

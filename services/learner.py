@@ -51,7 +51,7 @@ class LearnerConfig:
     actor) or 'hnrn' (the paper's scan-only one). It sets the experience's input size. None:
     the variant of `init_actor` (by its input size), else memory."""
     obs_dim: int | None = None
-    """Actor input size; default the variant's (`collision_only.actor_dim`)."""
+    """Actor input size; default the variant's (`ddpg_loop.actor_dim`)."""
     max_updates: int = 0
     """Stop after this many updates (0 = until stopped)."""
     log_csv: str | None = None
@@ -95,7 +95,7 @@ class Learner:
     def __init__(self, cfg: LearnerConfig, session, stop):
         import torch
 
-        from hnrn_core.training.collision_only import TrainConfig, actor_dim
+        from hnrn_core.training.ddpg_loop import TrainConfig, actor_dim
         from hnrn_core.training.ddpg import DDPG
 
         torch.set_num_threads(1)  # two cores shared by every process of the run

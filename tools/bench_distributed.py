@@ -167,7 +167,7 @@ def scale_out(worlds_list: list[int], agents: int, duration_s: float, seed: int)
     from deploy.train_distributed import fleet_sampler
     from hnrn_core.policies.hazard import HazardModel
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
-    from hnrn_core.training.collision_only import Trainer, TrainConfig
+    from hnrn_core.training.ddpg_loop import Trainer, TrainConfig
 
     torch.set_num_threads(1)
     hmm = WEIGHTS_DIR / "hmm.npz"

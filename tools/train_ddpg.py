@@ -1,7 +1,7 @@
 """`hnrn train ddpg`: train HNRN's collision-avoidance actor, with a progress bar, CSV + PNG
 curves, periodic checkpoints (`--resume`), and export of the actor (npz) and checkpoint (pt) to
 RUN_DIR/weights (with the HMM: `hnrn evaluate --weights-dir RUN_DIR/weights` runs it), and to
-`--out` when named (never over the shipped weights otherwise). One recipe (hnrn_core/training/collision_only.py), two samplers: worlds
+`--out` when named (never over the shipped weights otherwise). One loop (hnrn_core/training/ddpg_loop.py), two samplers: worlds
 stepped in this process, or with `--distributed` agent processes over Zenoh fed by `--worlds`
 world services, this process their learner (deploy/train_distributed.py). `--regime hybrid|two-stage` hands over
 to the Fig 4 comparison regimes (hnrn_core.training.regimes)."""
@@ -16,7 +16,7 @@ from pathlib import Path
 
 def add_arguments(p) -> None:
     from hnrn_core.policies.scripted import AVOIDANCES
-    from hnrn_core.training.collision_only import TrainConfig
+    from hnrn_core.training.ddpg_loop import TrainConfig
 
     d = TrainConfig()
     p.add_argument("--regime", choices=["collision-only", "hybrid", "two-stage"], default="collision-only",
@@ -117,7 +117,9 @@ def run(args) -> int:
     from hnrn_core.policies.hazard import HazardModel
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
     from hnrn_core.policies.numpy_actor import NumpyActor
-    from hnrn_core.training.collision_only import Trainer, TrainConfig, make_eval_fn, parse_eval_scenarios, parse_scenario_mix
+    from hnrn_core.training.ddpg_loop import Trainer, TrainConfig
+    from hnrn_core.training.periodic_eval import make_eval_fn
+    from hnrn_core.training.training_scenarios import parse_eval_scenarios, parse_scenario_mix
     from hnrn_core.training.ddpg import DDPGConfig
     from hnrn_core.training.logs import CsvLog, plot_curves, record_manifest
 

@@ -41,7 +41,7 @@ def memory_student(actor, hazard, lambda_mode: str = "rank", **kw) -> HNRNPolicy
 def distill_orca(agent, hazard, cfg, log=None) -> dict:
     """Step 1 of the recipe on `agent` (TrainConfig `cfg`: its scenario mix, prior_episodes per
     round, prior_updates per fit, seed); returns the MANIFEST's prior_fit entry."""
-    from hnrn_core.training.collision_only import training_scenario
+    from hnrn_core.training.training_scenarios import training_scenario
     from hnrn_core.training.distill import DistillConfig, distill
 
     mix = cfg.scenario_mix

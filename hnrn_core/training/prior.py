@@ -24,7 +24,7 @@ from hnrn_core.policies.hazard import HazardModel
 from hnrn_core.policies.numpy_actor import actor_input
 from hnrn_core.policies.scripted import ScriptedHNRNPolicy, scripted_avoidance
 from hnrn_core.rollout import run_episode
-from hnrn_core.training.collision_only import training_scenario
+from hnrn_core.training.training_scenarios import training_scenario
 from hnrn_core.world import World
 
 

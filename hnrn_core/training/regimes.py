@@ -7,7 +7,7 @@
   worlds, target 0.5-4 m away) for `stage1_fraction` of the update budget, then in the same
   multi-robot worlds as `hybrid`.
 
-Everything else is the collision-only trainer's (`collision_only.Trainer`, subclassed here): the
+Everything else is the collision-only trainer's (`ddpg_loop.Trainer`, subclassed here): the
 same DDPG (Table 1), scenario mix, 30-step cap, exploration-noise schedule, update cadence,
 CSV rows, periodic random-20 evaluation (the actor alone here, the fused HNRN policy there) and
 checkpoints, so that the three regimes differ only in what the actor sees and is rewarded for.
@@ -28,8 +28,9 @@ from hnrn_core.policies.two_stage import INPUT_DIM, TargetAwarePolicy, target_aw
 from hnrn_core.rollout import observe
 from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Scenario
 from hnrn_core.training.transitions import Transition, noise_at
-from hnrn_core.training.collision_only import (Trainer, TrainConfig, evaluation_summary, parse_eval_scenarios,
-                                               parse_scenario_mix, training_scenario)
+from hnrn_core.training.ddpg_loop import Trainer, TrainConfig
+from hnrn_core.training.periodic_eval import evaluation_summary
+from hnrn_core.training.training_scenarios import parse_eval_scenarios, parse_scenario_mix, training_scenario
 from hnrn_core.training.ddpg import DDPG
 from hnrn_core.training.hybrid_reward import HybridReward, goal_distance
 from hnrn_core.world import World
@@ -53,7 +54,7 @@ def single_target_scenario(seed: int) -> Scenario:
 
 
 class RegimeTrainer(Trainer):
-    """collision_only.Trainer with the target-aware actor, the hybrid reward and (two-stage) a
+    """ddpg_loop.Trainer with the target-aware actor, the hybrid reward and (two-stage) a
     first stage in single-robot worlds."""
 
     def __init__(self, cfg: TrainConfig, regime: str, run_dir, log=None, eval_fn=None,

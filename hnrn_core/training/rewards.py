@@ -19,7 +19,7 @@ actor would learn to crash. -100 = -1 / (1 - gamma) is below the value of living
 
 REWARD_RANGE_M = HAZARD_RANGE_M
 """The HNRN reward's eq-5 coverage looks at the scan clipped here (the hazard evaluator's
-near-field view; why: `collision_only.TrainConfig.reward_range_m`). Agents computing the reward of
+near-field view; why: `ddpg_loop.TrainConfig.reward_range_m`). Agents computing the reward of
 their own experience use it too, so in-process and distributed training learn the same thing."""
 
 

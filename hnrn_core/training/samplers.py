@@ -1,4 +1,4 @@
-"""Where the trainer's experience comes from. `Trainer` (collision_only.py) is one recipe: the
+"""Where the trainer's experience comes from. `Trainer` (ddpg_loop.py) is one recipe: the
 DDPG update, the reward, the prior and its anchor, checkpoints, the periodic evaluation and the
 best-actor choice; a sampler only makes rows. Two exist:
 
@@ -32,6 +32,7 @@ from hnrn_core.policies.numpy_actor import NumpyActor, actor_input
 from hnrn_core.policies.target import target_velocity
 from hnrn_core.rollout import observe
 from hnrn_core.training.memory import memory_student
+from hnrn_core.training.training_scenarios import training_scenario
 from hnrn_core.training.transitions import (PerRobotNoise, RewardSpec, Transition, episode_seed, goal_distance,
                                            train_seed_base)
 from hnrn_core.world import World
@@ -78,8 +79,6 @@ class InProcessSampler:
                    noise_correlation=cfg.noise_correlation)
 
     def _new_slot(self, k: int) -> dict:
-        from hnrn_core.training.collision_only import training_scenario
-
         t = self.trainer
         seed = episode_seed(self.base, k, self.world_episodes[k])
         self.world_episodes[k] += 1
@@ -112,7 +111,7 @@ class InProcessSampler:
 
     def step(self) -> float:
         """One step of every world; returns the mean reward of the rows added."""
-        from hnrn_core.training.collision_only import critic_features
+        from hnrn_core.training.ddpg_loop import critic_features
 
         cfg, t = self.cfg, self.trainer
         rewards = []

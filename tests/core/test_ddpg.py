@@ -86,7 +86,8 @@ def test_rewards_eq5_normalized_plus_penalty():
 
 
 def test_trainer_runs_and_resumes(tmp_path):
-    from hnrn_core.training.collision_only import TrainConfig, Trainer, training_scenario
+    from hnrn_core.training.ddpg_loop import TrainConfig, Trainer
+    from hnrn_core.training.training_scenarios import training_scenario
     from hnrn_core.training.logs import CsvLog, read_csv
 
     for name in ("ring-6", "dense-8"):
@@ -140,7 +141,7 @@ def test_asymmetric_critic_sees_extra_columns_the_actor_never_does(tmp_path):
 
 
 def test_eval_scenarios_are_checked_up_front():
-    from hnrn_core.training.collision_only import parse_eval_scenarios
+    from hnrn_core.training.training_scenarios import parse_eval_scenarios
 
     assert parse_eval_scenarios(" circle-8, random-20 ") == "circle-8,random-20"
     with pytest.raises(UserError, match="bogus-3"):
@@ -152,7 +153,7 @@ def test_eval_scenarios_are_checked_up_front():
 def test_eval_fn_runs_the_paper_hierarchy_or_the_deployed_policy(monkeypatch):
     """--eval-additions: the periodic evaluation (and so the best-actor choice) runs the policy
     that will be deployed, with the stall recovery, speed guard and lambda_s cap."""
-    import hnrn_core.training.collision_only as co
+    import hnrn_core.training.periodic_eval as co
     from hnrn_core.policies.hazard import HazardModel
     from hnrn_core.policies.hnrn import LAMBDA_MAX, PLUS_LAMBDA_MAX, WEIGHTS_DIR
     from hnrn_core.policies.numpy_actor import NumpyActor

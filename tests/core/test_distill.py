@@ -32,7 +32,7 @@ def test_label_makes_eq9_give_the_expert_command_where_it_can():
 def test_small_distillation_fits_and_anchors_the_actor():
     import torch
 
-    from hnrn_core.training.collision_only import training_scenario
+    from hnrn_core.training.training_scenarios import training_scenario
     from hnrn_core.training.ddpg import DDPG, DDPGConfig
     from hnrn_core.training.memory import memory_student
 

@@ -15,7 +15,8 @@ from hnrn_core.policies.numpy_actor import NumpyActor
 def test_memory_recipe_distils_then_trains_ddpg_rows_of_the_memory_input(tmp_path):
     import torch
 
-    from hnrn_core.training.collision_only import Trainer, TrainConfig, make_eval_fn
+    from hnrn_core.training.ddpg_loop import Trainer, TrainConfig
+    from hnrn_core.training.periodic_eval import make_eval_fn
 
     torch.set_num_threads(1)
     hmm = HazardModel.load(WEIGHTS_DIR / "hmm.npz")
@@ -37,7 +38,7 @@ def test_memory_recipe_distils_then_trains_ddpg_rows_of_the_memory_input(tmp_pat
 
 
 def test_memory_eval_runs_the_deployed_policy_without_recovery(monkeypatch):
-    import hnrn_core.training.collision_only as co
+    import hnrn_core.training.periodic_eval as co
     from hnrn_core.policies.hnrn import LAMBDA_MAX
 
     seen = []

@@ -142,7 +142,7 @@ def test_imitation_fits_the_prior_and_trainer_keeps_it_across_resume(tmp_path):
     from hnrn_core.policies.hazard import HazardModel
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
     from hnrn_core.policies.numpy_actor import NumpyActor
-    from hnrn_core.training.collision_only import TrainConfig, Trainer
+    from hnrn_core.training.ddpg_loop import TrainConfig, Trainer
     from hnrn_core.training.logs import CsvLog, read_csv
     from hnrn_core.training.prior import collect_prior_rows, fit_actor
 

@@ -14,7 +14,7 @@ K = 20
 
 
 def _config():
-    from hnrn_core.training.collision_only import TrainConfig
+    from hnrn_core.training.ddpg_loop import TrainConfig
     from hnrn_core.training.ddpg import DDPGConfig
 
     # No actor push to the behaviour (sync_every) and no evaluation (so no publication): both
@@ -31,7 +31,7 @@ def test_fleet_and_in_process_give_the_same_actor(tmp_path):
     from deploy.train_distributed import fleet_sampler
     from hnrn_core.policies.hazard import HazardModel
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
-    from hnrn_core.training.collision_only import Trainer
+    from hnrn_core.training.ddpg_loop import Trainer
 
     torch.set_num_threads(1)
     hmm = WEIGHTS_DIR / "hmm.npz"

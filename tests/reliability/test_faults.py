@@ -153,7 +153,7 @@ def _hnrn_weights(tmp_path):
 
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
     from hnrn_core.policies.numpy_actor import ACTOR_BEAMS
-    from hnrn_core.training.collision_only import TrainConfig
+    from hnrn_core.training.ddpg_loop import TrainConfig
     from hnrn_core.training.ddpg import DDPG
 
     d = tmp_path / "weights"

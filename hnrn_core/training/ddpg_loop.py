@@ -1,4 +1,8 @@
-"""HNRN's DDPG training recipe (the paper's regime (c) and the shipped memory variant).
+"""The DDPG training loop of HNRN's collision-avoidance actor, one loop for its three variants
+(`TrainConfig.variant`): the paper's scan-only actor with the collision-only reward
+(rewards.py), the hnrn-plus residual actor with the hybrid reward, and the shipped memory actor
+inside the deployed fused loop (memory.py). The Fig 4 regimes subclass it (regimes.py); the
+training layouts are in training_scenarios.py, the periodic evaluation in periodic_eval.py.
 
 `Trainer` is the recipe; where its rows come from is a sampler (samplers.py): several worlds
 stepped at once in this process through `World.step` (the one way to step), or a fleet of agent
@@ -13,7 +17,7 @@ Design choices (ours, within what the paper leaves open):
 - Behaviour is the fused HNRN policy (target + noisy actor weighted by the HMM's lambda_s), so the
   actor learns in the situations it meets when deployed: robots driving to targets through each
   other. `behaviour="actor"` trains on the actor alone instead (pure avoidance roll-outs).
-- Scenario mix: besides the registry's random-N, dense layouts built here: robots on a small
+- Scenario mix: besides the registry's random-N, dense layouts (training_scenarios.py): robots on a small
   circle (1.2-3 m) crossing to the opposite point, and random layouts packed in a smaller square,
   so that 30-step episodes are full of encounters (a 5 m circle needs ~50 steps to first meet).
 """
@@ -27,26 +31,17 @@ from typing import Callable
 
 import numpy as np
 
-from hnrn_core.errors import UserError
-
-from hnrn_core.metrics import aggregate
 from hnrn_core.policies.actor_memory import MEMORY_DIM
 from hnrn_core.policies.hazard import HazardModel
-from hnrn_core.policies.hnrn import (LAMBDA_MAX, PLUS_EXTRA, PLUS_LAMBDA_MAX, HNRNPlusPolicy, HNRNPolicy, additions,
-                                    command_and_velocity)
+from hnrn_core.policies.hnrn import PLUS_EXTRA, command_and_velocity
 from hnrn_core.policies.numpy_actor import ACTOR_BEAMS, NumpyActor
 from hnrn_core.policies.target import target_velocity
-from hnrn_core.rollout import run_episode
-from hnrn_core.scenarios import make_scenario
-from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Obstacles, Scenario
-from hnrn_core.scenarios.sampling import sample_points
 from hnrn_core.training.ddpg import DDPG, DDPGConfig
 from hnrn_core.training.logs import command_line
-from hnrn_core.training.memory import VARIANTS, distill_orca, memory_student
+from hnrn_core.training.memory import VARIANTS, distill_orca
 from hnrn_core.training.rewards import COLLISION_PENALTY, REWARD_RANGE_M
 from hnrn_core.training.samplers import InProcessSampler, SamplerEnded
 from hnrn_core.training.transitions import noise_at
-from hnrn_core.world import World
 
 
 @dataclass
@@ -148,62 +143,6 @@ class TrainConfig:
     """Table 1 except the critic's learning rate: with Adam, a critic lr of 1e-5 moves Q by ~1e-5
     per step and cannot reach returns of -20..-100 within the 30-minute budget; 1e-3 (the usual
     DDPG value) does. tau = 0.01, the faster of the two usual values (0.001, 0.01)."""
-
-
-def parse_scenario_mix(text: str) -> tuple[str, ...]:
-    """A comma-separated training mix (`random-20,ring-8`), each name checked at once."""
-    mix = tuple(s.strip() for s in text.split(",") if s.strip())
-    for s in mix:
-        try:
-            training_scenario(s, 0)
-        except (ValueError, UserError) as exc:
-            raise UserError(f"bad training scenario {s!r}: {exc}") from None
-    return mix
-
-
-def parse_eval_scenarios(text: str) -> str:
-    """The periodic evaluation's comma-separated scenarios (registry names or the training layouts
-    of `training_scenario`), each checked now (not at the first evaluation, minutes into a run)."""
-    names = [s.strip() for s in text.split(",") if s.strip()]
-    if not names:
-        raise UserError("--eval-scenarios is empty: name at least one scenario, e.g. random-20")
-    for name in names:
-        try:
-            training_scenario(name, 0)
-        except (ValueError, UserError) as exc:
-            raise UserError(f"bad evaluation scenario {name!r}: {exc}") from None
-    return ",".join(names)
-
-
-def training_scenario(name: str, seed: int) -> Scenario:
-    """A registry scenario, or one of the dense training layouts `ring-N` / `dense-N`."""
-    family, _, count = name.rpartition("-")
-    n = int(count)
-    rng = np.random.default_rng(seed)
-    radii = np.full(n, DEFAULT_RADIUS_M)
-    if family == "ring":
-        r = rng.uniform(max(1.2, 0.6 * n / np.pi), 3.0)
-        ang = rng.uniform(0, 2 * np.pi) + 2 * np.pi * np.arange(n) / n
-        starts = r * np.stack([np.cos(ang), np.sin(ang)], 1) + rng.uniform(-2, 2, 2)
-        yaws = ang + np.pi + rng.uniform(-0.5, 0.5, n)
-        return Scenario(name=name, seed=seed, starts=starts, yaws=yaws, goals=2 * starts.mean(0) - starts, radii=radii)
-    if family == "crossing":
-        # a symmetric crossing at the scale of the arena: N robots on a 2-5 m circle somewhere
-        # in it, each heading for the opposite point; all of them meet mid-way at full speed
-        r = rng.uniform(max(2.0, 0.6 * n / np.pi), 5.0)
-        room = max(0.0, 5.5 - r)
-        centre = rng.uniform(-room, room, 2)
-        ang = rng.uniform(0, 2 * np.pi) + 2 * np.pi * np.arange(n) / n
-        starts = r * np.stack([np.cos(ang), np.sin(ang)], 1) + centre
-        yaws = ang + np.pi + rng.uniform(-0.3, 0.3, n)
-        return Scenario(name=name, seed=seed, starts=starts, yaws=yaws, goals=2 * centre - starts, radii=radii)
-    if family == "dense":
-        half = rng.uniform(3.0, 4.0)
-        low, high = np.full(2, -half), np.full(2, half)
-        starts = sample_points(rng, radii, low, high, 0.5, Obstacles())
-        goals = sample_points(rng, radii, low, high, 0.5, Obstacles(), avoid=starts, avoid_min_m=0.5)
-        return Scenario(name=name, seed=seed, starts=starts, yaws=rng.uniform(-np.pi, np.pi, n), goals=goals, radii=radii)
-    return make_scenario(name, seed)
 
 
 def actor_dim(variant: str) -> int:
@@ -409,32 +348,3 @@ class Trainer:
                 losses, rewards, last_log = [], [], u
             if cfg.checkpoint_every and (u // cfg.checkpoint_every) > (before // cfg.checkpoint_every):
                 self.checkpoint(wall)
-
-
-def evaluation_summary(policy, scenario: str, episodes: int, seed: int = 10_000) -> dict:
-    """`aggregate` metrics of `episodes` of each scenario of the comma-separated `scenario`, pooled,
-    seeds seed, seed+1, ... (the periodic evaluation: distinct from the final evaluation's 0-99)."""
-    names = [s.strip() for s in scenario.split(",") if s.strip()]
-    return aggregate([run_episode(World(training_scenario(name, seed + e)), policy, seed=seed + e).metrics
-                      for name in names for e in range(episodes)])
-
-
-def make_eval_fn(hazard: HazardModel | None, scenario: str, episodes: int, seed: int = 10_000,
-                 lambda_mode: str = "rank", variant: str = "hnrn", with_additions: bool = False) -> Callable[[NumpyActor], dict]:
-    """The full HNRN policy with a given actor, through `evaluation_summary`: the paper's
-    hierarchy, or with `with_additions` the deployed one (`hnrn_core.policies.hnrn.additions`:
-    stall recovery, speed guard, lambda_s cap; hnrn-plus also with the guard's side limit), so
-    that the best-actor choice is made on the policy that will run it."""
-
-    def fn(actor: NumpyActor) -> dict:
-        if variant == "memory":
-            # the deployed `hnrn` without its stall recovery: the best actor is the one that
-            # resolves encounters itself
-            pol = memory_student(actor, hazard, lambda_mode)
-            return evaluation_summary(pol, scenario, episodes, seed)
-        plus = variant == "plus"
-        extra = additions(side_guard=plus, lambda_max=PLUS_LAMBDA_MAX if plus else LAMBDA_MAX) if with_additions else {}
-        pol = (HNRNPlusPolicy if plus else HNRNPolicy)(actor, hazard, lambda_mode=lambda_mode, **extra)
-        return evaluation_summary(pol, scenario, episodes, seed)
-
-    return fn
