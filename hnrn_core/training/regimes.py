@@ -154,7 +154,6 @@ def train_regime(args) -> int:
     import torch
     from tqdm import tqdm
 
-    from hnrn_core.policies.two_stage import WEIGHTS_DIR
     from hnrn_core.training.ddpg import DDPGConfig
     from hnrn_core.training.logs import CsvLog, plot_curves, record_manifest
 
@@ -178,7 +177,8 @@ def train_regime(args) -> int:
     stage1_updates = int(round(fraction * cfg.updates))
     run_dir = Path(args.run_dir if args.run_dir != "runs/ddpg" else f"runs/ddpg-{regime}")
     run_dir.mkdir(parents=True, exist_ok=True)
-    out = None if (args.out or "").lower() == "none" else (Path(args.out) if args.out else WEIGHTS_DIR)
+    # the run folder unless `--out` names another (the shipped weights change only when named)
+    out = None if (args.out or "").lower() == "none" else (Path(args.out) if args.out else run_dir / "weights")
     eval_fn = make_actor_eval_fn(cfg.eval_scenario, cfg.eval_episodes) if args.eval_every else None
     log = CsvLog(run_dir / "train.csv", resume=args.resume)
     trainer = RegimeTrainer(cfg, regime, run_dir, log, eval_fn, stage1_updates=stage1_updates,
