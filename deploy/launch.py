@@ -216,6 +216,11 @@ def launch(cfg: LaunchConfig, out=sys.stderr, stop=None) -> LaunchResult:
     from services.transport import free_port, wait_for_port
 
     cfg.scenario, _ = resolve_scenario(cfg.scenario, cfg.agents)
+    # The children run in the repository: a relative path is the caller's.
+    if cfg.record:
+        cfg.record = str(Path(cfg.record).resolve())
+    if cfg.log_dir:
+        cfg.log_dir = str(Path(cfg.log_dir).resolve())
     if cfg.worlds < 1:
         raise UserError(f"--worlds must be >= 1, got {cfg.worlds}")
     scenarios = list(cfg.world_scenarios or [cfg.scenario] * cfg.worlds)
@@ -443,7 +448,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     parser.add_argument("--policy", default="hnrn", help="agent method (default hnrn)")
     parser.add_argument("--worlds", type=int, default=1, help="world services feeding one learner (scale-out)")
-    parser.add_argument("--foxglove", action="store_true", help="also serve the live run to Foxglove on ws://127.0.0.1:8765")
+    parser.add_argument("--foxglove", action="store_true", help="also serve the live run to Foxglove on ws://127.0.0.1:PORT")
+    parser.add_argument("--foxglove-port", type=int, default=LaunchConfig.foxglove_port, metavar="PORT",
+                        help="with --foxglove: the WebSocket port (default: %(default)s)")
     parser.add_argument("--ros2", action="store_true",
                         help="also publish the fleet on ROS 2 (/robotN/scan, /robotN/odom, /robotN/goal_pose, "
                              "/robotN/cmd_vel, /clock, /tf; needs the ros2 extra, see docs/ros2.md)")
@@ -473,7 +480,7 @@ def config_from_args(args) -> LaunchConfig:
         raise UserError("--restart-budget must be >= 0, --restart-window and --startup-timeout positive")
     return LaunchConfig(scenario=args.scenario, agents=args.agents, mode=args.mode, learn=args.learn, record=args.record,
                         seed=args.seed, backend=args.backend, episodes=args.episodes, max_steps=args.max_steps,
-                        policy=args.policy, worlds=args.worlds, foxglove=args.foxglove, log_dir=args.log_dir,
+                        policy=args.policy, worlds=args.worlds, foxglove=args.foxglove, foxglove_port=args.foxglove_port, log_dir=args.log_dir,
                         progress=not args.no_progress, duration_s=args.duration, pin_agents=not args.no_pin_agents,
                         respawn=args.respawn, ros2=args.ros2, startup_timeout_s=args.startup_timeout,
                         restart_policy=RestartPolicy(budget=args.restart_budget, window_s=args.restart_window))
