@@ -20,7 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--out-dir", default="runs/demo", help="where the MCAP and PNG go")
     parser.add_argument("--policy", default="hnrn")
-    parser.add_argument("--foxglove", action="store_true", help="also serve the live run to Foxglove (ws://127.0.0.1:8765)")
+    parser.add_argument("--foxglove", action="store_true", help="also serve the live run to Foxglove (ws://127.0.0.1:PORT)")
+    parser.add_argument("--foxglove-port", type=int, default=LaunchConfig.foxglove_port, metavar="PORT",
+                        help="with --foxglove: the WebSocket port (default: %(default)s)")
 
 
 def run(args) -> int:
@@ -31,7 +33,8 @@ def run(args) -> int:
     mcap = out / f"{args.scenario}-seed{args.seed}.mcap"
     png = out / f"{args.scenario}-seed{args.seed}.png"
     res = launch(LaunchConfig(scenario=args.scenario, seed=args.seed, mode=args.mode, record=str(mcap),
-                              policy=args.policy, foxglove=args.foxglove, log_dir=str(out / "logs")))
+                              policy=args.policy, foxglove=args.foxglove, foxglove_port=args.foxglove_port,
+                              log_dir=str(out / "logs")))
     for line in summary_lines(res):
         print(line)
     if res.returncode != 0:
