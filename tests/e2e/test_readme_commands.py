@@ -100,9 +100,9 @@ def covered(form, modules) -> bool:
     return False
 
 
-NOT_RUN_YET = {"bench distributed --json", "bench policy --json", "bench ros2 --json", "bench soak --json",
+NOT_RUN_BY_A_TEST = {"bench distributed --json", "bench policy --json", "bench ros2 --json", "bench soak --json",
                "evaluate --beyond", "serve foxglove"}
-"""README forms no test runs through the command line yet (their code is tested in-process:
+"""README forms no test runs through the command line (their code is tested in-process:
 tests/services/test_bench_figures.py, tests/core/test_table.py, the launcher's --foxglove)."""
 
 
@@ -113,8 +113,8 @@ def test_every_readme_command_is_run_by_a_test():
     lists = test_argv_lists()
     missing = {" ".join(w) + "".join(f" {f}" for f in sorted(flags)) for w, flags in forms
                if not covered((w, flags), lists)}
-    assert sorted(missing - NOT_RUN_YET) == [], f"README commands no test runs: {sorted(missing - NOT_RUN_YET)}"
-    assert NOT_RUN_YET <= missing, f"run by a test now, off the list: {sorted(NOT_RUN_YET - missing)}"
+    assert sorted(missing - NOT_RUN_BY_A_TEST) == [], f"README commands no test runs: {sorted(missing - NOT_RUN_BY_A_TEST)}"
+    assert NOT_RUN_BY_A_TEST <= missing, f"run by a test: take off NOT_RUN_BY_A_TEST: {sorted(NOT_RUN_BY_A_TEST - missing)}"
 
 
 def test_a_readme_command_without_a_test_is_found():

@@ -12,7 +12,7 @@ from tools import demo, replay
 
 def _args(tmp_path):
     return argparse.Namespace(scenario="circle-4", seed=0, mode="lockstep", out_dir=str(tmp_path), policy="target",
-                              foxglove=False)
+                              foxglove=False, foxglove_port=8765)
 
 
 def _result(success: bool) -> LaunchResult:
