@@ -7,7 +7,7 @@
   worlds, target 0.5-4 m away) for `stage1_fraction` of the update budget, then in the same
   multi-robot worlds as `hybrid`.
 
-Everything else is the collision-only trainer's (`collision_only.Trainer`, subclassed here): the
+Everything else is the collision-only trainer's (`ddpg_loop.Trainer`, subclassed here): the
 same DDPG (Table 1), scenario mix, 30-step cap, exploration-noise schedule, update cadence,
 CSV rows, periodic random-20 evaluation (the actor alone here, the fused HNRN policy there) and
 checkpoints, so that the three regimes differ only in what the actor sees and is rewarded for.
@@ -27,9 +27,10 @@ from hnrn_core.policies.numpy_actor import NumpyActor
 from hnrn_core.policies.two_stage import INPUT_DIM, TargetAwarePolicy, target_aware_input
 from hnrn_core.rollout import observe
 from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Scenario
-from hnrn_core.training.transitions import noise_at
-from hnrn_core.training.collision_only import (Trainer, TrainConfig, evaluation_summary, parse_eval_scenarios,
-                                               parse_scenario_mix, training_scenario)
+from hnrn_core.training.transitions import Transition, noise_at
+from hnrn_core.training.ddpg_loop import Trainer, TrainConfig
+from hnrn_core.training.periodic_eval import evaluation_summary
+from hnrn_core.training.training_scenarios import parse_eval_scenarios, parse_scenario_mix, training_scenario
 from hnrn_core.training.ddpg import DDPG
 from hnrn_core.training.hybrid_reward import HybridReward, goal_distance
 from hnrn_core.world import World
@@ -53,7 +54,7 @@ def single_target_scenario(seed: int) -> Scenario:
 
 
 class RegimeTrainer(Trainer):
-    """collision_only.Trainer with the target-aware actor, the hybrid reward and (two-stage) a
+    """ddpg_loop.Trainer with the target-aware actor, the hybrid reward and (two-stage) a
     first stage in single-robot worlds."""
 
     def __init__(self, cfg: TrainConfig, regime: str, run_dir, log=None, eval_fn=None,
@@ -126,7 +127,7 @@ class RegimeTrainer(Trainer):
             terminated = hit | arrived
             truncated = cap & ~terminated
             a = active
-            self.agent.add(x[a], a_taken[a], r[a], target_aware_input(nobs)[a], terminated[a], truncated[a])
+            self.agent.add(Transition(x[a], a_taken[a], r[a], target_aware_input(nobs)[a], terminated[a], truncated[a]))
             rewards.append(r[a])
             if cap or world.all_done:
                 slots[k] = self._new_stage1_slot() if stage1 else self._new_slot(k)
@@ -153,7 +154,6 @@ def train_regime(args) -> int:
     import torch
     from tqdm import tqdm
 
-    from hnrn_core.policies.two_stage import WEIGHTS_DIR
     from hnrn_core.training.ddpg import DDPGConfig
     from hnrn_core.training.logs import CsvLog, plot_curves, record_manifest
 
@@ -177,7 +177,8 @@ def train_regime(args) -> int:
     stage1_updates = int(round(fraction * cfg.updates))
     run_dir = Path(args.run_dir if args.run_dir != "runs/ddpg" else f"runs/ddpg-{regime}")
     run_dir.mkdir(parents=True, exist_ok=True)
-    out = None if (args.out or "").lower() == "none" else (Path(args.out) if args.out else WEIGHTS_DIR)
+    # the run folder unless `--out` names another (the shipped weights change only when named)
+    out = None if (args.out or "").lower() == "none" else (Path(args.out) if args.out else run_dir / "weights")
     eval_fn = make_actor_eval_fn(cfg.eval_scenario, cfg.eval_episodes) if args.eval_every else None
     log = CsvLog(run_dir / "train.csv", resume=args.resume)
     trainer = RegimeTrainer(cfg, regime, run_dir, log, eval_fn, stage1_updates=stage1_updates,

@@ -128,7 +128,7 @@ def test_parked_targets_lie_among_standing_discs_as_close_as_random_n_packs_robo
 
 
 def test_training_layouts_are_the_registry_scenarios():
-    from hnrn_core.training.collision_only import training_scenario
+    from hnrn_core.training.training_scenarios import training_scenario
 
     for name in ("ring-4", "crossing-8", "dense-16", "parked-8", "random-20"):
         a, b = training_scenario(name, 3), make_scenario(name, 3)
