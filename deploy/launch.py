@@ -21,13 +21,12 @@ connects to it as a client, multicast and gossip scouting off.
 
 from __future__ import annotations
 
-import argparse
 import json
 import signal
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import psutil
@@ -87,10 +86,14 @@ class LaunchConfig:
     world_scenarios: list[str] | None = None
     """One scenario per world (w0, w1, ...) instead of `scenario` for all (a training mix)."""
     external_learner: bool = False
-    """With `learn`: the learner is the calling process (`hnrn train ddpg --distributed`), not a
-    child; the worlds still wait for its liveliness token."""
+    """With `learn`: the learner is not a child: the calling process (`hnrn train ddpg
+    --distributed`) or `hnrn serve learner` on another host; the worlds still wait for its
+    liveliness token."""
     port: int | None = None
-    """The router's port (default a free one)."""
+    """The router's loopback port (default a free one)."""
+    listen: list[str] = field(default_factory=list)
+    """More endpoints the router listens on (e.g. tcp/0.0.0.0:7447): where services on other
+    hosts connect."""
     agent_args: list[str] = field(default_factory=list)
     """Extra arguments of every agent (e.g. its reward spec)."""
 
@@ -218,6 +221,7 @@ def launch(cfg: LaunchConfig, out=sys.stderr, stop=None) -> LaunchResult:
     cfg.scenario, _ = resolve_scenario(cfg.scenario, cfg.agents)
     if cfg.worlds < 1:
         raise UserError(f"--worlds must be >= 1, got {cfg.worlds}")
+    _tcp_listen(cfg.listen)
     scenarios = list(cfg.world_scenarios or [cfg.scenario] * cfg.worlds)
     if len(scenarios) != cfg.worlds:
         raise UserError(f"{len(scenarios)} world scenarios for {cfg.worlds} worlds")
@@ -281,9 +285,16 @@ def launch(cfg: LaunchConfig, out=sys.stderr, stop=None) -> LaunchResult:
     cpu_by_role: dict = {}
     recordings: list[str] = []
     try:
-        sup.spawn("router", "router", ["router", "--listen", endpoint])
+        sup.spawn("router", "router", ["router", "--listen", endpoint, *[a for e in cfg.listen for a in ("--listen", e)]])
         if not wait_for_port("127.0.0.1", port, 10.0):
             raise UserError(f"the zenoh router did not come up on {endpoint}: see {log_dir}/router.log")
+        for host, extra in _tcp_listen(cfg.listen):
+            if not wait_for_port("127.0.0.1" if host in ("0.0.0.0", "[::]") else host, extra, 10.0):
+                raise UserError(f"the zenoh router could not listen on {host}:{extra} (an address of this host? a free "
+                                f"port?): see {log_dir}/router.log")
+        if cfg.learn and cfg.external_learner and cfg.listen:
+            print(f"hnrn launch: the worlds wait for a learner: on another host run `hnrn serve learner --connect "
+                  f"{cfg.listen[0].replace('0.0.0.0', 'THIS_HOST')} --worlds {','.join(worlds)}`", file=out, flush=True)
         expected = {(w, f"robot{i}") for j, w in enumerate(worlds) for i in range(counts[j])}
         observer = FleetObserver(endpoint, worlds, clock=cfg.progress, events=True, expected_live=expected)
         if cfg.record:
@@ -352,6 +363,18 @@ def launch(cfg: LaunchConfig, out=sys.stderr, stop=None) -> LaunchResult:
         rc = EXIT_COMPLETED_WITH_FAILURES
     return LaunchResult(rc, results, startup, time.monotonic() - t0, max_rss, cfg.record, str(log_dir), learner, exp_rate,
                         sup.all_pids(), cpu_by_role, [d.as_dict() for d in sup.deaths], recordings)
+
+
+def _tcp_listen(endpoints: list[str]) -> list[tuple[str, int]]:
+    """(host, port) of each tcp/HOST:PORT endpoint; UserError naming a malformed one."""
+    out = []
+    for e in endpoints:
+        proto, _, rest = e.partition("/")
+        host, _, port = rest.rpartition(":")
+        if proto != "tcp" or not host or not port.isdigit():
+            raise UserError(f"--listen {e!r}: pass tcp/ADDRESS:PORT, e.g. tcp/0.0.0.0:7447")
+        out.append((host, int(port)))
+    return out
 
 
 def restart_file(record: str, start: int) -> str:
@@ -427,63 +450,3 @@ def _supervise(cfg: LaunchConfig, sup: Supervisor, observer, worlds, t0, out, st
     finally:
         if bar is not None:
             bar.close()
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", default="circle-4", help="scenario, e.g. circle-16 (or a family with --agents)")
-    parser.add_argument("--agents", type=int, default=None, help="robots = agent processes per world")
-    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
-                        help="lockstep: step when every command is in (deterministic); realtime: 10 Hz with a 0.3 s watchdog")
-    parser.add_argument("--learn", action="store_true", help="agents publish experience, a learner trains and publishes weights")
-    parser.add_argument("--record", default=None, metavar="FILE.mcap", help="record every message to this MCAP file")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--backend", choices=("fast", "pybullet"), default="fast")
-    parser.add_argument("--episodes", type=int, default=1, help="episodes per world (0 = until --duration)")
-    parser.add_argument("--max-steps", type=int, default=None, help="step cap per episode (default 600 = 60 s)")
-    parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
-    parser.add_argument("--policy", default="hnrn", help="agent method (default hnrn)")
-    parser.add_argument("--worlds", type=int, default=1, help="world services feeding one learner (scale-out)")
-    parser.add_argument("--foxglove", action="store_true", help="also serve the live run to Foxglove on ws://127.0.0.1:8765")
-    parser.add_argument("--ros2", action="store_true",
-                        help="also publish the fleet on ROS 2 (/robotN/scan, /robotN/odom, /robotN/goal_pose, "
-                             "/robotN/cmd_vel, /clock, /tf; needs the ros2 extra, see docs/ros2.md)")
-    parser.add_argument("--log-dir", default=None, help="children's logs (default a temporary directory)")
-    parser.add_argument("--json", action="store_true", help="print the result as JSON")
-    parser.add_argument("--no-progress", action="store_true")
-    parser.add_argument("--respawn", action="store_true",
-                        help="restart dead agents, learner, recorder and Foxglove bridge (back-off 0.5 s doubling to 8 s, "
-                             "at most 5 restarts a minute each); without it the run goes on without them")
-    parser.add_argument("--restart-budget", type=int, default=5, metavar="N",
-                        help="--respawn: restarts of one process allowed within --restart-window before it is given up")
-    parser.add_argument("--restart-window", type=float, default=60.0, metavar="S")
-    parser.add_argument("--startup-timeout", type=float, default=60.0, metavar="S",
-                        help="seconds the world waits for every agent; then it starts with those that are live "
-                             "(the others' robots lost until their agents come)")
-    parser.add_argument("--no-pin-agents", action="store_true",
-                        help="let Linux place the agent processes (default: agent i pinned to CPU i mod n, so agents "
-                             "woken together spread over every core even when another process holds one)")
-
-
-def config_from_args(args) -> LaunchConfig:
-    if args.episodes < 0:
-        raise UserError(f"--episodes must be >= 0, got {args.episodes}")
-    if args.episodes == 0 and args.duration is None:
-        raise UserError("--episodes 0 runs forever: pass --duration SECONDS")
-    if args.restart_budget < 0 or not args.restart_window > 0 or not args.startup_timeout > 0:
-        raise UserError("--restart-budget must be >= 0, --restart-window and --startup-timeout positive")
-    return LaunchConfig(scenario=args.scenario, agents=args.agents, mode=args.mode, learn=args.learn, record=args.record,
-                        seed=args.seed, backend=args.backend, episodes=args.episodes, max_steps=args.max_steps,
-                        policy=args.policy, worlds=args.worlds, foxglove=args.foxglove, log_dir=args.log_dir,
-                        progress=not args.no_progress, duration_s=args.duration, pin_agents=not args.no_pin_agents,
-                        respawn=args.respawn, ros2=args.ros2, startup_timeout_s=args.startup_timeout,
-                        restart_policy=RestartPolicy(budget=args.restart_budget, window_s=args.restart_window))
-
-
-def run(args) -> int:
-    res = launch(config_from_args(args))
-    if args.json:
-        print(json.dumps(asdict(res), default=str))
-    else:
-        for line in summary_lines(res):
-            print(line)
-    return res.returncode

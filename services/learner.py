@@ -144,8 +144,13 @@ class Learner:
         self.successes: deque = deque(maxlen=20)
         self.episodes_seen = 0
         self.rows_at_start = self.rows
+        self.updates_at_start = self.ddpg.updates
+        self.published = 0
         self.t0 = time.monotonic()
         self.first_row_t: float | None = None
+        self.last_row_t: float | None = None
+        self.first_update_t: float | None = None  # the start of the first round of updates
+        self.last_update_t: float | None = None  # the end of the last
         self.last_loss = {"actor_loss": float("nan"), "critic_loss": float("nan")}
         keys = ["hnrn/*/*/experience"] if cfg.worlds == "*" else [f"hnrn/{w.strip()}/*/experience" for w in cfg.worlds.split(",")]
         self.subs = [session.declare_subscriber(k, self._on_experience) for k in keys]
@@ -210,7 +215,8 @@ class Learner:
             self.rows += item.rows
             self.rewards.extend(item.reward.tolist())
             self.budget += item.rows * self.cfg.updates_per_transition
-            self.first_row_t = self.first_row_t or time.monotonic()
+            self.last_row_t = time.monotonic()
+            self.first_row_t = self.first_row_t or self.last_row_t
             n += item.rows
 
     def train(self) -> int:
@@ -220,8 +226,10 @@ class Learner:
         n = min(int(self.budget), self.cfg.max_updates_per_round)
         if n <= 0:
             return 0
+        self.first_update_t = self.first_update_t or time.monotonic()
         self.last_loss = self.ddpg.update(n)
         self.budget -= n
+        self.last_update_t = time.monotonic()
         return n
 
     def publish(self) -> None:
@@ -236,6 +244,7 @@ class Learner:
         payload = msg.encode_actor(self.version, self.ddpg.actor_params(), self.ddpg.updates, "learner", time.time_ns())
         for w in sorted(self.worlds_seen):
             self._publisher(w).put(payload)
+        self.published += 1
 
     def checkpoint(self) -> None:
         if self.ckpt is None:
@@ -244,10 +253,16 @@ class Learner:
         self.ddpg.save(self.ckpt, extra={"version": self.version, "rows": self.rows})
 
     def stats(self) -> dict:
-        span = time.monotonic() - (self.first_row_t or self.t0)
+        # Rates over the time experience came (first to last row) and updates ran, not over the
+        # learner's whole life: a learner on another host starts before the fleet and ends after it.
+        span = (self.last_row_t or time.monotonic()) - (self.first_row_t or self.t0)
+        upd_span = (self.last_update_t or 0.0) - (self.first_update_t or 0.0)
+        updates = self.ddpg.updates - self.updates_at_start
         return {"updates": self.ddpg.updates, "version": self.version, "rows": self.rows,
                 "rows_this_run": self.rows - self.rows_at_start,
                 "experience_per_s": (self.rows - self.rows_at_start) / span if span > 0 else None,
+                "updates_per_s": updates / upd_span if upd_span > 0 else None,
+                "published_this_run": self.published,
                 "worlds": sorted(self.worlds_seen), "episodes_seen": self.episodes_seen,
                 "recent_success_rate": float(np.mean(self.successes)) if self.successes else None,
                 "rejected": self.guard.snapshot()["rejected"], **self.last_loss}

@@ -19,6 +19,8 @@ BENCHES: list[tuple[str, str, str]] = [
     ("policy", "tools.bench_policy", "policy side: hazard filter update vs hmmlearn, agent step and start-up"),
     ("hazard", "tools.bench_policy", "alias of `policy`"),
     ("codec", "tools.bench_codec", "per-step messages coded by services/wire.py vs protobuf alone, us per message"),
+    ("learner-netns", "deploy.netns_learner",
+     "the learner in its own network namespace (as on another host) vs beside the fleet: experience/s, updates/s, swaps"),
     ("ros2", "tools.bench_ros2", "ROS 2 bridges: scan -> cmd_vel round trip vs pure rclpy, fleet bridge CPU per robot"),
 ]
 

@@ -21,7 +21,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("train", "tools.train", "train a model: hmm, ddpg, supervised, e2e-rl, two-stage"),
     ("bench", "tools.bench", "benchmarks printing JSON: world, distributed, soak, policy, codec, ros2"),
     ("plots", "tools.plots", "figures from training logs: fig4 (actor loss, success with 20 robots, per regime)"),
-    ("launch", "deploy.launch", "spawn world, agents, recorder (and learner) over Zenoh on this machine"),
+    ("launch", "deploy.launch_cli", "spawn world, agents, recorder (and learner) over Zenoh on this machine"),
     ("replay", "tools.replay", "re-publish, render or verify an MCAP recording"),
     ("demo", "tools.demo", "the main job: a local multi-process run on loopback, recorded"),
     ("serve", "services.main", "run one service (world, agent, learner, recorder) in this process"),
