@@ -15,8 +15,9 @@ the recording) and listed in the summary; the exit code is then `EXIT_COMPLETED_
 A dead world or router ends the run (exit 1), with or without `--respawn`: the world holds the
 episode's state, and every session's link goes through the router.
 
-One Zenoh config for all: the router listens on tcp/127.0.0.1:<free port>, every service
-connects to it as a client, multicast and gossip scouting off.
+One Zenoh config for all: the router listens on tcp/127.0.0.1:<free port> (and on `--listen`
+endpoints, for services on other hosts: a learner there with `--no-local-learner`), every
+service connects to it as a client, multicast and gossip scouting off.
 """
 
 from __future__ import annotations
