@@ -65,7 +65,8 @@ class LearnerNetns:
 
         why = netns_unavailable()
         if why:
-            raise UserError(f"network namespaces unavailable: {why}; {NOT_PERMITTED}")
+            raise UserError(f"network namespaces unavailable: {why} (sudo .venv/bin/hnrn bench learner-netns); "
+                            "without them, run the learner on another host as docs/design.md says")
         taken = subprocess.run(["ip", "-o", "-4", "addr", "show"], capture_output=True, text=True).stdout
         for line in taken.splitlines():
             if f" {self.outer_addr.rpartition('.')[0]}." in line:

@@ -40,8 +40,8 @@ def test_no_namespaces_is_one_clear_error(monkeypatch):
     import deploy.security.netns_harness as harness
     from deploy.netns_learner import LearnerNetns
 
-    monkeypatch.setattr(harness, "netns_unavailable", lambda: "`ip netns add` is not permitted here")
-    with pytest.raises(UserError, match="not permitted here.*run it as root"):
+    monkeypatch.setattr(harness, "netns_unavailable", lambda: "`ip netns add` is not permitted here; run as root")
+    with pytest.raises(UserError, match="not permitted here; run as root .sudo .*another host"):
         with LearnerNetns(subnet="10.201.0", tag="t2"):
             pass
 
