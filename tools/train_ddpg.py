@@ -14,90 +14,95 @@ import sys
 from pathlib import Path
 
 
-def add_arguments(p) -> None:
+def train_flags() -> dict:
+    """How TrainConfig's fields (and its DDPGConfig's) appear as `hnrn train ddpg` options where
+    not `--field-name` with the field's type, default and docstring (hnrn_core/config_args.py)."""
+    from hnrn_core.config_args import Flag, comma_list
     from hnrn_core.policies.scripted import AVOIDANCES
+    from hnrn_core.training.memory import VARIANTS
+    from hnrn_core.training.training_scenarios import parse_eval_scenarios, parse_scenario_mix
+
+    return {
+        "max_wall_s": Flag(("--max-wall-s", "--duration")),
+        "scenario_mix": Flag("--scenarios", to_field=parse_scenario_mix, show=",".join,
+                             help="scenario mix: registry names, ring-N, crossing-N, dense-N (default: %(default)s)"),
+        "behaviour": Flag(choices=("hnrn", "actor")),
+        "variant": Flag(choices=VARIANTS, help=(
+            "hnrn: the paper's scan-only actor (collision-only reward; exports actor_paper.npz, ddpg_paper.pt, "
+            "which hnrn-paper and ddpg run); memory: the shipped hnrn actor (scan history, target command, "
+            "velocity and lambda_s in; progress + arrival + collision reward, inside the deployed fused loop; "
+            "exports actor.npz, ddpg.pt); plus: the hnrn-plus residual actor (exports actor_plus.npz, ddpg_plus.pt)")),
+        "lambda_mode": Flag(choices=("rank", "expected")),
+        "reward_range_m": Flag(parse=float, show=lambda v: v or 0.0, to_field=lambda v: float(v) if v else None,
+                               help="eq-5 coverage of the reward on the scan clipped at this range, m "
+                                    "(default: %(default)s; 0 = the full range)"),
+        "collision_terminal": Flag("--collision-bootstrap", clear=True, help=(
+            "a collision ends the robot's episode but is not terminal for the value (see TrainConfig.collision_terminal)")),
+        "critic_sees_target": Flag("--scan-only-critic", clear=True, help=(
+            "variant hnrn: the critic sees the scan only, like the actor (default: it also sees the target command "
+            "and velocity)")),
+        "prior": Flag(choices=("none", "orca", *AVOIDANCES), show=lambda v: v or "none",
+                      to_field=lambda v: "" if v == "none" else v, help=(
+            "start the actor before DDPG: orca = DAgger of orca-tuned's crossings into the actor's part of eq 9 "
+            "(variant memory; hnrn_core/training/distill.py), or imitate a scripted avoidance "
+            "(hnrn_core/policies/scripted.py); none: a random actor (default: %(default)s)")),
+        "eval_scenario": Flag("--eval-scenarios", to_field=parse_eval_scenarios),
+        "hidden": comma_list(int, help="hidden layer sizes, comma-separated (default: %(default)s)"),
+        "anchor_weight": Flag("--prior-weight", help=(
+            "weight of the squared distance to the imitated prior actor in the actor loss (TD3+BC style; "
+            "default: %(default)s)")),
+    }
+
+
+def train_config(args):
+    """The TrainConfig that `hnrn train ddpg` options describe."""
+    from hnrn_core.config_args import config_from_args
     from hnrn_core.training.ddpg_loop import TrainConfig
 
-    d = TrainConfig()
-    p.add_argument("--regime", choices=["collision-only", "hybrid", "two-stage"], default="collision-only",
+    return config_from_args(TrainConfig(), args, train_flags())
+
+
+def regime_config(args):
+    """The TrainConfig of `--regime hybrid|two-stage`, refusing the options those regimes do not read."""
+    from hnrn_core.config_args import changed_fields, option_name
+    from hnrn_core.errors import UserError
+    from hnrn_core.training.ddpg_loop import TrainConfig
+    from hnrn_core.training.regimes import REGIME_UNUSED
+
+    cfg, flags = train_config(args), train_flags()
+    unused = changed_fields(cfg, TrainConfig(), REGIME_UNUSED)
+    if unused:
+        raise UserError(f"--regime {args.regime} does not use {', '.join(option_name(n, flags) for n in unused)} "
+                        "(options of the collision-only trainer): drop them")
+    return cfg
+
+
+def add_arguments(p) -> None:
+    from hnrn_core.config_args import add_config_arguments
+    from hnrn_core.training.ddpg_loop import TrainConfig
+
+    g = p.add_argument_group("run")
+    g.add_argument("--regime", choices=["collision-only", "hybrid", "two-stage"], default="collision-only",
                    help="collision-only: the reward inside HNRN (default); hybrid / two-stage: the Fig 4 comparisons")
-    p.add_argument("--seed", type=int, default=d.seed, help="seed of everything (default: %(default)s)")
-    p.add_argument("--updates", type=int, default=d.updates, help="gradient steps (default: %(default)s)")
-    p.add_argument("--max-wall-s", "--duration", dest="max_wall_s", type=float, default=d.max_wall_s,
-                   help="wall-time budget in s (default: %(default)s)")
-    p.add_argument("--worlds", type=int, default=d.worlds,
-                   help="worlds stepped side by side; with --distributed, world services (default: %(default)s)")
-    p.add_argument("--distributed", action="store_true",
+    g.add_argument("--distributed", action="store_true",
                    help="the same training with its experience from agent processes over Zenoh (one per robot), fed by "
                         "--worlds world services in lockstep (world j runs the j-th scenario of --scenarios); this "
                         "process is their learner and publishes an actor to them only when it beats theirs on the "
                         "periodic evaluation")
-    p.add_argument("--json", action="store_true", help="print the summary as one JSON line (it names the weights directory)")
-    p.add_argument("--episode-steps", type=int, default=d.episode_steps, help="training episode cap (Table 1: 30)")
-    p.add_argument("--world-steps", type=int, default=d.world_steps,
-                   help="steps a world lives before a new layout (default %(default)s = fresh layout per episode)")
-    p.add_argument("--scenarios", default=",".join(d.scenario_mix),
-                   help="scenario mix: registry names, ring-N, crossing-N, dense-N (default: %(default)s)")
-    p.add_argument("--behaviour", choices=["hnrn", "actor"], default=d.behaviour,
-                   help="roll-outs with the fused HNRN policy (default) or the actor alone")
-    p.add_argument("--variant", choices=["hnrn", "memory", "plus"], default=d.variant,
-                   help="hnrn: the paper's scan-only actor (collision-only reward; exports actor_paper.npz, ddpg_paper.pt, "
-                        "which hnrn-paper and ddpg run); memory: the shipped hnrn actor (scan history, target command, "
-                        "velocity and lambda_s in; progress + arrival + collision reward, inside the deployed fused loop; "
-                        "exports actor.npz, ddpg.pt); plus: the hnrn-plus residual actor (exports actor_plus.npz, ddpg_plus.pt)")
-    p.add_argument("--movers", type=float, default=d.movers,
-                   help="fraction of training robots driven by the target controller alone, never yielding (default: %(default)s)")
-    p.add_argument("--reward-range-m", type=float, default=d.reward_range_m,
-                   help="eq-5 coverage of the reward on the scan clipped at this range, m (default: %(default)s; 0 = the full range)")
-    p.add_argument("--collision-penalty", type=float, default=d.collision_penalty,
-                   help="reward of a collision step, < 0 (default: %(default)s)")
-    p.add_argument("--collision-bootstrap", action="store_true",
-                   help="a collision ends the robot's episode but is not terminal for the value (see TrainConfig.collision_terminal)")
-    p.add_argument("--eval-scenarios", default=d.eval_scenario,
-                   help="periodic evaluation (and best-actor choice): comma-separated scenarios, --eval-episodes of each (default: %(default)s)")
-    p.add_argument("--scan-only-critic", action="store_true",
-                   help="variant hnrn: the critic sees the scan only, like the actor (default: it also sees the target command and velocity)")
-    p.add_argument("--prior", choices=["none", "orca", *AVOIDANCES], default=d.prior or "none",
-                   help="start the actor before DDPG: orca = DAgger of orca-tuned's crossings into the actor's part of eq 9 "
-                        "(variant memory; hnrn_core/training/distill.py), or imitate a scripted avoidance "
-                        "(hnrn_core/policies/scripted.py); default: none, a random actor")
-    p.add_argument("--prior-episodes", type=int, default=d.prior_episodes,
-                   help="roll-outs the imitation learns from (orca: per DAgger round; default: %(default)s)")
-    p.add_argument("--prior-rounds", type=int, default=d.prior_rounds,
-                   help="--prior orca: DAgger rounds, the first driven by ORCA alone (default: %(default)s)")
-    p.add_argument("--prior-updates", type=int, default=d.prior_updates,
-                   help="regression steps of the imitation (orca: after each DAgger round; default: %(default)s)")
-    p.add_argument("--prior-weight", type=float, default=d.ddpg.anchor_weight,
-                   help="weight of the squared distance to the imitated prior actor in the actor loss (TD3+BC style; default: %(default)s)")
-    p.add_argument("--critic-warmup", type=int, default=d.critic_warmup,
-                   help="the first N DDPG updates train the critic only (default: %(default)s)")
-    p.add_argument("--noise", type=float, default=d.noise, help="initial exploration noise std (default: %(default)s)")
-    p.add_argument("--noise-correlation", type=float, default=d.noise_correlation,
-                   help="AR(1) step-to-step correlation of the exploration noise, 0 = white (default: %(default)s)")
-    p.add_argument("--noise-final", type=float, default=d.noise_final, help="final exploration noise std (default: %(default)s)")
-    p.add_argument("--learning-starts", type=int, default=d.learning_starts, help="transitions before updating")
-    p.add_argument("--updates-per-step", type=int, default=d.updates_per_step, help="gradient steps per world step")
-    p.add_argument("--actor-lr", type=float, default=d.ddpg.actor_lr, help="Table 1: 1e-4")
-    p.add_argument("--critic-lr", type=float, default=d.ddpg.critic_lr, help="Table 1: 1e-5")
-    p.add_argument("--tau", type=float, default=d.ddpg.tau, help="soft update (Table 1's swapped gamma): 0.001")
-    p.add_argument("--gamma", type=float, default=d.ddpg.gamma, help="discount (Table 1's swapped tau): 0.99")
-    p.add_argument("--action-l2", type=float, default=d.ddpg.action_l2, help="weight of mean(a^2) in the actor loss (default: %(default)s)")
-    p.add_argument("--hidden", default=",".join(map(str, d.ddpg.hidden)), help="hidden layer sizes (default: %(default)s)")
-    p.add_argument("--eval-every", type=int, default=d.eval_every, help="updates between HNRN evaluations on random-20")
-    p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="episodes per periodic evaluation")
-    p.add_argument("--eval-additions", action="store_true",
+    g.add_argument("--json", action="store_true", help="print the summary as one JSON line (it names the weights directory)")
+    g.add_argument("--eval-additions", action="store_true",
                    help="evaluate (and choose the best actor) with the deployed policy's additions: stall recovery, speed guard, "
                         "lambda_s cap (default: the paper's bare hierarchy)")
-    p.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, help="updates between checkpoints")
-    p.add_argument("--select", choices=["best", "final"], default="best",
+    g.add_argument("--select", choices=["best", "final"], default="best",
                    help="which actor to export: best periodic evaluation (default) or the last")
-    p.add_argument("--run-dir", default="runs/ddpg", help="checkpoint, CSV and PNG go here (default: %(default)s)")
-    p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt")
-    p.add_argument("--out", default=None,
+    g.add_argument("--run-dir", default="runs/ddpg", help="checkpoint, CSV and PNG go here (default: %(default)s)")
+    g.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt")
+    g.add_argument("--out", default=None,
                    help="also export to this weights directory, e.g. hnrn_core/weights to replace the shipped actor "
                         "(default: none; RUN_DIR/weights is always written)")
-    p.add_argument("--hmm", default=None, help="hazard model for the behaviour policy (default: OUT/hmm.npz, else the shipped one)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
+    g.add_argument("--hmm", default=None, help="hazard model for the behaviour policy (default: OUT/hmm.npz, else the shipped one)")
+    g.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
+    add_config_arguments(p, TrainConfig(), train_flags(), title="training (TrainConfig, hnrn_core/training/ddpg_loop.py)")
 
 
 def run(args) -> int:
@@ -108,7 +113,7 @@ def run(args) -> int:
             from hnrn_core.training.regimes import train_regime
         except ModuleNotFoundError as exc:
             raise UserError(f"regime {args.regime!r} needs hnrn_core.training.regimes, not in this build ({exc.name} missing)") from exc
-        return int(train_regime(args) or 0)
+        return int(train_regime(args, regime_config(args)) or 0)
 
     import torch
     from threadpoolctl import threadpool_limits
@@ -117,10 +122,8 @@ def run(args) -> int:
     from hnrn_core.policies.hazard import HazardModel
     from hnrn_core.policies.hnrn import WEIGHTS_DIR
     from hnrn_core.policies.numpy_actor import NumpyActor
-    from hnrn_core.training.ddpg_loop import Trainer, TrainConfig
+    from hnrn_core.training.ddpg_loop import Trainer
     from hnrn_core.training.periodic_eval import make_eval_fn
-    from hnrn_core.training.training_scenarios import parse_eval_scenarios, parse_scenario_mix
-    from hnrn_core.training.ddpg import DDPGConfig
     from hnrn_core.training.logs import CsvLog, plot_curves, record_manifest
 
     torch.set_num_threads(args.threads)
@@ -128,30 +131,17 @@ def run(args) -> int:
     threadpool_limits(args.threads)
     out = None if (args.out or "none").lower() == "none" else Path(args.out)
     hmm_path = Path(args.hmm) if args.hmm else ((out / "hmm.npz") if out is not None and (out / "hmm.npz").exists() else WEIGHTS_DIR / "hmm.npz")
-    hazard = HazardModel.load(hmm_path) if args.behaviour == "hnrn" or args.eval_every else None
-    mix = parse_scenario_mix(args.scenarios)
-    if not args.collision_penalty < 0:
-        raise UserError(f"--collision-penalty must be negative, got {args.collision_penalty}")
-    prior = "" if args.prior == "none" else args.prior
-    if args.prior_weight and not prior:
+    cfg = train_config(args)
+    hazard = HazardModel.load(hmm_path) if cfg.behaviour == "hnrn" or cfg.eval_every else None
+    if not cfg.collision_penalty < 0:
+        raise UserError(f"--collision-penalty must be negative, got {cfg.collision_penalty}")
+    if cfg.ddpg.anchor_weight and not cfg.prior:
         raise UserError("--prior-weight needs --prior (the anchor is the imitated prior actor)")
-    if (prior == "orca") != (args.variant == "memory") and prior:
+    if (cfg.prior == "orca") != (cfg.variant == "memory") and cfg.prior:
         raise UserError("--prior orca goes with --variant memory (it distils into the memory actor's input), "
                         "the scripted priors with --variant hnrn")
-    if not 0.0 <= args.movers <= 1.0 or not 0.0 <= args.noise_correlation < 1.0:
+    if not 0.0 <= cfg.movers <= 1.0 or not 0.0 <= cfg.noise_correlation < 1.0:
         raise UserError("--movers must be in [0, 1] and --noise-correlation in [0, 1)")
-    hidden = tuple(int(h) for h in args.hidden.split(","))
-    cfg = TrainConfig(seed=args.seed, updates=args.updates, max_wall_s=args.max_wall_s, worlds=args.worlds,
-                      episode_steps=args.episode_steps, world_steps=args.world_steps, scenario_mix=mix, behaviour=args.behaviour, variant=args.variant, noise=args.noise,
-                      movers=args.movers, collision_penalty=args.collision_penalty, collision_terminal=not args.collision_bootstrap,
-                      eval_scenario=parse_eval_scenarios(args.eval_scenarios), noise_correlation=args.noise_correlation, critic_sees_target=not args.scan_only_critic,
-                      reward_range_m=None if not args.reward_range_m else float(args.reward_range_m),
-                      noise_final=args.noise_final, prior=prior, prior_episodes=args.prior_episodes, prior_rounds=args.prior_rounds,
-                      prior_updates=args.prior_updates, critic_warmup=args.critic_warmup, learning_starts=args.learning_starts,
-                      updates_per_step=args.updates_per_step, eval_every=args.eval_every,
-                      eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,
-                      ddpg=DDPGConfig(actor_lr=args.actor_lr, critic_lr=args.critic_lr, tau=args.tau, gamma=args.gamma, hidden=hidden,
-                                      action_l2=args.action_l2, anchor_weight=args.prior_weight))
     run_dir = Path(args.run_dir)
     eval_fn = (make_eval_fn(hazard, cfg.eval_scenario, cfg.eval_episodes, variant=cfg.variant, with_additions=args.eval_additions)
                if args.eval_every else None)

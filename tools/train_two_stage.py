@@ -26,6 +26,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from hnrn_core.training.regimes import train_regime
+    from tools.train_ddpg import regime_config
 
     args.regime = "two-stage"
-    return train_regime(args)
+    return train_regime(args, regime_config(args))

@@ -19,21 +19,22 @@ from hnrn_core.training.transitions import Transition
 @dataclass
 class DDPGConfig:
     actor_lr: float = 1e-4
-    """Table 1."""
+    """Adam learning rate of the actor (Table 1: 1e-4)."""
     critic_lr: float = 1e-5
-    """Table 1."""
+    """Adam learning rate of the critic (Table 1: 1e-5)."""
     batch_size: int = 128
-    """Table 1."""
+    """Rows sampled from the replay buffer per update (Table 1)."""
     gamma: float = 0.99
-    """Discount. Table 1 prints 'tau 0.99, gamma 0.001': the two are swapped."""
+    """Discount (Table 1's swapped tau: it prints 'tau 0.99, gamma 0.001')."""
     tau: float = 0.001
     """Soft target update rate (the 0.001 that Table 1 prints as gamma)."""
     buffer_size: int = 200_000
-    """Rows kept; with 20-80 robots stepping at once this is a few minutes of experience."""
+    """Replay buffer rows kept; with 20-80 robots stepping at once this is a few minutes of experience."""
     hidden: tuple[int, ...] = (128, 128)
     """Design choice (ours): two hidden ReLU layers of 128: a 60-D scan -> 2 actions is a small
     map, and a small actor keeps the shipped npz ~100 KB and numpy inference ~20 us."""
     grad_clip: float = 10.0
+    """Gradient norm clip of the actor's and the critic's updates."""
     action_l2: float = 0.0
     """Weight of mean(a^2) added to the actor loss (0 = plain DDPG). Where the collision-only Q is
     flat (open space: every action is as good) plain DDPG leaves the actor at an arbitrary, often

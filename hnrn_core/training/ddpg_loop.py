@@ -47,10 +47,11 @@ from hnrn_core.training.transitions import noise_at
 @dataclass
 class TrainConfig:
     seed: int = 0
+    """Seed of everything."""
     updates: int = 60_000
     """Stop after this many gradient steps."""
     max_wall_s: float = 1800.0
-    """...or after this much wall time (the 30-minute budget), whichever comes first."""
+    """Wall-time budget in s (the 30-minute budget): training stops at `updates` or at this, whichever comes first."""
     worlds: int = 4
     """Worlds stepped side by side (a fleet: world services, world j running the j-th scenario of
     the mix in turn)."""
@@ -62,11 +63,11 @@ class TrainConfig:
     episodes start mid-run, among robots already parked on their targets (which the evaluation
     is full of and fresh layouts never show)."""
     scenario_mix: tuple[str, ...] = ("random-24", "random-32", "dense-16", "ring-12", "ring-8", "obstacles-16")
-    """Registry names, plus `ring-N` (N robots on a 1.2-3 m circle), `crossing-N` (on a 2-5 m circle
+    """The training layouts, one drawn for each new world: registry names, plus `ring-N` (N robots on a 1.2-3 m circle), `crossing-N` (on a 2-5 m circle
     anywhere in the arena) and `dense-N` (random in a 6-8 m square); all cross to the opposite or a
     random point."""
     behaviour: str = "hnrn"
-    """'hnrn' (fused, as deployed) or 'actor' (actor alone)."""
+    """Roll-outs with the fused HNRN policy ('hnrn', as deployed) or the actor alone ('actor')."""
     variant: str = "hnrn"
     """'hnrn': the paper's scan-only actor, collision-only reward. 'plus': the hnrn-plus actor
     (scan + target command in, hybrid reward: progress, arrival and collision). 'memory': the
@@ -75,6 +76,8 @@ class TrainConfig:
     guard, lambda_s cap; no stall recovery, so that the actor learns to resolve encounters
     itself) with the progress + arrival + collision reward (memory_reward says why)."""
     lambda_mode: str = "rank"
+    """How the behaviour policy maps the HMM's filtered state to lambda_s: 'rank' (of the most
+    probable state, the paper's) or 'expected' (rank under the posterior)."""
     reward_range_m: float | None = REWARD_RANGE_M
     """Eq-5 coverage of the reward on the scan clipped at this range (None = the full 3.5 m).
     Design choice (ours): the same near-field view as the hazard evaluator. On the full range the
@@ -83,7 +86,7 @@ class TrainConfig:
     the reward hardly tells a robot stuck in front of a neighbour from one driving past a wall.
     Clipped at 1.0 m the first costs 0 and the second -0.07 per step."""
     collision_penalty: float = COLLISION_PENALTY
-    """Reward of the step on which a robot touches anything (its episode ends there)."""
+    """Reward of the step on which a robot touches anything, < 0 (its episode ends there)."""
     collision_terminal: bool = True
     """True: a collision is terminal (no bootstrap: nothing after it counts). False: it ends the
     robot's episode but its value goes on (bootstrapped like the cap). Why the option: every
@@ -106,10 +109,11 @@ class TrainConfig:
     robots stall face to face. A mover keeps coming, so the actor only avoids it by getting out
     of its way: turning and driving on, which is what lets the fused robots pass each other."""
     prior: str = ""
-    """'' = a random initial actor (plain DDPG); 'turn-and-drive' = the actor first imitates the
-    scripted avoidance of hnrn_core.policies.scripted (hnrn_core.training.prior says why)."""
+    """'' = a random initial actor (plain DDPG); 'orca' = DAgger of orca-tuned's crossings into the
+    memory actor's part of eq 9 (hnrn_core/training/distill.py); a scripted avoidance's name
+    (e.g. 'turn-and-drive') = the actor first imitates it (hnrn_core.training.prior says why)."""
     prior_episodes: int = 90
-    """Roll-outs of the scripted HNRN policy whose states the imitation learns from."""
+    """Roll-outs the imitation learns from (prior 'orca': per DAgger round)."""
     prior_updates: int = 8_000
     """Regression steps of the imitation (batch 512); prior 'orca': after each DAgger round."""
     prior_rounds: int = 5
@@ -118,7 +122,7 @@ class TrainConfig:
     """The first this many DDPG updates train the critic only. Why: a fresh critic's gradient is
     noise, and following it would erase an imitated actor before the critic knows what it does."""
     noise: float = 0.3
-    """Std of the Gaussian exploration noise on the collision action."""
+    """Initial std of the Gaussian exploration noise on the collision action."""
     noise_final: float = 0.1
     """Noise decays linearly to this over the run."""
     noise_correlation: float = 0.0
@@ -135,10 +139,13 @@ class TrainConfig:
     log_every: int = 500
     """Updates between CSV rows."""
     eval_every: int = 5_000
-    """Updates between evaluations of the full HNRN policy."""
+    """Updates between evaluations of the full HNRN policy (0 = none)."""
     eval_scenario: str = "random-20"
+    """Periodic evaluation (and best-actor choice): comma-separated scenarios, `eval_episodes` of each."""
     eval_episodes: int = 5
+    """Episodes per periodic evaluation, of each scenario."""
     checkpoint_every: int = 5_000
+    """Updates between checkpoints (RUN_DIR/checkpoint.pt, which `--resume` continues from)."""
     ddpg: DDPGConfig = field(default_factory=lambda: DDPGConfig(critic_lr=1e-3, tau=0.01))
     """Table 1 except the critic's learning rate: with Adam, a critic lr of 1e-5 moves Q by ~1e-5
     per step and cannot reach returns of -20..-100 within the 30-minute budget; 1e-3 (the usual

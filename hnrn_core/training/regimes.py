@@ -17,6 +17,7 @@ Arrival and collision are terminal here (the hybrid reward pays arrival once); t
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,7 @@ from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Scenario
 from hnrn_core.training.transitions import Transition, noise_at
 from hnrn_core.training.ddpg_loop import Trainer, TrainConfig
 from hnrn_core.training.periodic_eval import evaluation_summary
-from hnrn_core.training.training_scenarios import parse_eval_scenarios, parse_scenario_mix, training_scenario
+from hnrn_core.training.training_scenarios import training_scenario
 from hnrn_core.training.ddpg import DDPG
 from hnrn_core.training.hybrid_reward import HybridReward, goal_distance
 from hnrn_core.world import World
@@ -146,31 +147,29 @@ def make_actor_eval_fn(scenario: str, episodes: int, seed: int = 10_000):
     return fn
 
 
-def train_regime(args) -> int:
-    """`hnrn train ddpg --regime hybrid|two-stage` (and `hnrn train two-stage`): args are those of
-    tools/train_ddpg.py, plus optional stage1_fraction / stage1_worlds."""
+REGIME_UNUSED = ("world_steps", "variant", "lambda_mode", "reward_range_m", "collision_penalty", "collision_terminal",
+                 "critic_sees_target", "movers", "prior", "prior_episodes", "prior_updates", "prior_rounds",
+                 "noise_correlation", "anchor_weight")
+"""TrainConfig (and DDPGConfig) fields the regimes do not read: they have their own actor,
+reward, roll-outs and noise, and no prior to anchor to."""
+
+
+def train_regime(args, cfg: TrainConfig) -> int:
+    """`hnrn train ddpg --regime hybrid|two-stage` (and `hnrn train two-stage`): cfg is what the
+    options of tools/train_ddpg.py describe, args those options (with optional stage1_fraction /
+    stage1_worlds). The roll-outs are always the actor's alone."""
     import time
 
     import torch
     from tqdm import tqdm
 
-    from hnrn_core.training.ddpg import DDPGConfig
     from hnrn_core.training.logs import CsvLog, plot_curves, record_manifest
 
     regime = args.regime
     if regime not in REGIMES:
         raise UserError(f"unknown regime {regime!r}: use one of {', '.join(REGIMES)}")
+    cfg = replace(cfg, behaviour="actor")
     torch.set_num_threads(args.threads)
-    mix = parse_scenario_mix(args.scenarios)
-    hidden = tuple(int(h) for h in args.hidden.split(","))
-    cfg = TrainConfig(seed=args.seed, updates=args.updates, max_wall_s=args.max_wall_s, worlds=args.worlds,
-                      episode_steps=args.episode_steps, scenario_mix=mix, behaviour="actor", noise=args.noise,
-                      noise_final=args.noise_final, learning_starts=args.learning_starts,
-                      updates_per_step=args.updates_per_step, eval_every=args.eval_every,
-                      eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,
-                      eval_scenario=parse_eval_scenarios(getattr(args, "eval_scenarios", TrainConfig.eval_scenario)),
-                      ddpg=DDPGConfig(actor_lr=args.actor_lr, critic_lr=args.critic_lr, tau=args.tau, gamma=args.gamma,
-                                      hidden=hidden))
     fraction = float(getattr(args, "stage1_fraction", STAGE1_FRACTION)) if regime == "two-stage" else 0.0
     if not 0.0 <= fraction < 1.0:
         raise UserError(f"--stage1-fraction must be in [0, 1), got {fraction}")

@@ -1,0 +1,123 @@
+"""`hnrn train ddpg`'s training options are generated from TrainConfig (hnrn_core/config_args.py):
+every field is an option, the defaults parse back to `TrainConfig()`, and a value given on the
+command line lands in its field."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, replace
+
+import pytest
+
+from hnrn_core.config_args import Flag, add_config_arguments, config_fields, config_from_args, field_docs, first_sentence
+from hnrn_core.errors import UserError
+from hnrn_core.training.ddpg_loop import TrainConfig
+
+NOT_ON_THE_COMMAND_LINE: set[str] = set()
+"""TrainConfig fields deliberately without an option (none)."""
+
+
+def parser(module: str = "tools.train_ddpg") -> argparse.ArgumentParser:
+    import importlib
+
+    p = argparse.ArgumentParser()
+    importlib.import_module(module).add_arguments(p)
+    return p
+
+
+def config(*argv: str) -> TrainConfig:
+    from tools.train_ddpg import train_config
+
+    return train_config(parser().parse_args(list(argv)))
+
+
+def test_every_field_has_an_option_with_help():
+    actions = {a.dest: a for a in parser()._actions}
+    fields = {name for name, *_ in config_fields(TrainConfig())}
+    assert fields - NOT_ON_THE_COMMAND_LINE <= set(actions), sorted(fields - set(actions))
+    for name in fields - NOT_ON_THE_COMMAND_LINE:
+        assert actions[name].help and len(actions[name].help) > 10, name
+
+
+def test_the_defaults_parse_to_the_default_config():
+    assert config() == TrainConfig()
+    assert config() == config("--scenarios", ",".join(TrainConfig().scenario_mix), "--prior", "none")
+
+
+def test_the_flags_users_know_keep_their_names_and_defaults():
+    p = parser()
+    by_flag = {s: a for a in p._actions for s in a.option_strings}
+    for flag in ("--seed", "--updates", "--max-wall-s", "--duration", "--worlds", "--distributed", "--episode-steps",
+                 "--world-steps", "--scenarios", "--behaviour", "--variant", "--movers", "--reward-range-m",
+                 "--collision-penalty", "--collision-bootstrap", "--eval-scenarios", "--scan-only-critic", "--prior",
+                 "--prior-episodes", "--prior-rounds", "--prior-updates", "--prior-weight", "--critic-warmup", "--noise",
+                 "--noise-correlation", "--noise-final", "--learning-starts", "--updates-per-step", "--actor-lr",
+                 "--critic-lr", "--tau", "--gamma", "--action-l2", "--hidden", "--eval-every", "--eval-episodes",
+                 "--eval-additions", "--checkpoint-every", "--select", "--run-dir", "--resume", "--out", "--hmm",
+                 "--threads", "--regime", "--json"):
+        assert flag in by_flag, flag
+    assert by_flag["--hidden"].default == "128,128" and by_flag["--prior"].default == "none"
+    assert by_flag["--reward-range-m"].default == 1.0 and by_flag["--critic-lr"].default == 1e-3
+    assert set(by_flag["--variant"].choices) == {"hnrn", "memory", "plus"}
+    assert by_flag["--run-dir"].default == "runs/ddpg" and by_flag["--out"].default is None
+
+
+def test_values_given_land_in_their_fields():
+    got = config("--seed", "3", "--duration", "12", "--scenarios", "ring-8,dense-4", "--variant", "memory",
+                 "--prior", "orca", "--prior-weight", "0.3", "--collision-bootstrap", "--scan-only-critic",
+                 "--reward-range-m", "0", "--hidden", "64,32", "--actor-lr", "3e-4", "--eval-scenarios", "circle-4",
+                 "--lambda-mode", "expected", "--batch-size", "64")
+    d = TrainConfig()
+    want = replace(d, seed=3, max_wall_s=12.0, scenario_mix=("ring-8", "dense-4"), variant="memory", prior="orca",
+                   collision_terminal=False, critic_sees_target=False, reward_range_m=None, eval_scenario="circle-4",
+                   lambda_mode="expected",
+                   ddpg=replace(d.ddpg, anchor_weight=0.3, hidden=(64, 32), actor_lr=3e-4, batch_size=64))
+    assert got == want
+
+
+def test_a_bad_scenario_is_a_user_error():
+    with pytest.raises(UserError):
+        config("--scenarios", "no-such-layout")
+
+
+def test_the_regimes_refuse_options_they_do_not_read():
+    from tools.train_ddpg import regime_config
+
+    args = parser().parse_args(["--regime", "hybrid", "--movers", "0.5", "--collision-bootstrap"])
+    with pytest.raises(UserError, match="--movers, --collision-bootstrap|--collision-bootstrap, --movers"):
+        regime_config(args)
+    two_stage = parser("tools.train_two_stage").parse_args(["--updates", "40"])
+    assert regime_config(two_stage) == replace(TrainConfig(), updates=40)
+
+
+@dataclass
+class _Inner:
+    rate: float = 0.5
+    """Step size. Longer discussion that the help leaves out."""
+
+
+@dataclass
+class _Outer:
+    count: int = 2
+    """How many, e.g. two."""
+    on: bool = True
+    """Whether it runs."""
+    inner: _Inner = None  # type: ignore[assignment]
+
+    def __post_init__(self):
+        self.inner = self.inner or _Inner(rate=0.25)
+
+
+def test_the_generator_on_a_small_dataclass():
+    assert field_docs(_Outer)["count"] == "How many, e.g. two."
+    assert first_sentence(field_docs(_Inner)["rate"]) == "step size"
+    with pytest.raises(TypeError, match="defaults to True"):
+        add_config_arguments(argparse.ArgumentParser(), _Outer())
+    flags = {"on": Flag("--off", clear=True)}
+    p = argparse.ArgumentParser()
+    add_config_arguments(p, _Outer(), flags)
+    assert "step size (default: 0.25)" in p.format_help().replace("\n", " ").replace("  ", " ")
+    got = config_from_args(_Outer(), p.parse_args(["--off", "--rate", "2", "--count", "5"]), flags)
+    assert (got.count, got.on, got.inner.rate) == (5, False, 2.0)
+    with pytest.raises(KeyError):
+        add_config_arguments(argparse.ArgumentParser(), _Outer(), {"nope": Flag()})
