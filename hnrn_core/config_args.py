@@ -47,7 +47,7 @@ class Flag:
     clear: bool = False
     """A bool field that defaults to True: the flag (store_false) sets it to False."""
     skip: bool = False
-    """Not on the command line: the field keeps its default."""
+    """Not on the command line: the field (a nested dataclass: all of its fields) keeps its default."""
 
 
 SKIP = Flag(skip=True)
@@ -84,15 +84,17 @@ def first_sentence(text: str) -> str:
     return text[0].lower() + text[1:] if text[1:2].islower() else text
 
 
-def config_fields(config) -> list[tuple[str, Any, Any, type]]:
+def config_fields(config, flags: dict[str, Flag] | None = None) -> list[tuple[str, Any, Any, type]]:
     """(name, type annotation, default, owning class) of every leaf field of a dataclass
-    instance, nested dataclass fields flattened in declaration order."""
+    instance, nested dataclass fields flattened in declaration order (but for those `flags`
+    skips whole)."""
     out = []
     hints = typing.get_type_hints(type(config))
     for f in dataclasses.fields(config):
         value = getattr(config, f.name)
         if dataclasses.is_dataclass(value):
-            out.extend(config_fields(value))
+            if not (flags or {}).get(f.name, Flag()).skip:
+                out.extend(config_fields(value, flags))
         else:
             out.append((f.name, hints.get(f.name), value, type(config)))
     return out
@@ -146,11 +148,12 @@ def add_config_arguments(parser: argparse.ArgumentParser, config, flags: dict[st
                          title: str | None = None) -> None:
     """One option per field of `config` (an instance: its values are the defaults), as `flags` says."""
     flags = flags or {}
-    unknown = set(flags) - {name for name, *_ in config_fields(config)}
+    nested = {f.name for f in dataclasses.fields(config) if dataclasses.is_dataclass(getattr(config, f.name))}
+    unknown = set(flags) - nested - {name for name, *_ in config_fields(config)}
     if unknown:
         raise KeyError(f"flags for no field of {type(config).__name__}: {sorted(unknown)}")
     group = parser.add_argument_group(title) if title else parser
-    for name, hint, default, owner in config_fields(config):
+    for name, hint, default, owner in config_fields(config, flags):
         flag = flags.get(name, Flag())
         if not flag.skip:
             names, kw = _option(name, hint, default, owner, flag)
@@ -163,12 +166,11 @@ def config_from_args(config, args: argparse.Namespace, flags: dict[str, Flag] | 
     flags = flags or {}
     changes = {}
     for f in dataclasses.fields(config):
-        value = getattr(config, f.name)
+        value, flag = getattr(config, f.name), flags.get(f.name, Flag())
+        if flag.skip or not (dataclasses.is_dataclass(value) or hasattr(args, f.name)):
+            continue
         if dataclasses.is_dataclass(value):
             changes[f.name] = config_from_args(value, args, flags)
-            continue
-        flag = flags.get(f.name, Flag())
-        if flag.skip or not hasattr(args, f.name):
             continue
         parsed = getattr(args, f.name)
         changes[f.name] = flag.to_field(parsed) if flag.to_field else parsed

@@ -37,6 +37,7 @@ LOG_COLUMNS = FIG4_COLUMNS + ["iteration", "env_rows", "entropy", "approx_kl", "
 @dataclass
 class E2ETrainConfig:
     seed: int = 0
+    """Seeds torch, the sampler and the training layouts."""
     iterations: int = 600
     """PPO iterations (one batch of roll-out rows, then `epochs` passes of minibatch updates)."""
     rows_per_iteration: int = 8192
@@ -51,11 +52,17 @@ class E2ETrainConfig:
     max_wall_s: float = 0.0
     """Stop (checkpoint and export) after this much training wall time; 0 = no limit."""
     eval_scenario: str = "random-20"
+    """Scenario of the periodic evaluation."""
     eval_every: int = 10
+    """Iterations between periodic evaluations."""
     eval_episodes: int = 5
+    """Episodes per periodic evaluation."""
     checkpoint_every: int = 10
+    """Iterations between checkpoints."""
     run_dir: str = "runs/e2e-rl"
+    """Where log.csv, curves.png and checkpoint.pt go."""
     weights_out: str = str(WEIGHTS_DIR / WEIGHTS_FILE)
+    """Exported numpy weights ('' = do not export)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     input: E2EInputConfig = field(default_factory=E2EInputConfig)
     reward: HybridReward = field(default_factory=HybridReward)

@@ -20,7 +20,7 @@ class PPOConfig:
     hidden: tuple[int, ...] = (128, 128)
     """Hidden layer sizes of both actor and critic (ReLU), matching NumpyActor's layout."""
     lr: float = 3e-4
-    """Adam learning rate (actor, critic and log_std)."""
+    """Learning rate of Adam (actor, critic and log_std)."""
     gamma: float = 0.99
     """Discount per 0.1 s step."""
     gae_lambda: float = 0.95
@@ -32,8 +32,11 @@ class PPOConfig:
     minibatch: int = 1024
     """Rows per gradient step."""
     value_coef: float = 0.5
+    """Weight of the value loss in the PPO loss."""
     entropy_coef: float = 0.0
+    """Weight of the entropy bonus in the PPO loss."""
     max_grad_norm: float = 0.5
+    """Gradient norm clip per update."""
     init_log_std: float = -0.5
     """Initial exploration std exp(-0.5) = 0.61 in action units."""
 

@@ -121,3 +121,19 @@ def test_the_generator_on_a_small_dataclass():
     assert (got.count, got.on, got.inner.rate) == (5, False, 2.0)
     with pytest.raises(KeyError):
         add_config_arguments(argparse.ArgumentParser(), _Outer(), {"nope": Flag()})
+
+
+def test_e2e_rl_options_are_its_config_fields():
+    from hnrn_core.training.e2e_rl import E2ETrainConfig
+    from tools.train_e2e_rl import default_weights_out, e2e_flags
+
+    p = parser("tools.train_e2e_rl")
+    dests = {a.dest for a in p._actions}
+    assert {name for name, *_ in config_fields(E2ETrainConfig(), e2e_flags())} <= dests
+    assert not {"beams", "history", "arrival", "progress"} & dests  # the baseline's input and reward are fixed
+    # the one default that differs: a run exports into its run folder, not over the shipped weights
+    assert config_from_args(E2ETrainConfig(), p.parse_args([]), e2e_flags()) == replace(
+        E2ETrainConfig(), weights_out=default_weights_out())
+    got = config_from_args(E2ETrainConfig(), p.parse_args(["--rows", "64", "--scenarios", "circle-2, random-4",
+                                                           "--lr", "1e-3", "--hidden", "32,32"]), e2e_flags())
+    assert (got.rows_per_iteration, got.scenarios, got.ppo.lr, got.ppo.hidden) == (64, ("circle-2", "random-4"), 1e-3, (32, 32))
