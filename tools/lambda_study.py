@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from concurrent.futures import ProcessPoolExecutor
 
 Z95 = 1.959963984540054
@@ -53,10 +54,15 @@ def _cell(job: tuple) -> dict:
 
 
 def lambda_study(scenarios: list[str], modes: list[str], episodes: int, seed: int, workers: int,
-                 weights_dir: str | None = None, max_steps: int | None = None) -> list[dict]:
+                 weights_dir: str | None = None, max_steps: int | None = None, progress: bool = False) -> list[dict]:
+    """One row per (scenario, lambda mode), in that order; `progress` draws a bar on stderr."""
+    from tqdm import tqdm
+
     jobs = [(m, s, episodes, seed, weights_dir, max_steps) for s in scenarios for m in modes]
     with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
-        return list(pool.map(_cell, jobs))
+        cells = pool.map(_cell, jobs)
+        return list(tqdm(cells, total=len(jobs), desc=f"lambda study ({episodes} episodes/cell)", unit="cell",
+                         disable=not progress))
 
 
 def markdown(rows: list[dict]) -> str:
@@ -88,7 +94,8 @@ def run_study(args) -> int:
                 raise UserError(f"--lambda-modes: fixed lambda_s {value} is outside the HMM's range 1..10")
     scenarios = [s.strip() for s in (args.scenarios or "circle-16,random-20,random-32").split(",") if s.strip()]
     workers = args.workers or os.cpu_count() or 1
-    rows = lambda_study(scenarios, modes, args.episodes, args.seed, workers, args.weights_dir, args.max_steps)
+    rows = lambda_study(scenarios, modes, args.episodes, args.seed, workers, args.weights_dir, args.max_steps,
+                        progress=sys.stderr.isatty() or not getattr(args, "json", False))
     if args.json:
         print(json.dumps(rows))
     else:
