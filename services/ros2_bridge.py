@@ -174,7 +174,7 @@ def main(config: Ros2BridgeConfig) -> int:
     check_config(config)
     import_rclpy()
     stop = stop_on_signals()
-    ros = RosNode(config.node_name, spin=False)
+    ros = RosNode(config.node_name)
     cpu0 = time.process_time()
     try:
         with open_session(config.zenoh) as session:

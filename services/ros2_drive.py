@@ -164,6 +164,7 @@ class DriveBridge:
         self.node.create_subscription(LaserScan, self.topics["scan"], self._on_scan, qos("sensor"))
         self.node.create_subscription(Odometry, self.topics["odom"], self._on_odom, qos("sensor"))
         self.node.create_subscription(PoseStamped, self.topics["goal_pose"], self._on_goal, qos("reliable"))
+        ros.spin_subscriptions()
         enc = zenoh.Encoding(msg.MESSAGE_TYPES["state"].zenoh_encoding)
         self.state_pub = session.declare_publisher(msg.robot_key(WORLD, AGENT_ROBOT, "state"), encoding=enc,
                                                    congestion_control=zenoh.CongestionControl.BLOCK, express=True)

@@ -5,8 +5,8 @@ the ROS 2 bench): agents and `hnrn_core` never load rclpy (~0.3 s to import, ~68
 
 rclpy is initialised without its signal handlers: the process's own SIGINT/SIGTERM handling
 (`services.transport.stop_on_signals`) stops it, and `RosNode.close` shuts down in the order
-rclpy needs (executor, node, context; a context shut down while `spin` still runs in another
-thread aborts the process).
+rclpy needs (the subscription loop, node, context; a context shut down while a wait still runs
+in another thread aborts the process).
 """
 
 from __future__ import annotations
@@ -85,40 +85,102 @@ def qos(kind: str):
 
 
 class RosNode:
-    """One rclpy node in a context of its own, spun in a daemon thread when it has callbacks."""
+    """One rclpy node in a context of its own; `spin_subscriptions` runs its subscription
+    callbacks in a daemon thread (`SubscriptionLoop`). The node serves no parameter services:
+    nothing here would answer them."""
 
-    def __init__(self, name: str, spin: bool = True):
+    def __init__(self, name: str):
         rclpy = import_rclpy()
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
         self.rclpy = rclpy
         self.context = rclpy.context.Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        self.node = rclpy.create_node(name, context=self.context, start_parameter_services=False)
+        self._loop = None
         self._thread = None
-        if spin:
-            self._thread = threading.Thread(target=self._spin, name=f"rclpy-{name}", daemon=True)
-            self._thread.start()
 
-    def _spin(self) -> None:
-        from rclpy.executors import ExternalShutdownException
-
-        try:
-            self.executor.spin()
-        except (ExternalShutdownException, RuntimeError):
-            pass
+    def spin_subscriptions(self) -> None:
+        """Call the subscriptions' callbacks from now on (create every subscription first)."""
+        self._loop = SubscriptionLoop(self.node, self.context)
+        self._thread = threading.Thread(target=self._loop.run, name=f"rclpy-{self.node.get_name()}", daemon=True)
+        self._thread.start()
 
     def close(self) -> None:
-        try:
-            self.executor.shutdown(timeout_sec=2.0)
-        except Exception:  # noqa: BLE001 - closing whatever is left
-            pass
-        if self._thread is not None:
+        if self._loop is not None:
+            self._loop.stop()
             self._thread.join(timeout=2.0)
+            if not self._thread.is_alive():
+                self._loop.destroy()
         try:
             self.node.destroy_node()
         finally:
             self.rclpy.try_shutdown(context=self.context)
+
+
+class SubscriptionLoop:
+    """rcl's wait on a fixed set of subscriptions, then each ready one's message to its callback.
+
+    Why not rclpy's SingleThreadedExecutor: before every wait it rebuilds its wait set in Python
+    from all of the node's entities (tasks, callback groups, one context manager per handle),
+    ~0.6 ms of CPU per message on cold caches. In `hnrn drive` that ran on the scan -> cmd_vel
+    path, in the time the agent process and the reply needed the CPU; this loop's own work per
+    message is a few C calls. It serves subscriptions only (no timers, services or clients), and
+    the set is the node's subscriptions when the loop is made."""
+
+    def __init__(self, node, context):
+        from rclpy.guard_condition import GuardCondition
+        from rclpy.impl.implementation_singleton import rclpy_implementation
+
+        self._rclpy = rclpy_implementation
+        self.context = context
+        self.subs = list(node.subscriptions)
+        self._wake = GuardCondition(None, None, context=context)
+        self._destroyed = False
+        context.on_shutdown(self.stop)
+        self._stopping = False
+        self.errors = 0
+        """Callbacks that raised (each printed; the loop goes on)."""
+
+    def stop(self) -> None:
+        self._stopping = True
+        if not self._destroyed:
+            self._wake.trigger()
+
+    def destroy(self) -> None:
+        """After `run` returned."""
+        self._destroyed = True
+        self._wake.destroy()
+
+    def run(self) -> None:
+        import sys
+        import traceback
+        from contextlib import ExitStack
+
+        subs = [(s.handle, s.msg_type, s.raw, s.callback) for s in self.subs]
+        with ExitStack() as held:  # the handles stay valid while the loop runs (`close` stops it first)
+            for handle, *_ in subs:
+                held.enter_context(handle)
+            held.enter_context(self._wake.handle)
+            held.enter_context(self.context.handle)
+            wait_set = self._rclpy.WaitSet(len(subs), 1, 0, 0, 0, 0, self.context.handle)
+            while not self._stopping and self.context.ok():
+                wait_set.clear_entities()
+                for handle, *_ in subs:
+                    wait_set.add_subscription(handle)
+                wait_set.add_guard_condition(self._wake.handle)
+                wait_set.wait(-1)
+                if self._stopping:
+                    return
+                ready = wait_set.get_ready_entities("subscription")
+                for handle, msg_type, raw, callback in subs:
+                    if handle.pointer not in ready:
+                        continue
+                    taken = handle.take_message(msg_type, raw)
+                    if taken is None:
+                        continue
+                    try:
+                        callback(taken[0])
+                    except Exception:  # noqa: BLE001 - one bad message must not end the robot's input
+                        self.errors += 1
+                        traceback.print_exc(file=sys.stderr)
