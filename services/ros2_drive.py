@@ -12,7 +12,9 @@ into the robot's `/NS/cmd_vel`.
   second, so each step takes the latest scan re-projected (`reproject`) to the pose odometry
   gives now (the last odometry propagated by its own twist to the step's time): what the laser
   would show from where the robot is. `step_on="scan"` instead steps once per scan (for lasers
-  at 10 Hz or more; the bench uses it to time scan -> cmd_vel).
+  at 10 Hz or more; the bench uses it to time scan -> cmd_vel). Each scan's state goes out from
+  the scan's own callback, each command from the Zenoh callback that brings it; the checks
+  below run after the command is out.
 - Commands: TwistStamped or Twist, as the robot's own `/NS/cmd_vel` subscription says
   (`cmd_vel_type` overrides), scaled as one to the robot's limits (`scale_command`; TurtleBot3
   Burger 0.22 m/s, 2.84 rad/s), stamped with the time of the scan they answer.
@@ -188,7 +190,6 @@ class DriveBridge:
         self.scans += 1
         if self.cfg.step_on == "scan" and self.stepping and not self.halts and self.fresh(now):
             self.send_state(now)  # from this callback: no hand-over to another thread on the way
-            self._step_event.set()
 
     def _on_odom(self, m) -> None:
         p, q, t = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
@@ -232,6 +233,10 @@ class DriveBridge:
                 sent = self._sent_ns.get(c.step)
                 if sent is not None:
                     self.agent_rtt_ns.append(time.perf_counter_ns() - sent)
+        if self.cfg.step_on == "scan":
+            # the main thread's checks once this step's command is out: woken by the scan, they
+            # would run (and take the CPU) while the agent computes and its answer comes back
+            self._step_event.set()
 
     def _on_alive(self, sample) -> None:
         import zenoh
