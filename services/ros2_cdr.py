@@ -1,4 +1,5 @@
-"""The fleet bridge's messages as CDR bytes, written directly (rclpy publishes serialized bytes as is).
+"""The fleet bridge's messages as CDR bytes, written directly (rclpy publishes serialized bytes as is),
+and the fields the drive bridge reads of a robot's scan and odometry.
 
 Why: building the rclpy message objects costs more than the rest of the bridge (measured, one
 process, warm: a LaserScan 53 us to build + 18 us to publish, an Odometry 133 + 31 us; as bytes
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import math
 import struct
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -87,3 +89,86 @@ def twist(v: float, w: float) -> bytes:
 
 def clock(ns: int) -> bytes:
     return _HEAD + struct.pack("<iI", int(ns) // 1_000_000_000, int(ns) % 1_000_000_000)
+
+
+# --------------------------------------------------------------------------------------------
+# Reading: the fields `hnrn drive` uses of a robot's LaserScan and Odometry, from their CDR.
+# Why: rclpy's deserialization builds the whole message object first (a 360-beam LaserScan ~0.2
+# ms on cold caches, these ~0.07 ms), on the scan -> cmd_vel path. Any encapsulation but plain
+# CDR (XCDR2, ...) returns None: the caller deserializes with rclpy then.
+
+_ENDIAN = {b"\x00\x01": "<", b"\x00\x00": ">"}
+_SCAN_FIELDS = {e: struct.Struct(f"{e}7fI") for e in "<>"}
+_POSE = {e: struct.Struct(f"{e}7d") for e in "<>"}
+_TWIST_READ = {e: struct.Struct(f"{e}6d") for e in "<>"}
+
+
+def _skip_string(data, e: str, at: int) -> int:
+    """Where the field after the CDR string at body offset `at` (4-aligned) starts."""
+    (n,) = struct.unpack_from(f"{e}I", data, 4 + at)
+    if 4 + at + 4 + n > len(data):
+        raise ValueError("CDR string runs past the message")
+    return at + 4 + n
+
+
+@dataclass(frozen=True)
+class ScanFields:
+    stamp_ns: int
+    angle_min: float
+    angle_increment: float
+    range_min: float
+    range_max: float
+    ranges: np.ndarray
+    """float32, as on the wire."""
+
+
+def read_laser_scan(data) -> ScanFields | None:
+    """sensor_msgs/LaserScan's fields but intensities; ValueError when truncated."""
+    try:
+        return _read_laser_scan(data)
+    except struct.error as exc:
+        raise ValueError(f"LaserScan CDR: {exc}") from None
+
+
+def _read_laser_scan(data) -> ScanFields | None:
+    e = _ENDIAN.get(bytes(data[:2]))
+    if e is None:
+        return None
+    if len(data) < 16:
+        raise ValueError("LaserScan CDR too short")
+    sec, nsec = struct.unpack_from(f"{e}iI", data, 4)
+    at = _skip_string(data, e, 8)
+    at += -at % 4
+    if 4 + at + 32 > len(data):
+        raise ValueError("LaserScan CDR too short")
+    angle_min, _, inc, _, _, rmin, rmax, n = _SCAN_FIELDS[e].unpack_from(data, 4 + at)
+    start = 4 + at + 32
+    if start + 4 * n > len(data):
+        raise ValueError(f"LaserScan CDR holds fewer than its {n} ranges")
+    ranges = np.frombuffer(data, dtype=f"{e}f4", count=n, offset=start)
+    return ScanFields(sec * 1_000_000_000 + nsec, angle_min, inc, rmin, rmax, ranges)
+
+
+def read_odometry(data) -> tuple[float, float, float, float, float, float, float, float] | None:
+    """nav_msgs/Odometry's (x, y, qx, qy, qz, qw, linear x, angular z); ValueError when truncated."""
+    try:
+        return _read_odometry(data)
+    except struct.error as exc:
+        raise ValueError(f"Odometry CDR: {exc}") from None
+
+
+def _read_odometry(data) -> tuple[float, float, float, float, float, float, float, float] | None:
+    e = _ENDIAN.get(bytes(data[:2]))
+    if e is None:
+        return None
+    if len(data) < 16:
+        raise ValueError("Odometry CDR too short")
+    at = _skip_string(data, e, 8)
+    at += -at % 4
+    at = _skip_string(data, e, at)
+    at += -at % 8
+    if 4 + at + 8 * (7 + 36 + 6) > len(data):
+        raise ValueError("Odometry CDR too short")
+    x, y, _, qx, qy, qz, qw = _POSE[e].unpack_from(data, 4 + at)
+    vx, _, _, _, _, wz = _TWIST_READ[e].unpack_from(data, 4 + at + 8 * (7 + 36))
+    return x, y, qx, qy, qz, qw, vx, wz

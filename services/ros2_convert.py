@@ -49,9 +49,15 @@ def clean_ranges(ranges, range_min_m: float, range_max_m: float,
                  out_min_m: float = POLICY_RANGE_MIN_M, out_max_m: float = POLICY_RANGE_MAX_M) -> np.ndarray:
     """A driver's ranges (any of the conventions above) as float64 in [out_min_m, out_max_m]."""
     r = np.asarray(ranges, dtype=np.float64).reshape(-1)
-    out = np.clip(r, out_min_m, out_max_m)
     lo = range_min_m if math.isfinite(range_min_m) and range_min_m > 0 else 0.0
     hi = range_max_m if math.isfinite(range_max_m) and range_max_m > 0 else np.inf
+    if r.size:
+        least, most = r.min(), r.max()  # NaN in the scan: NaN here, and the full path below
+        if least > 0.0 and least >= lo and most <= hi:
+            # every beam a return within the driver's range (+inf clips to out_max_m as "none"
+            # does): the clip is all; each numpy call costs ~10 us on the cold caches a scan meets
+            return np.clip(r, out_min_m, out_max_m)
+    out = np.clip(r, out_min_m, out_max_m)
     with np.errstate(invalid="ignore"):
         too_close = (r == -np.inf) | ((r > 0.0) & (r < lo))
         none = ~np.isfinite(r) | (r == 0.0) | (r > hi)

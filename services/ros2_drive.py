@@ -163,8 +163,9 @@ class DriveBridge:
         """Set once start-up is over: with step_on "scan", scans then step the agent themselves."""
         ns = cfg.robot
         self.topics = {t: f"/{ns}/{t}" if ns else f"/{t}" for t in ("scan", "odom", "cmd_vel", "goal_pose")}
-        self.node.create_subscription(LaserScan, self.topics["scan"], self._on_scan, qos("sensor"))
-        self.node.create_subscription(Odometry, self.topics["odom"], self._on_odom, qos("sensor"))
+        # Both as CDR bytes, read by `services.ros2_cdr` (rclpy's own message objects cost more)
+        self.node.create_subscription(LaserScan, self.topics["scan"], self._on_scan, qos("sensor"), raw=True)
+        self.node.create_subscription(Odometry, self.topics["odom"], self._on_odom, qos("sensor"), raw=True)
         self.node.create_subscription(PoseStamped, self.topics["goal_pose"], self._on_goal, qos("reliable"))
         ros.spin_subscriptions()
         enc = zenoh.Encoding(msg.MESSAGE_TYPES["state"].zenoh_encoding)
@@ -176,9 +177,17 @@ class DriveBridge:
         ]
 
     # -- the robot's topics (rclpy executor thread) -------------------------------------------
-    def _on_scan(self, m) -> None:
+    def _on_scan(self, data: bytes) -> None:
         now = time.monotonic()
         try:
+            m = cdr.read_laser_scan(data)
+            if m is None:  # another encapsulation than plain CDR: rclpy reads it
+                from rclpy.serialization import deserialize_message
+                from sensor_msgs.msg import LaserScan
+
+                s = deserialize_message(data, LaserScan)
+                m = cdr.ScanFields(s.header.stamp.sec * 1_000_000_000 + s.header.stamp.nanosec, s.angle_min,
+                                   s.angle_increment, s.range_min, s.range_max, np.asarray(s.ranges, np.float32))
             r = rc.clean_ranges(m.ranges, m.range_min, m.range_max)
             r = rc.resample(r, m.angle_min, m.angle_increment)
         except ValueError as exc:
@@ -186,14 +195,27 @@ class DriveBridge:
             return
         odom = self.odom
         pose = self._pose_at(odom, now) if odom is not None else None
-        self.scan = (now, r, pose, m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+        self.scan = (now, r, pose, m.stamp_ns)
         self.scans += 1
         if self.cfg.step_on == "scan" and self.stepping and not self.halts and self.fresh(now):
             self.send_state(now)  # from this callback: no hand-over to another thread on the way
 
-    def _on_odom(self, m) -> None:
-        p, q, t = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
-        self.odom = (time.monotonic(), (p.x, p.y, rc.yaw_of(q.x, q.y, q.z, q.w)), t.linear.x, t.angular.z)
+    def _on_odom(self, data: bytes) -> None:
+        at = time.monotonic()
+        try:
+            o = cdr.read_odometry(data)
+        except ValueError as exc:
+            print(f"hnrn drive: odometry ignored: {exc}", file=sys.stderr)
+            return
+        if o is None:  # another encapsulation than plain CDR: rclpy reads it
+            from nav_msgs.msg import Odometry
+            from rclpy.serialization import deserialize_message
+
+            m = deserialize_message(data, Odometry)
+            p, q, t = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
+            o = (p.x, p.y, q.x, q.y, q.z, q.w, t.linear.x, t.angular.z)
+        x, y, qx, qy, qz, qw, v, w = o
+        self.odom = (at, (x, y, rc.yaw_of(qx, qy, qz, qw)), v, w)
 
     def _on_goal(self, m) -> None:
         goal = (m.pose.position.x, m.pose.position.y)

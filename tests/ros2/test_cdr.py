@@ -58,3 +58,39 @@ def test_the_odometry_to_tf_relay_gives_the_bridges_transforms():
     ours = relay.transforms(odom, "robot3", TransformStamped)
     bridge = rm.robot_transforms(KIT, 1_500_000_000, "robot3", 1.5, -0.5, 0.7)
     assert ours == bridge
+
+
+@pytest.mark.parametrize("frame", ["", "a", "base_scan", "tb3_a/base_scan"])  # every length modulo 4 and 8
+def test_the_drive_bridge_reads_rclpys_scan_and_odometry_cdr(frame):
+    from geometry_msgs.msg import Quaternion
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import LaserScan
+
+    rng = np.random.default_rng(len(frame))
+    scan = LaserScan(angle_min=-0.5, angle_increment=0.01, range_min=0.12, range_max=3.5)
+    scan.header.frame_id = frame
+    scan.header.stamp.sec, scan.header.stamp.nanosec = 12, 345_678_901
+    scan.ranges = rng.uniform(0.0, 4.0, 271).astype(np.float32).tolist()
+    scan.intensities = [1.0, 2.0]
+    got = cdr.read_laser_scan(serialize_message(scan))
+    assert got.stamp_ns == 12_345_678_901
+    assert (got.angle_min, got.angle_increment, got.range_min, got.range_max) == tuple(
+        float(np.float32(v)) for v in (-0.5, 0.01, 0.12, 3.5))
+    assert got.ranges.tolist() == np.asarray(scan.ranges, np.float32).tolist()
+
+    odom = Odometry(child_frame_id=frame + "x")
+    odom.header.frame_id = frame
+    p = odom.pose.pose.position
+    p.x, p.y = rng.uniform(-5, 5, 2)
+    odom.pose.pose.orientation = Quaternion(x=0.1, y=0.2, z=0.3, w=0.9)
+    odom.pose.covariance = rng.uniform(-1, 1, 36).tolist()
+    odom.twist.twist.linear.x, odom.twist.twist.angular.z = 0.2, -1.5
+    odom.twist.twist.linear.y = 7.0
+    assert cdr.read_odometry(serialize_message(odom)) == (p.x, p.y, 0.1, 0.2, 0.3, 0.9, 0.2, -1.5)
+
+    data = serialize_message(scan)
+    with pytest.raises(ValueError):
+        cdr.read_laser_scan(data[:len(data) - 4 * 2 - 4 - 8])  # ranges cut short
+    with pytest.raises(ValueError):
+        cdr.read_odometry(serialize_message(odom)[:60])
+    assert cdr.read_laser_scan(b"\x00\x07" + data[2:]) is None  # XCDR2: left to rclpy

@@ -19,6 +19,19 @@ def test_no_return_conventions_lds01_and_rep117():
     assert out.tolist() == [3.5, 3.5, 3.5, 0.12, 0.12, 1.0, 3.5, 0.12, 3.5]
 
 
+@pytest.mark.parametrize("special", [None, 0.0, math.inf, math.nan, -math.inf, 0.05, 3.6, -1.0])
+def test_a_scan_is_cleaned_beam_by_beam_whatever_else_it_holds(special):
+    """All returns in range (the scan a driver sends most) or one special beam among them: each
+    beam comes out as it would alone."""
+    rng = np.random.default_rng(3)
+    raw = rng.uniform(0.12, 3.5, 360)
+    if special is not None:
+        raw[17] = special
+    out = rc.clean_ranges(raw, range_min_m=0.12, range_max_m=3.5)
+    alone = [rc.clean_ranges([b], range_min_m=0.12, range_max_m=3.5)[0] for b in raw]
+    assert out.dtype == np.float64 and out.tolist() == alone
+
+
 def test_a_driver_with_a_longer_range_is_cut_to_the_policys():
     out = rc.clean_ranges([5.0, 11.9, 0.3], range_min_m=0.05, range_max_m=12.0)
     assert out.tolist() == [3.5, 3.5, 0.3]
