@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -111,8 +111,9 @@ def _skip_string(data, e: str, at: int) -> int:
     return at + 4 + n
 
 
-@dataclass(frozen=True)
-class ScanFields:
+class ScanFields(NamedTuple):
+    """A tuple: made per scan, and a frozen dataclass's __init__ costs several times more."""
+
     stamp_ns: int
     angle_min: float
     angle_increment: float

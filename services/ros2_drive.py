@@ -176,7 +176,7 @@ class DriveBridge:
             session.liveliness().declare_subscriber(msg.alive_key(WORLD, AGENT_ROBOT), self._on_alive, history=True),
         ]
 
-    # -- the robot's topics (rclpy executor thread) -------------------------------------------
+    # -- the robot's topics (the subscription loop's thread, services/ros2_node.py) ----------------
     def _on_scan(self, data: bytes) -> None:
         now = time.monotonic()
         try:
@@ -334,9 +334,12 @@ class DriveBridge:
 
     def send_state(self, now: float) -> None:
         at, ranges, scan_pose, scan_stamp = self.scan
-        pose = self.pose_now(now)
-        if scan_pose is not None and self.cfg.step_on == "timer":
-            ranges = rc.reproject(ranges, rc.relative_pose(scan_pose, pose))
+        if self.cfg.step_on == "timer":
+            pose = self.pose_now(now)
+            if scan_pose is not None:
+                ranges = rc.reproject(ranges, rc.relative_pose(scan_pose, pose))
+        else:  # from the scan's callback, at the scan's `now`: the pose it was given
+            pose = scan_pose
         _, _, v, w = self.odom
         with self._lock:
             step, episode, goal = self.step, self.episode, self.goal
