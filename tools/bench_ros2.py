@@ -1,7 +1,8 @@
 """`hnrn bench ros2 --json`: what the ROS 2 bridges cost.
 
-1. Round trip scan -> cmd_vel, measured twice in the same run with the same 360-beam scans at
-   10 Hz from this process's rclpy node:
+1. Round trip scan -> cmd_vel, measured on two paths at once with the same 360-beam scans at
+   10 Hz from this process's rclpy node, taking turns within each 100 ms (so both meet the same
+   machine load):
    - `rclpy`: to a plain rclpy echo process and back (ROS 2's own two hops);
    - `bridge`: to `hnrn drive --ros2 --step-on scan` (the bridge: DDS -> Zenoh -> the agent
      process and its policy -> Zenoh -> DDS) and back; each command carries its scan's stamp.
@@ -118,58 +119,71 @@ def _quantiles(samples_ms: list[float]) -> dict:
             "p99_ms": round(float(np.quantile(a, 0.99)), 3)} if a.size else {"n": 0}
 
 
-def _round_trips(node, ns: str, samples: int, proc: subprocess.Popen, with_odom: bool) -> list[float]:
-    """Scans at 10 Hz on /ns/scan; ms until the /ns/cmd_vel carrying each scan's stamp is back."""
+def _round_trips(node, paths: list[tuple[str, subprocess.Popen, bool]], samples: int) -> dict[str, list[float]]:
+    """For each path (namespace, its process, with odometry): scans at 10 Hz on /ns/scan; ms
+    until the /ns/cmd_vel carrying each scan's stamp is back. The paths take turns within each
+    period (path j's scan at j / len(paths) of it), so all see the same machine and its load."""
     from geometry_msgs.msg import TwistStamped
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from sensor_msgs.msg import LaserScan
 
-    sent: dict[int, int] = {}
-    got: list[float] = []
     reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    sent: dict[str, dict[int, int]] = {ns: {} for ns, _, _ in paths}
+    got: dict[str, list[float]] = {ns: [] for ns, _, _ in paths}
 
-    def on_cmd(m):
-        t = time.perf_counter_ns()
-        key = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-        t0 = sent.pop(key, None)
-        if t0 is not None:
-            got.append((t - t0) / 1e6)
+    def on_cmd(ns):
+        def cb(m):
+            t = time.perf_counter_ns()
+            t0 = sent[ns].pop(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, None)
+            if t0 is not None:
+                got[ns].append((t - t0) / 1e6)
+        return cb
 
-    scan_pub = node.create_publisher(LaserScan, f"/{ns}/scan", qos_profile_sensor_data)
-    odom_pub = node.create_publisher(Odometry, f"/{ns}/odom", reliable) if with_odom else None
-    node.create_subscription(TwistStamped, f"/{ns}/cmd_vel", on_cmd, reliable)
+    pubs = {}
+    for ns, _, with_odom in paths:
+        pubs[ns] = (node.create_publisher(LaserScan, f"/{ns}/scan", qos_profile_sensor_data),
+                    node.create_publisher(Odometry, f"/{ns}/odom", reliable) if with_odom else None)
+        node.create_subscription(TwistStamped, f"/{ns}/cmd_vel", on_cmd(ns), reliable)
     deadline = time.monotonic() + 60.0
-    while scan_pub.get_subscription_count() == 0 or node.count_publishers(f"/{ns}/cmd_vel") == 0:
-        if time.monotonic() > deadline or proc.poll() is not None:
-            raise UserError(f"the bench's ROS 2 peer on /{ns} did not come up (exit code {proc.poll()})")
-        time.sleep(0.05)
-    scan = LaserScan()
-    scan.header.frame_id = f"{ns}/base_scan"
-    scan.angle_increment = 2 * np.pi / 360
-    scan.angle_max = scan.angle_increment * 359
-    scan.range_min, scan.range_max = 0.12, 3.5
+    for ns, proc, _ in paths:
+        while pubs[ns][0].get_subscription_count() == 0 or node.count_publishers(f"/{ns}/cmd_vel") == 0:
+            if time.monotonic() > deadline or proc.poll() is not None:
+                raise UserError(f"the bench's ROS 2 peer on /{ns} did not come up (exit code {proc.poll()})")
+            time.sleep(0.05)
+    scans = {}
+    for ns, _, _ in paths:
+        scan = LaserScan()
+        scan.header.frame_id = f"{ns}/base_scan"
+        scan.angle_increment = 2 * np.pi / 360
+        scan.angle_max = scan.angle_increment * 359
+        scan.range_min, scan.range_max = 0.12, 3.5
+        scans[ns] = scan
     rng = np.random.default_rng(0)
     odom = Odometry()
     odom.pose.pose.orientation.w = 1.0
     warm = 10
     total = samples + warm
-    next_t = time.monotonic()
+    period = 0.1
+    start = time.monotonic()
     for i in range(total * 3):  # scans until enough answers came (the bridge needs a few to start)
-        if len(got) >= total:
+        if all(len(g) >= total for g in got.values()):
             break
-        if odom_pub is not None:
-            odom.header.stamp = node.get_clock().now().to_msg()
-            odom_pub.publish(odom)
-        scan.ranges = rng.uniform(0.5, 3.5, 360).astype(np.float32).tolist()
+        ranges = rng.uniform(0.5, 3.5, 360).astype(np.float32).tolist()
         stamp = 1_000_000_000 + i * 100_000_000
-        scan.header.stamp.sec, scan.header.stamp.nanosec = stamp // 1_000_000_000, stamp % 1_000_000_000
-        sent[stamp] = time.perf_counter_ns()
-        scan_pub.publish(scan)
-        next_t += 0.1
-        time.sleep(max(0.0, next_t - time.monotonic()))
+        for j, (ns, _, _) in enumerate(paths):
+            time.sleep(max(0.0, start + (i + j / len(paths)) * period - time.monotonic()))
+            scan_pub, odom_pub = pubs[ns]
+            if odom_pub is not None:
+                odom.header.stamp = node.get_clock().now().to_msg()
+                odom_pub.publish(odom)
+            scan = scans[ns]
+            scan.ranges = ranges
+            scan.header.stamp.sec, scan.header.stamp.nanosec = stamp // 1_000_000_000, stamp % 1_000_000_000
+            sent[ns][stamp] = time.perf_counter_ns()
+            scan_pub.publish(scan)
     time.sleep(0.2)
-    return got[warm:]
+    return {ns: g[warm:] for ns, g in got.items()}
 
 
 def round_trip(samples: int) -> dict:
@@ -177,31 +191,29 @@ def round_trip(samples: int) -> dict:
     node = _Node(domain)
     env = _env(domain)
     out = {"domain_id": domain}
+    echo = drive = None
     try:
         echo = subprocess.Popen([sys.executable, "-c", ECHO], env=env, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE, cwd=ROOT)
-        try:
-            out["rclpy"] = _quantiles(_round_trips(node.node, "echo", samples, echo, with_odom=False))
-        finally:
-            _stop(echo)
         log_dir = tempfile.mkdtemp(prefix="hnrn-bench-ros2-")
         drive = subprocess.Popen(
             [sys.executable, "-m", "tools.cli", "drive", "--ros2", "--robot", "bench", "--goal", "1000", "0",
              "--step-on", "scan", "--cmd-vel-type", "TwistStamped", "--timeout", str(samples / 10 + 90), "--json",
              "--log-dir", log_dir], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-        try:
-            out["bridge"] = _quantiles(_round_trips(node.node, "bench", samples, drive, with_odom=True))
-        finally:
-            _stop(drive)
-        summary = [x for x in drive.stdout.read().splitlines() if x.startswith("{")]
-        if summary:
-            drove = json.loads(summary[-1])
-            policy_us, agent_us = drove.get("agent_policy_us_p50"), drove.get("agent_round_trip_us_p50")
-            out["agent_policy_ms_p50"] = round(policy_us / 1e3, 3) if policy_us is not None else None
-            # state put -> command back in the bridge: Zenoh both ways and the whole agent step
-            out["zenoh_agent_round_trip_ms_p50"] = round(agent_us / 1e3, 3) if agent_us is not None else None
+        got = _round_trips(node.node, [("echo", echo, False), ("bench", drive, True)], samples)
+        out["rclpy"], out["bridge"] = _quantiles(got["echo"]), _quantiles(got["bench"])
     finally:
+        for proc in (echo, drive):
+            if proc is not None:
+                _stop(proc)
         node.close()
+    summary = [x for x in drive.stdout.read().splitlines() if x.startswith("{")]
+    if summary:
+        drove = json.loads(summary[-1])
+        policy_us, agent_us = drove.get("agent_policy_us_p50"), drove.get("agent_round_trip_us_p50")
+        out["agent_policy_ms_p50"] = round(policy_us / 1e3, 3) if policy_us is not None else None
+        # state put -> command back in the bridge: Zenoh both ways and the whole agent step
+        out["zenoh_agent_round_trip_ms_p50"] = round(agent_us / 1e3, 3) if agent_us is not None else None
     if out["rclpy"].get("n") and out["bridge"].get("n"):
         out["bridge_added_ms"] = round(out["bridge"]["p50_ms"] - out["rclpy"]["p50_ms"], 3)
         if out.get("agent_policy_ms_p50") is not None:
