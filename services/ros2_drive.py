@@ -28,6 +28,7 @@ into the robot's `/NS/cmd_vel`.
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
@@ -46,6 +47,7 @@ from hnrn_core.errors import UserError
 from services import messages as msg
 from services import ros2_cdr as cdr
 from services import ros2_convert as rc
+from services.ros2_node import odometry_fields, scan_fields
 from services.transport import ZenohConfig, free_port, open_session, stop_on_signals
 
 WORLD, AGENT_ROBOT = "ros2", "robot0"
@@ -180,14 +182,7 @@ class DriveBridge:
     def _on_scan(self, data: bytes) -> None:
         now = time.monotonic()
         try:
-            m = cdr.read_laser_scan(data)
-            if m is None:  # another encapsulation than plain CDR: rclpy reads it
-                from rclpy.serialization import deserialize_message
-                from sensor_msgs.msg import LaserScan
-
-                s = deserialize_message(data, LaserScan)
-                m = cdr.ScanFields(s.header.stamp.sec * 1_000_000_000 + s.header.stamp.nanosec, s.angle_min,
-                                   s.angle_increment, s.range_min, s.range_max, np.asarray(s.ranges, np.float32))
+            m = scan_fields(data)
             r = rc.clean_ranges(m.ranges, m.range_min, m.range_max)
             r = rc.resample(r, m.angle_min, m.angle_increment)
         except ValueError as exc:
@@ -203,18 +198,10 @@ class DriveBridge:
     def _on_odom(self, data: bytes) -> None:
         at = time.monotonic()
         try:
-            o = cdr.read_odometry(data)
+            x, y, qx, qy, qz, qw, v, w = odometry_fields(data)
         except ValueError as exc:
             print(f"hnrn drive: odometry ignored: {exc}", file=sys.stderr)
             return
-        if o is None:  # another encapsulation than plain CDR: rclpy reads it
-            from nav_msgs.msg import Odometry
-            from rclpy.serialization import deserialize_message
-
-            m = deserialize_message(data, Odometry)
-            p, q, t = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
-            o = (p.x, p.y, q.x, q.y, q.z, q.w, t.linear.x, t.angular.z)
-        x, y, qx, qy, qz, qw, v, w = o
         self.odom = (at, (x, y, rc.yaw_of(qx, qy, qz, qw)), v, w)
 
     def _on_goal(self, m) -> None:
@@ -452,6 +439,10 @@ def _run(cfg: DriveConfig, b: DriveBridge, agent: subprocess.Popen, stop: thread
     if b.goal is not None:
         print(f"hnrn drive: driving to ({b.goal[0]:.2f}, {b.goal[1]:.2f}) with {b.cmd_type} on {b.topics['cmd_vel']}",
               file=sys.stderr, flush=True)
+    # What start-up loaded (rclpy, numpy, zenoh) lives to the end: out of the collector's sight,
+    # so a step's garbage never triggers a full scan of it in the middle of a round trip.
+    gc.collect()
+    gc.freeze()
     b.resume("starting")
     b.stepping = True
     next_tick = time.monotonic()

@@ -17,6 +17,7 @@ from array import array
 import numpy as np
 
 from hnrn_core.errors import UserError
+from services import ros2_cdr as cdr
 from services.ros2_msgs import MessageKit
 
 INSTALL_HINT = "install the ros2 extra: pip install -e '.[ros2]'"
@@ -65,6 +66,34 @@ def rclpy_kit() -> MessageKit:
                       Point=Point, Quaternion=Quaternion, Twist=Twist, Vector3=Vector3, PoseStamped=PoseStamped,
                       TwistStamped=TwistStamped, Clock=Clock, TransformStamped=TransformStamped, Transform=Transform,
                       TFMessage=TFMessage, f32=f32, f64=lambda v: np.ascontiguousarray(v, dtype=np.float64))
+
+
+def scan_fields(data: bytes):
+    """A LaserScan's `ros2_cdr.ScanFields` from its serialized bytes (rclpy reads any encapsulation
+    but plain CDR); ValueError when it is malformed."""
+    m = cdr.read_laser_scan(data)
+    if m is not None:
+        return m
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import LaserScan
+
+    s = deserialize_message(data, LaserScan)
+    return cdr.ScanFields(s.header.stamp.sec * 1_000_000_000 + s.header.stamp.nanosec, s.angle_min,
+                          s.angle_increment, s.range_min, s.range_max, np.asarray(s.ranges, np.float32))
+
+
+def odometry_fields(data: bytes) -> tuple:
+    """An Odometry's (x, y, qx, qy, qz, qw, linear x, angular z) from its serialized bytes, as
+    `scan_fields` does."""
+    o = cdr.read_odometry(data)
+    if o is not None:
+        return o
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import deserialize_message
+
+    m = deserialize_message(data, Odometry)
+    p, q, t = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
+    return p.x, p.y, q.x, q.y, q.z, q.w, t.linear.x, t.angular.z
 
 
 def qos(kind: str):

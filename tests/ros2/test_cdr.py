@@ -88,7 +88,11 @@ def test_the_drive_bridge_reads_rclpys_scan_and_odometry_cdr(frame):
     odom.twist.twist.linear.y = 7.0
     assert cdr.read_odometry(serialize_message(odom)) == (p.x, p.y, 0.1, 0.2, 0.3, 0.9, 0.2, -1.5)
 
+    from services.ros2_node import odometry_fields, scan_fields
+
     data = serialize_message(scan)
+    assert scan_fields(data).stamp_ns == got.stamp_ns and scan_fields(data).ranges.tolist() == got.ranges.tolist()
+    assert odometry_fields(serialize_message(odom)) == cdr.read_odometry(serialize_message(odom))
     with pytest.raises(ValueError):
         cdr.read_laser_scan(data[:len(data) - 4 * 2 - 4 - 8])  # ranges cut short
     with pytest.raises(ValueError):
