@@ -1,7 +1,7 @@
 """An HNRN agent driving a ROS 2 robot: the bridge behind `hnrn drive --ros2`.
 
-Processes: this one (the bridge: one rclpy node and a Zenoh session that is the router, on
-tcp/127.0.0.1:<free port>) and one agent, `python -m services.main agent` exactly as `hnrn launch`
+Processes: this one (the bridge: one rclpy node and a Zenoh peer session that the agent connects
+to, on tcp/127.0.0.1:<free port>) and one agent, `python -m services.main agent` exactly as `hnrn launch`
 starts it (the same policy, the same messages). The bridge turns the robot's `/NS/scan` and
 `/NS/odom` into the agent's `state` (world `ros2`, robot `robot0`) and the agent's `cmd_vel`
 into the robot's `/NS/cmd_vel`.
@@ -380,7 +380,9 @@ def drive(cfg: DriveConfig) -> DriveResult:
     bridge = None
     outcome = "interrupted"
     try:
-        with open_session(ZenohConfig(mode="router", connect=[], listen=[endpoint], lowlatency=True)) as session:
+        # A peer, not a router: the agent is its only link, and a peer's put costs less routing
+        # (a 3 KB put 130 vs 150-165 us, the round trip 450 vs 500 us, measured on loopback)
+        with open_session(ZenohConfig(mode="peer", connect=[], listen=[endpoint], lowlatency=True)) as session:
             bridge = DriveBridge(cfg, ros, session, stop)
             agent = _spawn_agent(cfg, endpoint, agent_log)
             print(f"hnrn drive: agent pid {agent.pid} (log {agent_log}); waiting for {bridge.topics['scan']}, "

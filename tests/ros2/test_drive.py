@@ -127,6 +127,9 @@ def test_a_stale_scan_and_sigterm_stop_the_robot(step_on):
         bot.timers[2].cancel()  # the laser goes silent
         silent = time.monotonic()
         stale = wait_until(lambda: _zero_after(bot, silent + 0.2), 3.0, "a zero command once the scan is stale")
+        # the laser stays silent until the drive calls the scan stale (the command timeout's zero,
+        # at 0.3 s, may come first)
+        wait_until(lambda: any("stale" in x for x in drive.err), 3.0, "the drive to report the stale scan")
         restarted = time.monotonic()
         bot.timers[2].reset()
         wait_until(lambda: any(at > restarted and abs(v) > 0.05 for at, v, _ in bot.commands), 5.0,
