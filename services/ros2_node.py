@@ -152,9 +152,10 @@ class SubscriptionLoop:
 
     Why not rclpy's SingleThreadedExecutor: before every wait it rebuilds its wait set in Python
     from all of the node's entities (tasks, callback groups, one context manager per handle),
-    ~0.6 ms of CPU per message on cold caches. In `hnrn drive` that ran on the scan -> cmd_vel
-    path, in the time the agent process and the reply needed the CPU; this loop's own work per
-    message is a few C calls. It serves subscriptions only (no timers, services or clients), and
+    ~0.6 ms of CPU per message on cold caches. In `hnrn drive` that would be on the scan ->
+    cmd_vel path, in the time the agent process and the reply need the CPU; this loop's own work
+    per message is a few C calls. (rclpy's experimental EventsExecutor blocks a publish from
+    another thread while it spins, and the bridge publishes from Zenoh's.) It serves subscriptions only (no timers, services or clients), and
     the set is the node's subscriptions when the loop is made."""
 
     def __init__(self, node, context):
