@@ -1,7 +1,7 @@
 """An HNRN agent driving a ROS 2 robot: the bridge behind `hnrn drive --ros2`.
 
-Processes: this one (the bridge: one rclpy node and a Zenoh session that is the router, on
-tcp/127.0.0.1:<free port>) and one agent, `python -m services.main agent` exactly as `hnrn launch`
+Processes: this one (the bridge: one rclpy node and a Zenoh peer session that the agent connects
+to, on tcp/127.0.0.1:<free port>) and one agent, `python -m services.main agent` exactly as `hnrn launch`
 starts it (the same policy, the same messages). The bridge turns the robot's `/NS/scan` and
 `/NS/odom` into the agent's `state` (world `ros2`, robot `robot0`) and the agent's `cmd_vel`
 into the robot's `/NS/cmd_vel`.
@@ -12,7 +12,9 @@ into the robot's `/NS/cmd_vel`.
   second, so each step takes the latest scan re-projected (`reproject`) to the pose odometry
   gives now (the last odometry propagated by its own twist to the step's time): what the laser
   would show from where the robot is. `step_on="scan"` instead steps once per scan (for lasers
-  at 10 Hz or more; the bench uses it to time scan -> cmd_vel).
+  at 10 Hz or more; the bench uses it to time scan -> cmd_vel). Each scan's state goes out from
+  the scan's own callback, each command from the Zenoh callback that brings it; the checks
+  below run after the command is out.
 - Commands: TwistStamped or Twist, as the robot's own `/NS/cmd_vel` subscription says
   (`cmd_vel_type` overrides), scaled as one to the robot's limits (`scale_command`; TurtleBot3
   Burger 0.22 m/s, 2.84 rad/s), stamped with the time of the scan they answer.
@@ -26,6 +28,7 @@ into the robot's `/NS/cmd_vel`.
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
@@ -44,6 +47,7 @@ from hnrn_core.errors import UserError
 from services import messages as msg
 from services import ros2_cdr as cdr
 from services import ros2_convert as rc
+from services.ros2_node import odometry_fields, scan_fields
 from services.transport import ZenohConfig, free_port, open_session, stop_on_signals
 
 WORLD, AGENT_ROBOT = "ros2", "robot0"
@@ -161,9 +165,11 @@ class DriveBridge:
         """Set once start-up is over: with step_on "scan", scans then step the agent themselves."""
         ns = cfg.robot
         self.topics = {t: f"/{ns}/{t}" if ns else f"/{t}" for t in ("scan", "odom", "cmd_vel", "goal_pose")}
-        self.node.create_subscription(LaserScan, self.topics["scan"], self._on_scan, qos("sensor"))
-        self.node.create_subscription(Odometry, self.topics["odom"], self._on_odom, qos("sensor"))
+        # Both as CDR bytes, read by `services.ros2_cdr` (rclpy's own message objects cost more)
+        self.node.create_subscription(LaserScan, self.topics["scan"], self._on_scan, qos("sensor"), raw=True)
+        self.node.create_subscription(Odometry, self.topics["odom"], self._on_odom, qos("sensor"), raw=True)
         self.node.create_subscription(PoseStamped, self.topics["goal_pose"], self._on_goal, qos("reliable"))
+        ros.spin_subscriptions()
         enc = zenoh.Encoding(msg.MESSAGE_TYPES["state"].zenoh_encoding)
         self.state_pub = session.declare_publisher(msg.robot_key(WORLD, AGENT_ROBOT, "state"), encoding=enc,
                                                    congestion_control=zenoh.CongestionControl.BLOCK, express=True)
@@ -172,10 +178,11 @@ class DriveBridge:
             session.liveliness().declare_subscriber(msg.alive_key(WORLD, AGENT_ROBOT), self._on_alive, history=True),
         ]
 
-    # -- the robot's topics (rclpy executor thread) -------------------------------------------
-    def _on_scan(self, m) -> None:
+    # -- the robot's topics (the subscription loop's thread, services/ros2_node.py) ----------------
+    def _on_scan(self, data: bytes) -> None:
         now = time.monotonic()
         try:
+            m = scan_fields(data)
             r = rc.clean_ranges(m.ranges, m.range_min, m.range_max)
             r = rc.resample(r, m.angle_min, m.angle_increment)
         except ValueError as exc:
@@ -183,15 +190,19 @@ class DriveBridge:
             return
         odom = self.odom
         pose = self._pose_at(odom, now) if odom is not None else None
-        self.scan = (now, r, pose, m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+        self.scan = (now, r, pose, m.stamp_ns)
         self.scans += 1
         if self.cfg.step_on == "scan" and self.stepping and not self.halts and self.fresh(now):
             self.send_state(now)  # from this callback: no hand-over to another thread on the way
-            self._step_event.set()
 
-    def _on_odom(self, m) -> None:
-        p, q, t = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
-        self.odom = (time.monotonic(), (p.x, p.y, rc.yaw_of(q.x, q.y, q.z, q.w)), t.linear.x, t.angular.z)
+    def _on_odom(self, data: bytes) -> None:
+        at = time.monotonic()
+        try:
+            x, y, qx, qy, qz, qw, v, w = odometry_fields(data)
+        except ValueError as exc:
+            print(f"hnrn drive: odometry ignored: {exc}", file=sys.stderr)
+            return
+        self.odom = (at, (x, y, rc.yaw_of(qx, qy, qz, qw)), v, w)
 
     def _on_goal(self, m) -> None:
         goal = (m.pose.position.x, m.pose.position.y)
@@ -231,6 +242,10 @@ class DriveBridge:
                 sent = self._sent_ns.get(c.step)
                 if sent is not None:
                     self.agent_rtt_ns.append(time.perf_counter_ns() - sent)
+        if self.cfg.step_on == "scan":
+            # the main thread's checks once this step's command is out: woken by the scan, they
+            # would run (and take the CPU) while the agent computes and its answer comes back
+            self._step_event.set()
 
     def _on_alive(self, sample) -> None:
         import zenoh
@@ -306,9 +321,12 @@ class DriveBridge:
 
     def send_state(self, now: float) -> None:
         at, ranges, scan_pose, scan_stamp = self.scan
-        pose = self.pose_now(now)
-        if scan_pose is not None and self.cfg.step_on == "timer":
-            ranges = rc.reproject(ranges, rc.relative_pose(scan_pose, pose))
+        if self.cfg.step_on == "timer":
+            pose = self.pose_now(now)
+            if scan_pose is not None:
+                ranges = rc.reproject(ranges, rc.relative_pose(scan_pose, pose))
+        else:  # from the scan's callback, at the scan's `now`: the pose it was given
+            pose = scan_pose
         _, _, v, w = self.odom
         with self._lock:
             step, episode, goal = self.step, self.episode, self.goal
@@ -362,7 +380,9 @@ def drive(cfg: DriveConfig) -> DriveResult:
     bridge = None
     outcome = "interrupted"
     try:
-        with open_session(ZenohConfig(mode="router", connect=[], listen=[endpoint], lowlatency=True)) as session:
+        # A peer, not a router: the agent is its only link, and a peer's put costs less routing
+        # (a 3 KB put 130 vs 150-165 us, the round trip 450 vs 500 us, measured on loopback)
+        with open_session(ZenohConfig(mode="peer", connect=[], listen=[endpoint], lowlatency=True)) as session:
             bridge = DriveBridge(cfg, ros, session, stop)
             agent = _spawn_agent(cfg, endpoint, agent_log)
             print(f"hnrn drive: agent pid {agent.pid} (log {agent_log}); waiting for {bridge.topics['scan']}, "
@@ -421,6 +441,10 @@ def _run(cfg: DriveConfig, b: DriveBridge, agent: subprocess.Popen, stop: thread
     if b.goal is not None:
         print(f"hnrn drive: driving to ({b.goal[0]:.2f}, {b.goal[1]:.2f}) with {b.cmd_type} on {b.topics['cmd_vel']}",
               file=sys.stderr, flush=True)
+    # What start-up loaded (rclpy, numpy, zenoh) lives to the end: out of the collector's sight,
+    # so a step's garbage never triggers a full scan of it in the middle of a round trip.
+    gc.collect()
+    gc.freeze()
     b.resume("starting")
     b.stepping = True
     next_tick = time.monotonic()
