@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from tools.replay import load, render, verify_episode
+    from tools.replay import label, load, render, verify_episode
 
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -42,22 +42,23 @@ def run(args) -> int:
     rec = load(str(mcap))
     render(rec, str(png))
     diverged = []
-    for ep in sorted(rec.episodes):
-        v = verify_episode(rec.episodes[ep])
+    for key in sorted(rec.episodes):
+        v = verify_episode(rec.episodes[key])
+        ep = label(key)
         if not v["verified"]:
             diverged.append(ep)
         if "max_divergence" in v:
-            print(f"replay --verify episode {ep}: max divergence {v['max_divergence']:.3g} over {v['steps']} steps "
+            print(f"replay --verify {ep}: max divergence {v['max_divergence']:.3g} over {v['steps']} steps "
                   f"({'reproducible' if v['verified'] else 'DIVERGES'})")
         else:
-            print(f"replay --verify episode {ep}: not verified ({v.get('reason')})")
+            print(f"replay --verify {ep}: not verified ({v.get('reason')})")
     print(f"MCAP recording: {mcap.resolve()}  (Foxglove: open it with deploy/foxglove/hnrn-layout.json)")
     print(f"trajectory PNG: {png.resolve()}")
     failed = [f"{w['world']} episode {e['episode']}" for w in res.worlds for e in w["episodes"] if not e["metrics"]["success"]]
     if not rec.episodes:
         diverged.append("(none recorded)")
     if diverged or failed:
-        what = ([f"the replay of episode(s) {', '.join(map(str, diverged))} diverges"] if diverged else []) + \
+        what = ([f"the replay of {', '.join(map(str, diverged))} diverges"] if diverged else []) + \
                ([f"{', '.join(failed)} failed (not every robot arrived)"] if failed else [])
         print(f"hnrn demo: {'; '.join(what)}: see the summary above and {out / 'logs'}", file=sys.stderr)
         return 1

@@ -26,6 +26,9 @@ from hnrn_core.errors import UserError
 @dataclass
 class EpisodeRecord:
     episode: int
+    world: str = ""
+    """The world service that ran it (the key's second part): worlds number their episodes
+    each from 0, so a recording of several worlds holds several episodes 0."""
     info: dict = field(default_factory=dict)
     """The world's episode_start detail: scenario, seed, n_robots, mode, dt_s, max_steps, backend."""
     end: dict | None = None
@@ -51,12 +54,18 @@ class EpisodeRecord:
 @dataclass
 class Recording:
     path: str
-    episodes: dict[int, EpisodeRecord]
+    episodes: dict[tuple[str, int], EpisodeRecord]
+    """(world, episode) -> what was recorded of it."""
     messages: int
     truncated: bool
     problem: str | None
     raw: list | None = None
     """(topic, schema name, encoding, log_time, publish_time, sequence, data), for re-publishing."""
+
+
+def label(key: tuple[str, int]) -> str:
+    """How a report names a recorded episode: `w0 episode 3`."""
+    return f"{key[0]} episode {key[1]}"
 
 
 def iter_raw(path: str, recover: bool):
@@ -92,7 +101,7 @@ def iter_raw(path: str, recover: bool):
 def load(path: str, recover: bool = False, keep_raw: bool = False) -> Recording:
     from services import messages as msg
 
-    episodes: dict[int, EpisodeRecord] = {}
+    episodes: dict[tuple[str, int], EpisodeRecord] = {}
     raw = [] if keep_raw else None
     count = 0
     truncated = False
@@ -111,17 +120,18 @@ def load(path: str, recover: bool = False, keep_raw: bool = False) -> Recording:
                             message.log_time, message.publish_time, message.sequence, message.data))
             suffix = topic.rsplit("/", 1)[-1]
             try:
+                world = msg.parse_key(topic)[0]
                 if suffix == "state":
                     s = msg.decode_state(message.data, topic)
-                    ep = episodes.setdefault(s.episode, EpisodeRecord(s.episode))
+                    ep = episodes.setdefault((world, s.episode), EpisodeRecord(s.episode, world))
                     ep.states[(s.step, msg.robot_index(s.robot))] = s
                 elif suffix == "cmd_vel":
                     c = msg.decode_cmd_vel(message.data, topic)
-                    ep = episodes.setdefault(c.episode, EpisodeRecord(c.episode))
+                    ep = episodes.setdefault((world, c.episode), EpisodeRecord(c.episode, world))
                     ep.commands[(c.step, msg.robot_index(c.robot))] = c
                 elif suffix == "events":
                     e = msg.decode_event(message.data, topic)
-                    ep = episodes.setdefault(e.episode, EpisodeRecord(e.episode))
+                    ep = episodes.setdefault((world, e.episode), EpisodeRecord(e.episode, world))
                     if e.kind == "episode_start":
                         ep.info = e.detail
                     elif e.kind == "episode_end":
@@ -147,7 +157,7 @@ def verify_episode(ep: EpisodeRecord) -> dict:
     from services.world import make_world
 
     if not ep.info:
-        return {"episode": ep.episode, "verified": False, "reason": "no episode_start event recorded"}
+        return {"world": ep.world, "episode": ep.episode, "verified": False, "reason": "no episode_start event recorded"}
     scenario = make_scenario(ep.info["scenario"], int(ep.info["seed"]))
     world = make_world(ep.info.get("backend", "fast"), scenario)
     recorded = ep.poses()
@@ -187,7 +197,7 @@ def verify_episode(ep: EpisodeRecord) -> dict:
                 agent_vs_applied = max(agent_vs_applied, abs(c.v_mps - cmd[i, 0]), abs(c.w_rps - cmd[i, 1]))
         cmd[world.state.done] = 0.0
         world.step(cmd)
-    return {"episode": ep.episode, "scenario": ep.info["scenario"], "seed": ep.info["seed"], "steps": steps,
+    return {"world": ep.world, "episode": ep.episode, "scenario": ep.info["scenario"], "seed": ep.info["seed"], "steps": steps,
             "max_divergence": worst, "first_worst_step": worst_step, "missing_states": missing,
             "lockstep_agent_vs_applied": agent_vs_applied, "verified": worst <= 1e-9 and missing == 0}
 
@@ -203,7 +213,10 @@ def render(rec: Recording, out: str, episode: int | None = None) -> str:
 
     if not rec.episodes:
         raise UserError(f"{rec.path} holds no robot states to draw")
-    ep = rec.episodes[episode if episode is not None else min(rec.episodes)]
+    keys = sorted(rec.episodes) if episode is None else sorted(k for k in rec.episodes if k[1] == episode)
+    if not keys:
+        raise UserError(f"{rec.path} holds no episode {episode}: it has {', '.join(label(k) for k in sorted(rec.episodes))}")
+    ep = rec.episodes[keys[0]]
     poses = ep.poses()
     scenario = make_scenario(ep.info["scenario"], int(ep.info["seed"])) if ep.info else None
     last = max(s for s, _ in ep.states)
@@ -326,11 +339,11 @@ def run(args) -> int:
         results = [verify_episode(ep) for _, ep in sorted(rec.episodes.items())]
         report["verify"] = results
         rc = 0 if results and all(r["verified"] for r in results) else 1
-        for r in results if results else [{"episode": None, "verified": False, "reason": "no episode recorded"}]:
+        for r in results if results else [{"world": "", "episode": None, "verified": False, "reason": "no episode recorded"}]:
             if not r["verified"]:
                 why = r.get("reason") or (f"re-simulation diverges by up to {r['max_divergence']:.3g} (first at step "
                                           f"{r['first_worst_step']}), {r['missing_states']} states missing")
-                print(f"hnrn replay: NOT verified: episode {r['episode']} of {args.file}: {why}; the recording does not "
+                print(f"hnrn replay: NOT verified: {r['world']} episode {r['episode']} of {args.file}: {why}; the recording does not "
                       f"match a re-simulation of its seed and applied commands", file=sys.stderr)
     if publish:
         report["republished"] = republish(rec, args.speed, args.connect or ["tcp/127.0.0.1:7447"], args.listen or [])
@@ -340,7 +353,8 @@ def run(args) -> int:
         for k, v in report.items():
             if k == "verify":
                 for r in v:
-                    print(f"verify episode {r['episode']}: " + ", ".join(f"{a}={b}" for a, b in r.items() if a != "episode"))
+                    print(f"verify {r['world']} episode {r['episode']}: "
+                          + ", ".join(f"{a}={b}" for a, b in r.items() if a not in ("world", "episode")))
             else:
                 print(f"{k}: {v}")
     return rc

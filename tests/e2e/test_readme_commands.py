@@ -196,3 +196,9 @@ def test_launch_with_two_worlds_and_the_foxglove_bridge(tmp_path):
     summary = json.loads(p.stdout.strip().splitlines()[-1])
     assert sorted(w["world"] for w in summary["worlds"]) == ["w0", "w1"]
     assert (tmp_path / "run.mcap").stat().st_size > 0
+    # each world numbers its episodes from 0: the replay keeps them apart and re-simulates both
+    verified = hnrn("replay", "run.mcap", "--verify", "--json", cwd=tmp_path)
+    report = json.loads(verified.stdout.strip().splitlines()[-1])
+    assert report["episodes"] == 2
+    assert sorted((r["world"], r["episode"]) for r in report["verify"]) == [("w0", 0), ("w1", 0)]
+    assert all(r["verified"] and r["max_divergence"] == 0.0 for r in report["verify"])

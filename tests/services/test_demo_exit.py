@@ -26,7 +26,7 @@ def _result(success: bool) -> LaunchResult:
 def fake_run(monkeypatch):
     def make(success: bool, verified: bool):
         monkeypatch.setattr(demo, "launch", lambda cfg: _result(success))
-        rec = replay.Recording("x.mcap", {0: replay.EpisodeRecord(0)}, 10, False, None, None)
+        rec = replay.Recording("x.mcap", {("w0", 0): replay.EpisodeRecord(0, "w0")}, 10, False, None, None)
         monkeypatch.setattr(replay, "load", lambda path: rec)
         monkeypatch.setattr(replay, "render", lambda rec, path: [path])
         monkeypatch.setattr(replay, "verify_episode", lambda ep: {"episode": 0, "steps": 10, "verified": verified,
