@@ -105,6 +105,20 @@ def add_arguments(p) -> None:
     add_config_arguments(p, TrainConfig(), train_flags(), title="training (TrainConfig, hnrn_core/training/ddpg_loop.py)")
 
 
+def stop_on_sigterm() -> None:
+    """SIGTERM stops a training run as Ctrl-C does: the trainer writes its checkpoint and final
+    actor first (`--resume` goes on from there), instead of dying with the work since the last
+    periodic checkpoint."""
+    import signal
+    import threading
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, interrupt)
+
+
 def run(args) -> int:
     from hnrn_core.errors import UserError
 
@@ -118,6 +132,8 @@ def run(args) -> int:
     import torch
     from threadpoolctl import threadpool_limits
     from tqdm import tqdm
+
+    stop_on_sigterm()
 
     from hnrn_core.policies.hazard import HazardModel
     from hnrn_core.policies.hnrn import WEIGHTS_DIR

@@ -304,13 +304,18 @@ class Trainer:
     def run(self, progress=None) -> dict:
         t0 = self._t0 = time.time() - self.wall_offset
         self.apply_prior()
+        stopped = None
         try:
             self._loop(progress)
+        except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: keep what was learned, then stop as asked
+            stopped = exc
         finally:
             self.sampler.close()
         wall = time.time() - t0
         self.checkpoint(wall)
         NumpyActor.from_params(self.agent.actor_params()).save_npz(self.run_dir / "actor_final.npz")
+        if stopped is not None:
+            raise stopped
         return {"updates": self.agent.updates, "wall_s": wall, "steps": self.steps, "best": self.best,
                 "transitions": self.agent.buffer.added, **({"prior_fit": self.prior_fit} if self.prior_fit else {}),
                 **self.sampler.stats(), **({"sampler_ended": self.ended} if self.ended else {})}

@@ -171,3 +171,26 @@ def test_eval_fn_runs_the_paper_hierarchy_or_the_deployed_policy(monkeypatch):
     plus = NumpyActor.from_npz(WEIGHTS_DIR / "actor_plus.npz")
     co.make_eval_fn(hmm, "circle-2", 1, variant="plus", with_additions=True)(plus)
     assert seen[-1].lambda_max == PLUS_LAMBDA_MAX and seen[-1].guard.side
+
+
+def test_an_interrupted_run_keeps_its_checkpoint_and_final_actor(tmp_path, monkeypatch):
+    from hnrn_core.training.ddpg_loop import TrainConfig, Trainer
+    from hnrn_core.training.logs import CsvLog
+
+    cfg = TrainConfig(seed=0, updates=1000, worlds=1, scenario_mix=("random-4",), behaviour="actor",
+                      learning_starts=64, eval_every=0, checkpoint_every=0, log_every=10,
+                      ddpg=DDPGConfig(batch_size=32, hidden=(16,), buffer_size=2000))
+    trainer = Trainer(cfg, None, tmp_path, CsvLog(tmp_path / "train.csv"))
+    step = trainer.step_worlds
+
+    def interrupted_after_some_updates():
+        if trainer.agent.updates >= 6:
+            raise KeyboardInterrupt
+        return step()
+
+    monkeypatch.setattr(trainer, "step_worlds", interrupted_after_some_updates)
+    with pytest.raises(KeyboardInterrupt):
+        trainer.run()
+    assert (tmp_path / "checkpoint.pt").exists() and (tmp_path / "actor_final.npz").exists()
+    again = Trainer(cfg, None, tmp_path, CsvLog(tmp_path / "train.csv", resume=True))
+    assert again.resume() and again.agent.updates == trainer.agent.updates >= 6
