@@ -167,7 +167,7 @@ class Recording:
 
 
 @pytest.mark.parametrize("method, scenario, seed, steps, detours, guarded", [
-    ("hnrn", "random-8", 1, 150, True, True),  # two detours, the front and rear limits engage
+    ("hnrn", "random-8", 0, 150, True, True),  # a detour, the front and rear limits engage
     ("hnrn", "random-20", 2, 150, True, True),  # the guard engages, and robots detour
     ("hnrn-plus", "random-8", 3, 150, True, True),  # the side limit too, and a detour
 ])
@@ -177,9 +177,9 @@ def test_policy_batch_equals_one_policy_per_robot(method, scenario, seed, steps,
     detour, with the speed guard engaged and clear approaches lowering lambda_s."""
     world = World(make_scenario(scenario, seed))
     n = world.n_robots
-    # hnrn capped at lambda_s 5 (`--lambda-max 5`): its robots stall and detour within 150 steps,
-    # so the recovery's memory is compared too (uncapped they resolve these crossings themselves)
-    options = {"lambda_max": 5.0} if method == "hnrn" else {}
+    # the shipped methods, as deployed: in these examples robots stall and detour within 150
+    # steps, so the recovery's memory is compared too
+    options = {}
     batch = make_policy(method, **options)
     batch.reset(n, seed)
     batch.guard = Recording(batch.guard)
