@@ -191,7 +191,8 @@ def soak(agents: int, minutes: float, fault_every_s: float = 5.0, recorder_every
     policy, options, warning = resolve_policy(policy, {})
     if warning:
         print(f"hnrn bench soak: {warning}", file=sys.stderr)
-    out = Path(out_dir or tempfile.mkdtemp(prefix="hnrn-soak-"))
+    # absolute: the services run in the repository, a relative path would land there
+    out = Path(out_dir or tempfile.mkdtemp(prefix="hnrn-soak-")).resolve()
     out.mkdir(parents=True, exist_ok=True)
     rng = random.Random(seed)
     world = "w0"
