@@ -38,8 +38,10 @@ import numpy as np
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agents", type=int, default=32)
-    parser.add_argument("--steps", type=int, default=300, help="lockstep steps")
-    parser.add_argument("--realtime-steps", type=int, default=100, help="realtime ticks (10 Hz)")
+    parser.add_argument("--steps", type=int, default=300,
+                        help="lockstep steps (steps_per_s needs more than 20: the first 10 are warm-up)")
+    parser.add_argument("--realtime-steps", type=int, default=100,
+                        help="realtime ticks (10 Hz); the first 10 are warm-up, not timed")
     parser.add_argument("--scenario", default=None, help="default random-<agents>")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--policy", default="hnrn")
@@ -227,11 +229,15 @@ def run(args) -> int:
             continue
         runs.append(r)
         print(f"bench distributed: run {k + 1}/{args.repeat}: {r['steps_per_s']:.1f} steps/s, latency p50 "
-              f"{r['latency_ms_p50']:.1f} ms p99 {r['latency_ms_p99']:.1f} ms, agent CPU "
+              f"{_ms(r['latency_ms_p50'])} p99 {_ms(r['latency_ms_p99'])}, agent CPU "
               f"{r.get('agent_cpu_us_per_step', {}).get('median', float('nan')):.0f} us/step", file=sys.stderr)
     out = {"runs": runs, "failed_runs": failed, "summary": repeat_summary(runs) if runs else None}
     _print(out if args.json else {**(out["summary"] or {}), "failed_runs": failed}, args.json)
     return 1 if failed else 0
+
+
+def _ms(v) -> str:
+    return "n/a" if v is None else f"{v:.1f} ms"
 
 
 SUMMARY_FIGURES = ("steps_per_s", "latency_ms_p50", "latency_ms_p99", "startup_s", "agent_rss_mb", "zenoh_rtt_ms_p50")
@@ -307,7 +313,8 @@ def one_run(args) -> dict:
     out["realtime_steps"] = w["episodes"][0]["steps"]
     out["startup_s_realtime_run"] = rt.startup_s
     out.update(agent_cpu_figures(rt.log_dir))  # realtime: each agent woken every 100 ms (cold caches)
-    out["latency_p50_over_zenoh_rtt_p50"] = out["latency_ms_p50"] / out["zenoh_rtt_ms_p50"]
+    out["latency_p50_over_zenoh_rtt_p50"] = (out["latency_ms_p50"] / out["zenoh_rtt_ms_p50"]
+                                             if out["latency_ms_p50"] is not None and out["zenoh_rtt_ms_p50"] else None)
     out["goals_met"] = {
         "steps_per_s>=50": bool(out["steps_per_s"] and out["steps_per_s"] >= 50),
         "latency_p99<20ms": bool(out["latency_ms_p99"] is not None and out["latency_ms_p99"] < 20),
