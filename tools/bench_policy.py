@@ -2,7 +2,7 @@
 re-decoding a 30-step window (what the filter replaces), the agent's per-step HNRN inference (warm, in
 a loop), and one agent step as a distributed agent runs it every 100 ms (cold caches).
 
-Run: `hnrn bench policy [--json]` (or `python -m tools.bench_policy [--json]`).
+Run: `hnrn bench policy [--repeat N] [--json]` (or `python -m tools.bench_policy [--json]`).
 """
 
 from __future__ import annotations
@@ -127,15 +127,24 @@ def bench_agent_start(weights_dir=None) -> dict:
 
 def add_arguments(p) -> None:
     p.add_argument("--weights-dir", default=None, help="weights directory (default: shipped)")
+    p.add_argument("--repeat", type=int, default=None, metavar="N",
+                   help="timed calls per figure (default: 300 for hmmlearn and the filter, 500 for HNRN's act, "
+                        "40 cold agent steps); a small N gives a quick, noisier look")
     p.add_argument("--json", action="store_true", help="JSON only")
 
 
 def run(args) -> int:
     from threadpoolctl import threadpool_limits
 
+    from hnrn_core.errors import UserError
+
+    n = args.repeat
+    if n is not None and n < 1:
+        raise UserError("--repeat must be >= 1")
+    hazard, act, cold = ({}, {}, {}) if n is None else ({"repeat": n}, {"repeat": n}, {"steps": n + 5})
     with threadpool_limits(1):
-        res = {"bench": "policy", **bench_hazard(args.weights_dir), **bench_agent_step(args.weights_dir),
-               **bench_agent_step_cold(args.weights_dir), **bench_agent_start(args.weights_dir)}
+        res = {"bench": "policy", **bench_hazard(args.weights_dir, **hazard), **bench_agent_step(args.weights_dir, **act),
+               **bench_agent_step_cold(args.weights_dir, **cold), **bench_agent_start(args.weights_dir)}
     if args.json:
         print(json.dumps(res))
     else:

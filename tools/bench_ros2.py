@@ -13,8 +13,8 @@
    every scan and odometry topic): its process CPU per step between the first and the last
    clock tick, per robot.
 
-Each part runs on a ROS domain of its own with localhost-only discovery. Figures, not checks:
-nothing here fails on a slow machine.
+Each part runs on a ROS domain of its own (`--domain-id D`: D and D + 1) with localhost-only
+discovery. Figures, not checks: nothing here fails on a slow machine.
 """
 
 from __future__ import annotations
@@ -63,6 +63,9 @@ def add_arguments(p) -> None:
     p.add_argument("--robots", type=int, default=32, help="robots of the fleet-bridge run (default 32)")
     p.add_argument("--steps", type=int, default=100, help="realtime steps of the fleet-bridge run (default 100)")
     p.add_argument("--skip-fleet", action="store_true", help="only the round trip")
+    p.add_argument("--domain-id", type=int, default=None, metavar="D",
+                   help="ROS domain of the round trip, D + 1 the fleet run's (0-231; default: a random one in 150-229, "
+                        "away from the robots' usual domains)")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON line")
 
 
@@ -186,8 +189,7 @@ def _round_trips(node, paths: list[tuple[str, subprocess.Popen, bool]], samples:
     return {ns: g[warm:] for ns, g in got.items()}
 
 
-def round_trip(samples: int) -> dict:
-    domain = random.randint(150, 230)
+def round_trip(samples: int, domain: int) -> dict:
     node = _Node(domain)
     env = _env(domain)
     out = {"domain_id": domain}
@@ -223,12 +225,11 @@ def round_trip(samples: int) -> dict:
     return out
 
 
-def fleet(robots: int, steps: int) -> dict:
+def fleet(robots: int, steps: int, domain: int) -> dict:
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from sensor_msgs.msg import LaserScan
 
-    domain = random.randint(150, 230)
     node = _Node(domain)
     received = {"scan": 0, "odom": 0}
 
@@ -266,9 +267,12 @@ def _round(v, nd: int = 1):
 def run(args) -> int:
     if args.samples < 1 or args.robots < 1 or args.steps < 2:
         raise UserError("--samples and --robots must be >= 1, --steps >= 2")
-    result = {"round_trip": round_trip(args.samples)}
+    domain = random.randint(150, 229) if args.domain_id is None else args.domain_id
+    if not 0 <= domain <= 231:
+        raise UserError("--domain-id must be in 0-231 (the fleet run takes D + 1, at most 232)")
+    result = {"round_trip": round_trip(args.samples, domain)}
     if not args.skip_fleet:
-        result["fleet_bridge"] = fleet(args.robots, args.steps)
+        result["fleet_bridge"] = fleet(args.robots, args.steps, domain + 1)
     if args.json:
         print(json.dumps(result))
     else:
