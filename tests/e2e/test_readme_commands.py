@@ -11,9 +11,12 @@ arguments): a new README command without a test fails it."""
 from __future__ import annotations
 
 import ast
+import csv
 import hashlib
 import json
+import os
 import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -100,12 +103,6 @@ def covered(form, modules) -> bool:
     return False
 
 
-NOT_RUN_BY_A_TEST = {"bench distributed --json", "bench policy --json", "bench ros2 --json", "bench soak --json",
-               "evaluate --beyond", "serve foxglove"}
-"""README forms no test runs through the command line (their code is tested in-process:
-tests/services/test_bench_figures.py, tests/core/test_table.py, the launcher's --foxglove)."""
-
-
 def test_every_readme_command_is_run_by_a_test():
     forms = readme_forms()
     names = {" ".join(w) for w, _ in forms}
@@ -113,8 +110,7 @@ def test_every_readme_command_is_run_by_a_test():
     lists = test_argv_lists()
     missing = {" ".join(w) + "".join(f" {f}" for f in sorted(flags)) for w, flags in forms
                if not covered((w, flags), lists)}
-    assert sorted(missing - NOT_RUN_BY_A_TEST) == [], f"README commands no test runs: {sorted(missing - NOT_RUN_BY_A_TEST)}"
-    assert NOT_RUN_BY_A_TEST <= missing, f"run by a test: take off NOT_RUN_BY_A_TEST: {sorted(NOT_RUN_BY_A_TEST - missing)}"
+    assert sorted(missing) == [], f"README commands no test runs: {sorted(missing)}"
 
 
 def test_a_readme_command_without_a_test_is_found():
@@ -126,8 +122,8 @@ def test_a_readme_command_without_a_test_is_found():
 
 
 # --- the commands, run ------------------------------------------------------------------------
-def hnrn(*argv: str, cwd: Path, timeout_s: float = 300) -> subprocess.CompletedProcess:
-    p = subprocess.run([HNRN, *argv], cwd=cwd, capture_output=True, text=True, timeout=timeout_s)
+def hnrn(*argv: str, cwd: Path, timeout_s: float = 300, env: dict | None = None) -> subprocess.CompletedProcess:
+    p = subprocess.run([HNRN, *argv], cwd=cwd, capture_output=True, text=True, timeout=timeout_s, env=env)
     assert p.returncode == 0, f"hnrn {' '.join(argv)}: exit {p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-3000:]}"
     return p
 
@@ -196,3 +192,118 @@ def test_launch_with_two_worlds_and_the_foxglove_bridge(tmp_path):
     summary = json.loads(p.stdout.strip().splitlines()[-1])
     assert sorted(w["world"] for w in summary["worlds"]) == ["w0", "w1"]
     assert (tmp_path / "run.mcap").stat().st_size > 0
+
+
+# --- the benchmarks, the beyond-paper table and the Foxglove bridge, with tiny budgets ----------
+def last_json(p: subprocess.CompletedProcess) -> dict:
+    return json.loads([line for line in p.stdout.splitlines() if line.startswith("{")][-1])
+
+
+def in_tmp(tmp_path: Path) -> dict:
+    """The environment with the temporary folders the benches make (launch logs) under tmp_path."""
+    return dict(os.environ, TMPDIR=str(tmp_path))
+
+
+@pytest.mark.slow
+def test_bench_distributed_prints_its_figures_as_one_json_line(tmp_path):
+    out = last_json(hnrn("bench", "distributed", "--agents", "2", "--steps", "30", "--realtime-steps", "20",
+                         "--pings", "20", "--json", cwd=tmp_path, env=in_tmp(tmp_path)))
+    assert (out["agents"], out["scenario"], out["lockstep_steps"], out["realtime_steps"]) == (2, "random-2", 30, 20)
+    assert out["zenoh_rtt_samples"] == 20 and out["zenoh_rtt_ms_p50"] > 0
+    assert out["matches_in_process"] is True and out["max_pose_difference_vs_in_process"] <= 1e-9
+    assert out["steps_per_s"] > 0 and out["startup_s"] > 0 and out["agent_rss_mb"] > 0
+    assert 0 < out["latency_ms_p50"] <= out["latency_ms_p99"]
+    assert out["agent_cpu_us_per_step"]["agents"] == 2
+    assert set(out["goals_met"]) == {"steps_per_s>=50", "latency_p99<20ms", "startup<10s", "agent_rss<80MB"}
+
+
+@pytest.mark.slow
+def test_bench_policy_prints_its_figures_as_one_json_line(tmp_path):
+    out = last_json(hnrn("bench", "policy", "--repeat", "5", "--json", cwd=tmp_path))
+    assert out["bench"] == "policy" and out["window_steps"] == 30
+    figures = ("hmmlearn_predict_window_ms", "filter_update_1_robot_ms", "filter_update_32_robots_ms",
+               "hnrn_act_1_robots_ms", "hnrn_act_32_robots_ms", "agent_step_cold_us", "agent_policy_load_s",
+               "agent_policy_max_rss_mb", "speedup_vs_predict")
+    assert all(out[k] > 0 for k in figures), out
+
+
+@pytest.mark.slow
+def test_bench_soak_survives_its_faults_and_accounts_for_every_message(tmp_path):
+    out = last_json(hnrn("bench", "soak", "--agents", "2", "--minutes", "0.2", "--fault-every", "4",
+                         "--recorder-every", "2", "--policy", "target", "--rss-every", "4", "--out-dir", "soak",
+                         "--json", cwd=tmp_path, env=in_tmp(tmp_path)))
+    assert out["out_dir"] == str(tmp_path / "soak")  # a relative --out-dir is the caller's, not the services'
+    assert (out["agents"], out["scenario"], out["policy"]) == (2, "random-2", "target")
+    assert out["world_result_written"] and out["world_error"] is None and out["steps"] > 0
+    assert out["faults_injected"] >= 1 and out["faults_survived"] == out["faults_injected"], out["faults"]
+    assert sum(f["injected"] for f in out["faults"].values()) == out["faults_injected"]
+    assert out["messages_published"] > 0 and out["messages_recorded"] > 0
+    assert out["messages_lost"] == out["messages_lost_graceful"] + out["messages_lost_during_faults"]
+    assert set(out["max_rss_mb"]) >= {"router", "world", "agent", "recorder"}
+    assert all((tmp_path / "soak" / r["file"]).stat().st_size > 0 for r in out["recordings"])
+
+
+@pytest.mark.slow
+def test_bench_ros2_round_trip_and_fleet_bridge_on_a_domain_of_their_own(tmp_path):
+    import importlib.util
+
+    if any(importlib.util.find_spec(m) is None for m in ("rclpy", "rosbags")):
+        pytest.skip("the ros2 extra is not installed")
+    from tests.ros2.rosenv import new_domain_id, ros_env
+
+    domain = new_domain_id()
+    p = hnrn("bench", "ros2", "--samples", "5", "--robots", "2", "--steps", "5", "--domain-id", str(domain), "--json",
+             cwd=tmp_path, env=dict(ros_env(domain), TMPDIR=str(tmp_path)))  # its log folders under tmp_path
+    rt, fb = last_json(p)["round_trip"], last_json(p)["fleet_bridge"]
+    assert rt["domain_id"] == domain and fb["domain_id"] == domain + 1
+    for path in ("rclpy", "bridge"):
+        assert rt[path]["n"] >= 5 and 0 < rt[path]["p50_ms"] <= rt[path]["p99_ms"], rt
+    assert rt["agent_policy_ms_p50"] > 0 and "bridge_added_ms" in rt
+    assert (fb["robots"], fb["steps"]) == (2, 5) and fb["states_bridged"] > 0 and fb["bridge_cpu_per_step_ms"] > 0
+    assert set(fb["listener_received"]) == {"scan", "odom"}
+
+
+@pytest.mark.slow
+def test_evaluate_beyond_table_writes_csv_markdown_and_the_doc_block(tmp_path):
+    doc = tmp_path / "results.md"
+    doc.write_text("# Results\n\nkept\n\n<!-- table:beyond -->\nstale\n<!-- /table:beyond -->\n\nkept too\n")
+    hnrn("evaluate", "--table", "--beyond", "--episodes", "1", "--methods", "hnrn", "--max-steps", "30",
+         "--workers", "1", "--out-dir", "table", "--doc", str(doc), cwd=tmp_path)
+    beyond = ["obstacles-8", "obstacles-16", "hetero-8", "hetero-16", "doorway-8", "doorway-16"]
+    rows = list(csv.DictReader((tmp_path / "table" / "beyond.csv").open()))
+    assert [r["scenario"] for r in rows] == beyond
+    assert all((r["method"], r["episodes"], r["status"]) == ("hnrn", "1", "ok") for r in rows), rows
+    assert all(0 <= float(r["success_rate"]) + float(r["collision_rate"]) + float(r["timeout_rate"]) <= 1 + 1e-9
+               for r in rows)
+    md = (tmp_path / "table" / "beyond.md").read_text()
+    assert f"| Metric | Method | {' | '.join(beyond)} |" in md and "| Success rate | hnrn |" in md
+    text = doc.read_text()
+    assert "stale" not in text and "| Success rate | hnrn |" in text and "kept\n" in text and "kept too" in text
+
+
+@pytest.mark.slow
+def test_serve_foxglove_serves_a_running_world_and_ends_on_sigterm(tmp_path):
+    from services.transport import wait_for_port
+    from tools.faults import Cluster
+
+    port = free_port()
+    with Cluster(tmp_path / "logs") as cluster, open(tmp_path / "foxglove.log", "w") as log:
+        bridge = subprocess.Popen([HNRN, "serve", "foxglove", "--connect", cluster.endpoint, "--port", str(port)],
+                                  cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            assert wait_for_port("127.0.0.1", port, 60), (tmp_path / "foxglove.log").read_text()
+            for robot in ("robot0", "robot1"):
+                cluster.start(robot, "agent", ["--robot", robot, "--policy", "target"])
+            cluster.start("world", "world", ["--scenario", "circle-2", "--episodes", "1", "--max-steps", "30"])
+            assert cluster.wait("world", 120) == 0, cluster.log("world")
+            bridge.send_signal(signal.SIGTERM)
+            rc = bridge.wait(timeout=30)
+        finally:
+            if bridge.poll() is None:
+                bridge.kill()
+                bridge.wait()
+    out = (tmp_path / "foxglove.log").read_text()
+    assert rc == 0, out
+    assert f"foxglove: serving ws://127.0.0.1:{port}" in out
+    served = re.search(r"foxglove: (\d+) messages served, (\d+) not ours skipped, (\d+) refused", out)
+    assert served and int(served.group(1)) > 0 and served.group(3) == "0", out
