@@ -41,24 +41,14 @@ def initial_weights(run_dir: Path, seed: int, variant: str = "memory") -> Path:
 
 
 def check_distributed(cfg) -> None:
-    """What the fleet cannot do of a TrainConfig, said before anything starts."""
-    from hnrn_core.scenarios import make_scenario
-
+    """What the fleet cannot do of a TrainConfig, said before anything starts (its scenario mix
+    needs no check here: every training layout is a registry scenario, which world services build)."""
     if cfg.variant == "plus":
         raise UserError("--distributed trains variants memory and hnrn (the agents send no hnrn-plus residual input)")
     if cfg.variant == "hnrn" and cfg.critic_sees_target:
         raise UserError("--distributed --variant hnrn needs --scan-only-critic (the agents send the actor's input only)")
     if cfg.behaviour != "hnrn" or cfg.movers:
         raise UserError("--distributed runs the fused policy on every robot: no --behaviour actor, no --movers")
-    bad = []
-    for name in cfg.scenario_mix:
-        try:
-            make_scenario(name, 0)
-        except UserError:
-            bad.append(name)
-    if bad:
-        raise UserError(f"--distributed: the world services run registry scenarios only, not {', '.join(bad)} "
-                        "(`hnrn scenarios` lists them): pass --scenarios with registry names")
 
 
 class Fleet:

@@ -10,28 +10,28 @@ from hnrn_core.scenarios import make_scenario
 from hnrn_core.scenarios.base import Scenario
 
 
-def parse_scenario_mix(text: str) -> tuple[str, ...]:
-    """A comma-separated training mix (`random-20,ring-8`), each name checked at once."""
-    mix = tuple(s.strip() for s in text.split(",") if s.strip())
-    for s in mix:
-        try:
-            training_scenario(s, 0)
-        except (ValueError, UserError) as exc:
-            raise UserError(f"bad training scenario {s!r}: {exc}") from None
-    return mix
-
-
-def parse_eval_scenarios(text: str) -> str:
-    """The periodic evaluation's comma-separated scenarios (registry names or the training layouts
-    of `training_scenario`), each checked now (not at the first evaluation, minutes into a run)."""
+def _checked_names(text: str, what: str) -> list[str]:
+    """The comma-separated names of `text`, each built once now (not minutes into a run)."""
     names = [s.strip() for s in text.split(",") if s.strip()]
-    if not names:
-        raise UserError("--eval-scenarios is empty: name at least one scenario, e.g. random-20")
     for name in names:
         try:
             training_scenario(name, 0)
         except (ValueError, UserError) as exc:
-            raise UserError(f"bad evaluation scenario {name!r}: {exc}") from None
+            raise UserError(f"bad {what} scenario {name!r}: {exc}") from None
+    return names
+
+
+def parse_scenario_mix(text: str) -> tuple[str, ...]:
+    """A comma-separated training mix (`random-20,ring-8`), each name checked at once."""
+    return tuple(_checked_names(text, "training"))
+
+
+def parse_eval_scenarios(text: str) -> str:
+    """The periodic evaluation's comma-separated scenarios (registry names, the training layouts
+    among them), each checked at once."""
+    names = _checked_names(text, "evaluation")
+    if not names:
+        raise UserError("--eval-scenarios is empty: name at least one scenario, e.g. random-20")
     return ",".join(names)
 
 
