@@ -17,8 +17,9 @@ from __future__ import annotations
 import numpy as np
 
 from hnrn_core.scenarios import register
-from hnrn_core.scenarios.base import DEFAULT_RADIUS_M, Obstacles, Scenario
+from hnrn_core.scenarios.base import ARENA_HALF_M, DEFAULT_RADIUS_M, Obstacles, Scenario
 from hnrn_core.scenarios.sampling import sample_points
+from hnrn_core.scenarios.scatter import WALL_MARGIN_M
 
 
 @register("ring", "training layout: N robots on a small circle, each heading for the opposite point")
@@ -74,7 +75,7 @@ def parked(n: int, seed: int) -> Scenario:
     standing = sample_points(rng, radii, low, high, PARKED_SPACING_M, Obstacles())
     discs = Obstacles(circles=np.column_stack([standing, radii]))
     goals = sample_points(rng, radii, low, high, PARKED_SPACING_M, discs)
-    lim = 5.5  # the arena's half-size less random-N's wall margin
+    lim = ARENA_HALF_M - WALL_MARGIN_M
     # starts anywhere, clear of the discs, at least 1.5 m from the robot's own target (a target
     # may lie where another robot starts: that robot is gone before anyone arrives there)
     starts = sample_points(rng, radii, np.full(2, -lim), np.full(2, lim), PARKED_SPACING_M, discs,
