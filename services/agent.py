@@ -102,6 +102,26 @@ def command(action: np.ndarray, v_max_mps: float, w_max_rps: float) -> tuple[flo
     return clip_unit(v) * v_max_mps, clip_unit(w) * w_max_rps
 
 
+def observation(state: msg.RobotState, robot_ids: np.ndarray) -> Observation:
+    """One robot's Observation from its state: the (1, ...) arrays an in-process roll-out hands
+    the policy for that robot, of the state's float64 values."""
+    return Observation(
+        scan=state.ranges[None, :], pose=np.array([[state.x, state.y, state.yaw]]),
+        velocity=np.array([[state.v_mps, state.w_rps]]), goal=np.array([[state.goal_x, state.goal_y]]),
+        radius=np.array([state.radius_m]), active=np.array([state.active]), range_max_m=state.range_max_m,
+        robot_ids=robot_ids,
+    )
+
+
+def stop_counting(policy: PolicyBase) -> PolicyBase:
+    """The policy without its engagement counts (evaluation bookkeeping: nothing reads them in an
+    agent, and counting costs numpy calls every step)."""
+    engagement = policy.engagement
+    if engagement is not None:
+        engagement.counting = False
+    return policy
+
+
 def check_config(config: AgentConfig):
     """Everything that can be wrong with an agent's config, before any session is opened;
     returns the policy (its weights loaded and checked)."""
@@ -145,9 +165,7 @@ class Agent:
         self.policy = policy
         self._reward = RewardSpec.from_dict(config.reward) if config.reward is not None else RewardSpec(
             variant="hnrn", collision_penalty=COLLISION_PENALTY, reward_range_m=REWARD_RANGE_M, episode_steps=None)
-        engagement = policy.engagement
-        if engagement is not None:  # evaluation bookkeeping: nothing reads it in an agent
-            engagement.counting = False
+        stop_counting(policy)
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._wake = wake if wake is not None else threading.Event()
@@ -274,12 +292,7 @@ class Agent:
             self.policy.reset(1, robot_seed(state.seed, self.index))
             self._prev = None
         self._maybe_swap_weights()
-        obs = Observation(
-            scan=state.ranges[None, :], pose=np.array([[state.x, state.y, state.yaw]]),
-            velocity=np.array([[state.v_mps, state.w_rps]]), goal=np.array([[state.goal_x, state.goal_y]]),
-            radius=np.array([state.radius_m]), active=np.array([state.active]), range_max_m=state.range_max_m,
-            robot_ids=self._robot_ids,
-        )
+        obs = observation(state, self._robot_ids)
         if self.cfg.learn:
             self._record(state, obs)
         if state.final:

@@ -104,6 +104,11 @@ def resample(ranges: np.ndarray, angle_min: float, angle_increment: float, n_out
     return out
 
 
+def policy_scan(ranges, angle_min: float, angle_increment: float, range_min_m: float, range_max_m: float) -> np.ndarray:
+    """A driver's scan as the policy's beams: `clean_ranges`, then `resample`."""
+    return resample(clean_ranges(ranges, range_min_m, range_max_m), angle_min, angle_increment)
+
+
 def relative_pose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
     """Pose b in the frame of pose a (both x, y, yaw in one frame)."""
     dx, dy = b[0] - a[0], b[1] - a[1]
@@ -120,6 +125,18 @@ def propagate(pose: tuple[float, float, float], v_mps: float, w_rps: float, dt_s
     radius = v_mps / w_rps
     return (x + radius * (math.sin(yaw1) - math.sin(yaw)), y - radius * (math.cos(yaw1) - math.cos(yaw)),
             math.remainder(yaw1, 2.0 * math.pi))
+
+
+ODOMETRY_HORIZON_S = 0.5
+"""The longest an odometry message is advanced by its own twist (`pose_at`); older odometry is
+stale anyway (the drive stops the robot)."""
+
+
+def pose_at(received_s: float, pose: tuple[float, float, float], v_mps: float, w_rps: float,
+            t_s: float) -> tuple[float, float, float]:
+    """The pose odometry received at `received_s` gives at `t_s` (same clock): its pose advanced by
+    its own twist for the time between, clamped to [0, ODOMETRY_HORIZON_S]."""
+    return propagate(pose, v_mps, w_rps, min(max(t_s - received_s, 0.0), ODOMETRY_HORIZON_S))
 
 
 def reproject(ranges: np.ndarray, moved: tuple[float, float, float], no_return_m: float = POLICY_RANGE_MAX_M,

@@ -47,7 +47,7 @@ from hnrn_core.errors import UserError
 from services import messages as msg
 from services import ros2_cdr as cdr
 from services import ros2_convert as rc
-from services.ros2_node import odometry_fields, scan_fields
+from services.ros2_node import read_odometry, read_scan
 from services.transport import ZenohConfig, free_port, open_session, stop_on_signals
 
 WORLD, AGENT_ROBOT = "ros2", "robot0"
@@ -127,6 +127,15 @@ def check_config(cfg: DriveConfig) -> None:
         raise UserError(f"step_on {cfg.step_on!r}: use timer or scan")
 
 
+def state_values(step: int, episode: int, pose, v_mps: float, w_rps: float, goal, radius_m: float,
+                 ranges: np.ndarray) -> tuple:
+    """The agent's RobotState for one step, its field values in declaration order (what
+    `msg.encode_state_values` and `msg.RobotState` take): the robot always active, never final."""
+    return (msg.stamp_ns(step, rc.POLICY_DT_S), step, episode, AGENT_ROBOT, pose[0], pose[1], pose[2], float(v_mps),
+            float(w_rps), goal[0], goal[1], radius_m, msg.STATUS_ACTIVE, rc.POLICY_RANGE_MAX_M, False, 0, 0.0, 0.0,
+            np.ascontiguousarray(ranges, dtype=np.float64))
+
+
 class DriveBridge:
     """The ROS 2 side and the Zenoh side of one robot (see the module doc)."""
 
@@ -182,27 +191,22 @@ class DriveBridge:
     def _on_scan(self, data: bytes) -> None:
         now = time.monotonic()
         try:
-            m = scan_fields(data)
-            r = rc.clean_ranges(m.ranges, m.range_min, m.range_max)
-            r = rc.resample(r, m.angle_min, m.angle_increment)
+            r, stamp = read_scan(data)
         except ValueError as exc:
             print(f"hnrn drive: scan ignored: {exc}", file=sys.stderr)
             return
         odom = self.odom
-        pose = self._pose_at(odom, now) if odom is not None else None
-        self.scan = (now, r, pose, m.stamp_ns)
+        pose = rc.pose_at(*odom, now) if odom is not None else None
+        self.scan = (now, r, pose, stamp)
         self.scans += 1
         if self.cfg.step_on == "scan" and self.stepping and not self.halts and self.fresh(now):
             self.send_state(now)  # from this callback: no hand-over to another thread on the way
 
     def _on_odom(self, data: bytes) -> None:
-        at = time.monotonic()
         try:
-            x, y, qx, qy, qz, qw, v, w = odometry_fields(data)
+            self.odom = read_odometry(data, time.monotonic())
         except ValueError as exc:
             print(f"hnrn drive: odometry ignored: {exc}", file=sys.stderr)
-            return
-        self.odom = (at, (x, y, rc.yaw_of(qx, qy, qz, qw)), v, w)
 
     def _on_goal(self, m) -> None:
         goal = (m.pose.position.x, m.pose.position.y)
@@ -214,11 +218,6 @@ class DriveBridge:
             self.step = 0
         print(f"hnrn drive: goal ({goal[0]:.2f}, {goal[1]:.2f}) from {self.topics['goal_pose']} "
               f"(frame {m.header.frame_id or '?'})", file=sys.stderr)
-
-    @staticmethod
-    def _pose_at(odom, t: float) -> tuple[float, float, float]:
-        at, pose, v, w = odom
-        return rc.propagate(pose, v, w, min(max(t - at, 0.0), 0.5))
 
     # -- commands (Zenoh callbacks) -----------------------------------------------------------
     def _on_cmd(self, sample) -> None:
@@ -317,7 +316,7 @@ class DriveBridge:
         return s is not None and o is not None and now - s[0] <= self.cfg.stale_s and now - o[0] <= self.cfg.stale_s
 
     def pose_now(self, now: float):
-        return self._pose_at(self.odom, now) if self.odom is not None else None
+        return rc.pose_at(*self.odom, now) if self.odom is not None else None
 
     def send_state(self, now: float) -> None:
         at, ranges, scan_pose, scan_stamp = self.scan
@@ -334,10 +333,7 @@ class DriveBridge:
             self._scan_stamps[step] = scan_stamp
             self._scan_stamps.pop(step - 10, None)
             self._sent_ns.pop(step - 10, None)
-        payload = msg.encode_state_values(
-            msg.stamp_ns(step, rc.POLICY_DT_S), step, episode, AGENT_ROBOT, pose[0], pose[1], pose[2], float(v), float(w),
-            goal[0], goal[1], self.cfg.radius_m, msg.STATUS_ACTIVE, rc.POLICY_RANGE_MAX_M, False, 0, 0.0, 0.0,
-            np.ascontiguousarray(ranges, dtype=np.float64))
+        payload = msg.encode_state_values(*state_values(step, episode, pose, v, w, goal, self.cfg.radius_m, ranges))
         self._sent_ns[step] = time.perf_counter_ns()
         self.state_pub.put(payload, attachment=msg.encode_attachment(msg.stamp_ns(step, rc.POLICY_DT_S), step, episode))
 

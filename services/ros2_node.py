@@ -18,6 +18,7 @@ import numpy as np
 
 from hnrn_core.errors import UserError
 from services import ros2_cdr as cdr
+from services import ros2_convert as rc
 from services.ros2_msgs import MessageKit
 
 INSTALL_HINT = "install the ros2 extra: pip install -e '.[ros2]'"
@@ -94,6 +95,20 @@ def odometry_fields(data: bytes) -> tuple:
     m = deserialize_message(data, Odometry)
     p, q, t = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
     return p.x, p.y, q.x, q.y, q.z, q.w, t.linear.x, t.angular.z
+
+
+def read_scan(data: bytes) -> tuple[np.ndarray, int]:
+    """A LaserScan's serialized bytes as the policy's ranges (`rc.policy_scan`) and the scan's
+    stamp in ns; ValueError when the message is malformed or its beams cannot be placed."""
+    m = scan_fields(data)
+    return rc.policy_scan(m.ranges, m.angle_min, m.angle_increment, m.range_min, m.range_max), m.stamp_ns
+
+
+def read_odometry(data: bytes, received_s: float) -> tuple:
+    """An Odometry's serialized bytes as (received_s, (x, y, yaw), v, w), what `rc.pose_at`
+    takes; ValueError when the message is malformed."""
+    x, y, qx, qy, qz, qw, v, w = odometry_fields(data)
+    return received_s, (x, y, rc.yaw_of(qx, qy, qz, qw)), v, w
 
 
 def qos(kind: str):

@@ -1,14 +1,20 @@
 """`hnrn bench ros2 --json`: what the ROS 2 bridges cost.
 
-1. Round trip scan -> cmd_vel, measured on two paths at once with the same 360-beam scans at
-   10 Hz from this process's rclpy node, taking turns within each 100 ms (so both meet the same
-   machine load):
-   - `rclpy`: to a plain rclpy echo process and back (ROS 2's own two hops);
+1. Round trip scan -> cmd_vel, measured on three paths at once with the same 360-beam scans at
+   10 Hz from this process's rclpy node, taking turns within each 100 ms (so all meet the same
+   machine load); each command carries its scan's stamp:
+   - `rclpy`: to a plain rclpy echo process and back (ROS 2's own two hops, no policy);
+   - `rclpy_policy`: to one rclpy node with the HNRN policy inside (`tools/bench_ros2_policy.py`:
+     per scan what the drive's bridge and agent compute between them, with their functions and
+     the bridge's ROS side), the alternative to the bridge in ROS 2 alone;
    - `bridge`: to `hnrn drive --ros2 --step-on scan` (the bridge: DDS -> Zenoh -> the agent
-     process and its policy -> Zenoh -> DDS) and back; each command carries its scan's stamp.
-   `bridge_added_ms` is the difference of the medians (the goal: at most 1 ms), which includes
-   the agent's policy compute (`agent_policy_ms_p50`, reported by each command);
-   `bridge_added_without_policy_ms` leaves it out.
+     process and its policy -> Zenoh -> DDS) and back.
+   `bridge_added_ms` is bridge p50 - rclpy p50 (the goal: at most 1 ms), which includes the
+   agent's policy compute (`agent_policy_ms_p50`, reported by each command);
+   `bridge_added_without_policy_ms` leaves that out. `bridge_added_over_rclpy_policy_ms` is
+   bridge p50 - rclpy_policy p50: both run the same policy on the same scans, so it is what the
+   bridge's architecture (the agent in its own process, over Zenoh) costs;
+   `rclpy_policy_compute_ms_p50` is the policy's time in that node (the span the agent reports).
 2. The fleet bridge (`hnrn launch --ros2`, realtime, 32 robots by default, a listener here on
    every scan and odometry topic): its process CPU per step between the first and the last
    clock tick, per robot.
@@ -152,7 +158,8 @@ def _round_trips(node, paths: list[tuple[str, subprocess.Popen, bool]], samples:
     for ns, proc, _ in paths:
         while pubs[ns][0].get_subscription_count() == 0 or node.count_publishers(f"/{ns}/cmd_vel") == 0:
             if time.monotonic() > deadline or proc.poll() is not None:
-                raise UserError(f"the bench's ROS 2 peer on /{ns} did not come up (exit code {proc.poll()})")
+                said = proc.stderr.read()[-500:] if proc.poll() is not None and proc.stderr is not None else ""
+                raise UserError(f"the bench's ROS 2 peer on /{ns} did not come up (exit code {proc.poll()}) {said!s}")
             time.sleep(0.05)
     scans = {}
     for ns, _, _ in paths:
@@ -193,25 +200,32 @@ def round_trip(samples: int, domain: int) -> dict:
     node = _Node(domain)
     env = _env(domain)
     out = {"domain_id": domain}
-    echo = drive = None
+    echo = drive = policy = None
     try:
         echo = subprocess.Popen([sys.executable, "-c", ECHO], env=env, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE, cwd=ROOT)
+        policy = subprocess.Popen([sys.executable, "-m", "tools.bench_ros2_policy", "--robot", "policy", "--goal", "1000",
+                                   "0", "--timeout", str(samples / 10 + 90)], env=env, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True, cwd=ROOT)
         log_dir = tempfile.mkdtemp(prefix="hnrn-bench-ros2-")
         drive = subprocess.Popen(
             [sys.executable, "-m", "tools.cli", "drive", "--ros2", "--robot", "bench", "--goal", "1000", "0",
              "--step-on", "scan", "--cmd-vel-type", "TwistStamped", "--timeout", str(samples / 10 + 90), "--json",
              "--log-dir", log_dir], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-        got = _round_trips(node.node, [("echo", echo, False), ("bench", drive, True)], samples)
+        got = _round_trips(node.node, [("echo", echo, False), ("bench", drive, True), ("policy", policy, True)], samples)
         out["rclpy"], out["bridge"] = _quantiles(got["echo"]), _quantiles(got["bench"])
+        out["rclpy_policy"] = _quantiles(got["policy"])
     finally:
-        for proc in (echo, drive):
+        for proc in (echo, drive, policy):
             if proc is not None:
                 _stop(proc)
         node.close()
-    summary = [x for x in drive.stdout.read().splitlines() if x.startswith("{")]
-    if summary:
-        drove = json.loads(summary[-1])
+    in_node = _summary(policy)
+    if in_node is not None:
+        us = in_node.get("policy_us_p50")  # the span the agent reports: policy.act and the command
+        out["rclpy_policy_compute_ms_p50"] = round(us / 1e3, 3) if us is not None else None
+    drove = _summary(drive)
+    if drove is not None:
         policy_us, agent_us = drove.get("agent_policy_us_p50"), drove.get("agent_round_trip_us_p50")
         out["agent_policy_ms_p50"] = round(policy_us / 1e3, 3) if policy_us is not None else None
         # state put -> command back in the bridge: Zenoh both ways and the whole agent step
@@ -222,7 +236,16 @@ def round_trip(samples: int, domain: int) -> dict:
             # what the bridge and Zenoh add, the policy's own compute aside
             out["bridge_added_without_policy_ms"] = round(out["bridge_added_ms"] - out["agent_policy_ms_p50"], 3)
         out["goal_added_ms_max"] = 1.0
+    if out["rclpy_policy"].get("n") and out["bridge"].get("n"):
+        # both paths run the same policy on the same scans: what the bridge's architecture costs
+        out["bridge_added_over_rclpy_policy_ms"] = round(out["bridge"]["p50_ms"] - out["rclpy_policy"]["p50_ms"], 3)
     return out
+
+
+def _summary(proc: subprocess.Popen) -> dict | None:
+    """The last JSON line a finished peer printed (its own figures), or None."""
+    lines = [x for x in proc.stdout.read().splitlines() if x.startswith("{")]
+    return json.loads(lines[-1]) if lines else None
 
 
 def fleet(robots: int, steps: int, domain: int) -> dict:
@@ -277,8 +300,10 @@ def run(args) -> int:
         print(json.dumps(result))
     else:
         rt = result["round_trip"]
-        print(f"scan -> cmd_vel: rclpy {rt['rclpy'].get('p50_ms')} ms p50, bridge {rt['bridge'].get('p50_ms')} ms p50 "
-              f"(adds {rt.get('bridge_added_ms')} ms)")
+        print(f"scan -> cmd_vel p50: rclpy {rt['rclpy'].get('p50_ms')} ms, rclpy with the policy "
+              f"{rt['rclpy_policy'].get('p50_ms')} ms, bridge {rt['bridge'].get('p50_ms')} ms (adds "
+              f"{rt.get('bridge_added_ms')} ms over rclpy, {rt.get('bridge_added_over_rclpy_policy_ms')} ms over rclpy "
+              f"with the policy)")
         if "fleet_bridge" in result:
             fb = result["fleet_bridge"]
             print(f"fleet bridge, {fb['robots']} robots: {fb['bridge_cpu_per_robot_step_us']} us CPU per robot per step")
