@@ -199,10 +199,21 @@ class HNRNPolicy(ActorPolicy):
         hazard = self._hazard(obs)
         count = self.engagement.counting
         if self.approach is not None:
-            pose = obs.pose
-            distance = np.hypot(goal[:, 0] - pose[:, 0], goal[:, 1] - pose[:, 1])
             hmm_hazard = hazard
-            hazard = self.approach(hazard, obs.scan, v_target, distance, obs.radius, obs.range_max_m)
+            if one:
+                # the approach's own first test on floats (it returns lambda_s as it is when the
+                # steering point is beyond `within_m` or lambda_s is at its floor already): one
+                # robot far from its target skips a dozen numpy calls on (1,) arrays, each paid
+                # on cold caches in an agent; the same np.hypot of the same differences
+                (px, py, _), = obs.pose.tolist()
+                (gx, gy), = np.asarray(goal, np.float64).tolist()
+                distance = float(np.hypot(gx - px, gy - py))
+                if distance < self.approach.within_m and hazard[0] > self.approach.lambda_s:
+                    hazard = self.approach(hazard, obs.scan, v_target, np.array([distance]), obs.radius, obs.range_max_m)
+            else:
+                pose = obs.pose
+                distance = np.hypot(goal[:, 0] - pose[:, 0], goal[:, 1] - pose[:, 1])
+                hazard = self.approach(hazard, obs.scan, v_target, distance, obs.radius, obs.range_max_m)
             if count:
                 self.engagement.add("approach", obs.active, hazard < hmm_hazard)
         a_col = self.collision_action(obs, v_target, hazard)

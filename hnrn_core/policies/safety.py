@@ -111,16 +111,15 @@ class SpeedGuard:
         """(N, 2) normalized (v_x, v_z) -> the same with v_x bounded by the free space."""
         scan = np.asarray(scan_m, float)
         if scan.ndim == 2 and scan.shape[0] == 1:
-            out = self._one(action, scan, radius_m)
-        else:
-            radius = np.asarray(radius_m, float)
-            out = np.array(action, dtype=float)
-            rear_free = self.rear_clearance(scan) - radius - self.rear_margin_m
-            np.maximum(out[:, 0], -np.clip(rear_free / self.rear_ramp_m, 0.0, 1.0), out=out[:, 0])
-            if self.side:
-                side_free = self.side_clearance(scan) - radius - self.side_margin_m
-                np.minimum(out[:, 0], np.clip(side_free / self.side_ramp_m, 0.0, 1.0), out=out[:, 0])
-        if self.front:  # one numpy form for both paths: its bound is >= 0, the rear one's <= 0, so order is free
+            return self._one(action, scan, radius_m)
+        radius = np.asarray(radius_m, float)
+        out = np.array(action, dtype=float)
+        rear_free = self.rear_clearance(scan) - radius - self.rear_margin_m
+        np.maximum(out[:, 0], -np.clip(rear_free / self.rear_ramp_m, 0.0, 1.0), out=out[:, 0])
+        if self.side:
+            side_free = self.side_clearance(scan) - radius - self.side_margin_m
+            np.minimum(out[:, 0], np.clip(side_free / self.side_ramp_m, 0.0, 1.0), out=out[:, 0])
+        if self.front:  # its bound is >= 0, the rear one's <= 0, so the order is free
             np.minimum(out[:, 0], self.front_limit(scan, radius_m), out=out[:, 0])
         return out
 
@@ -131,7 +130,8 @@ class SpeedGuard:
         the sector minimum is numpy's, IEEE subtraction, division and comparison of floats are
         numpy's elementwise ones, and ties go as in np.maximum / np.minimum / np.clip (the second
         argument of maximum and minimum, x itself for clip: signed zeros come out the same).
-        tests/core/test_one_robot_path.py compares the two bit for bit."""
+        The front limit likewise (`_front_one`). tests/core/test_one_robot_path.py and
+        tests/core/test_front_guard.py compare the two bit for bit."""
         row = scan[0]
         (v, w), = np.asarray(action, float).tolist()
         (radius,) = np.asarray(radius_m, float).reshape(1).tolist()
@@ -144,7 +144,44 @@ class SpeedGuard:
             limit = _clip01(side / self.side_ramp_m)
             if not (v < limit or v != v):  # np.minimum(v, limit)
                 v = limit
+        if self.front:
+            limit = self._front_one(row, radius)
+            if not (v < limit or v != v):
+                v = limit
         return np.array([[v, w]])
+
+    def _front_one(self, row: np.ndarray, radius: float, dt_s: float = 0.1, v_max_mps: float = 1.0) -> float:
+        """`front_limit` of one scan row: the same elementwise operations in the same order on
+        the forward half's beams, the radius term cached per radius (an agent's never changes)
+        and the intermediate arrays reused, about half the numpy calls (cold in an agent, each
+        costs several microseconds); the minimum and the clip as `_one` takes them."""
+        cb, sb, idx = _front_geometry(row.shape[0])
+        R, R2 = _front_radius(radius, self.front_margin_beside_m, self.front_margin_m, row.shape[0])
+        d = row.take(idx)
+        along = d * cb
+        off = np.multiply(d, sb, out=d)
+        np.abs(off, out=off)
+        beside = off >= R
+        t = off * off
+        np.subtract(R2, t, out=t)
+        np.maximum(t, 0.0, out=t)
+        np.sqrt(t, out=t)
+        s = np.subtract(along, t, out=along)
+        np.maximum(s, 0.0, out=s)
+        np.copyto(s, np.inf, where=beside)
+        return _clip01(float(np.minimum.reduce(s)) / (dt_s * v_max_mps))
+
+
+@lru_cache(maxsize=16)
+def _front_radius(radius: float, margin_beside_m: float, margin_m: float, beams: int) -> tuple[np.ndarray, np.ndarray]:
+    """`front_limit`'s R (radius + the bearing's margin) over the forward half's beams, and R * R,
+    for one robot: the batch expression on a (1, 1) radius, so the same values."""
+    cb = _front_geometry(beams)[0]
+    R = (np.array([[radius]]) + margin_beside_m + (margin_m - margin_beside_m) * cb).reshape(-1)
+    R2 = R * R
+    R.setflags(write=False)
+    R2.setflags(write=False)
+    return R, R2
 
 
 @lru_cache(maxsize=8)

@@ -66,3 +66,20 @@ def test_one_robot_path_equals_the_batch():
     batch = GUARD(actions, scans, radii)
     for i in range(20):
         np.testing.assert_array_equal(GUARD(actions[i:i + 1], scans[i:i + 1], radii[i:i + 1]), batch[i:i + 1])
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(0.12, 3.5), min_size=BEAMS, max_size=BEAMS), st.floats(0.08, 0.3),
+       st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.integers(0, BEAMS - 1), st.integers(1, 60), st.booleans())
+def test_one_robot_path_equals_the_batch_bit_for_bit(ranges, radius, v, w, at, width, open_space):
+    """With returns at any bearing and distance (`at`, `width`: a block of near returns, in open
+    space or among random returns), limits from none to a stop, as an agent's one-robot path
+    computes them and as the batch does for the same row among others."""
+    scan = np.full((1, BEAMS), 3.5) if open_space else np.array([ranges])
+    idx = (at + np.arange(width)) % BEAMS
+    scan[0, idx] = np.minimum(scan[0, idx], 0.12 + 0.5 * np.linspace(0.0, 1.0, width))
+    guard = SpeedGuard(front=True)  # rear, side and front limits, as hnrn-plus has them
+    for g in (GUARD, guard):
+        one = g(np.array([[v, w]]), scan, np.array([radius]))
+        batch = g(np.array([[v, w], [0.5, 0.0]]), np.vstack([scan, np.full((1, BEAMS), 3.5)]), np.array([radius, 0.2]))
+        assert one.view(np.int64).tolist() == batch[:1].view(np.int64).tolist()

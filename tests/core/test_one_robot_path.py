@@ -160,6 +160,9 @@ class Recording:
     def __init__(self, inner):
         self.inner, self.engaged = inner, 0
 
+    def __getattr__(self, name):  # the wrapped object's settings (the one-robot path reads within_m)
+        return getattr(self.inner, name)
+
     def __call__(self, first, *rest):
         out = self.inner(first, *rest)
         self.engaged += int(np.sum(out != first))
