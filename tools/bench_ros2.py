@@ -14,7 +14,8 @@
    `bridge_added_without_policy_ms` leaves that out. `bridge_added_over_rclpy_policy_ms` is
    bridge p50 - rclpy_policy p50: both run the same policy on the same scans, so it is what the
    bridge's architecture (the agent in its own process, over Zenoh) costs;
-   `rclpy_policy_compute_ms_p50` is the policy's time in that node (the span the agent reports).
+   `rclpy_policy_compute_ms_p50` is the policy's time in that node (the span the agent reports),
+   `rclpy_policy_callback_ms_p50` its whole scan callback (scan in to command published).
 2. The fleet bridge (`hnrn launch --ros2`, realtime, 32 robots by default, a listener here on
    every scan and odometry topic): its process CPU per step between the first and the last
    clock tick, per robot.
@@ -222,8 +223,10 @@ def round_trip(samples: int, domain: int) -> dict:
         node.close()
     in_node = _summary(policy)
     if in_node is not None:
-        us = in_node.get("policy_us_p50")  # the span the agent reports: policy.act and the command
-        out["rclpy_policy_compute_ms_p50"] = round(us / 1e3, 3) if us is not None else None
+        us, cb_us = in_node.get("policy_us_p50"), in_node.get("callback_us_p50")
+        out["rclpy_policy_compute_ms_p50"] = round(us / 1e3, 3) if us is not None else None  # as the agent's
+        # the node's scan callback, scan in to command published (read, convert, policy, write)
+        out["rclpy_policy_callback_ms_p50"] = round(cb_us / 1e3, 3) if cb_us is not None else None
     drove = _summary(drive)
     if drove is not None:
         policy_us, agent_us = drove.get("agent_policy_us_p50"), drove.get("agent_round_trip_us_p50")

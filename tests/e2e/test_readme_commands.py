@@ -265,7 +265,7 @@ def test_bench_ros2_round_trip_and_fleet_bridge_on_a_domain_of_their_own(tmp_pat
     for path in ("rclpy", "bridge", "rclpy_policy"):
         assert rt[path]["n"] >= 5 and 0 < rt[path]["p50_ms"] <= rt[path]["p99_ms"], rt
     assert rt["agent_policy_ms_p50"] > 0 and "bridge_added_ms" in rt
-    assert rt["rclpy_policy_compute_ms_p50"] > 0, rt
+    assert 0 < rt["rclpy_policy_compute_ms_p50"] <= rt["rclpy_policy_callback_ms_p50"], rt
     assert rt["bridge_added_over_rclpy_policy_ms"] == round(rt["bridge"]["p50_ms"] - rt["rclpy_policy"]["p50_ms"], 3)
     assert (fb["robots"], fb["steps"]) == (2, 5) and fb["states_bridged"] > 0 and fb["bridge_cpu_per_step_ms"] > 0
     assert set(fb["listener_received"]) == {"scan", "odom"}
