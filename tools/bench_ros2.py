@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from hnrn_core.errors import UserError
+from services.ros2_drive import one_blas_thread
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -205,9 +206,10 @@ def round_trip(samples: int, domain: int) -> dict:
     try:
         echo = subprocess.Popen([sys.executable, "-c", ECHO], env=env, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE, cwd=ROOT)
+        # BLAS at one thread, as the drive's agent runs its policy
         policy = subprocess.Popen([sys.executable, "-m", "tools.bench_ros2_policy", "--robot", "policy", "--goal", "1000",
-                                   "0", "--timeout", str(samples / 10 + 90)], env=env, stdout=subprocess.PIPE,
-                                  stderr=subprocess.PIPE, text=True, cwd=ROOT)
+                                   "0", "--timeout", str(samples / 10 + 90)], env=one_blas_thread(dict(env)),
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
         log_dir = tempfile.mkdtemp(prefix="hnrn-bench-ros2-")
         drive = subprocess.Popen(
             [sys.executable, "-m", "tools.cli", "drive", "--ros2", "--robot", "bench", "--goal", "1000", "0",
