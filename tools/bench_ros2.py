@@ -16,6 +16,8 @@
    bridge's architecture (the agent in its own process, over Zenoh) costs;
    `rclpy_policy_compute_ms_p50` is the policy's time in that node (the span the agent reports),
    `rclpy_policy_callback_ms_p50` its whole scan callback (scan in to command published).
+   `--policy-executor rclpy` serves that node's subscriptions with rclpy's SingleThreadedExecutor
+   (as the echo's) instead of the bridge's SubscriptionLoop: the executor's share.
 2. The fleet bridge (`hnrn launch --ros2`, realtime, 32 robots by default, a listener here on
    every scan and odometry topic): its process CPU per step between the first and the last
    clock tick, per robot.
@@ -71,6 +73,10 @@ def add_arguments(p) -> None:
     p.add_argument("--robots", type=int, default=32, help="robots of the fleet-bridge run (default 32)")
     p.add_argument("--steps", type=int, default=100, help="realtime steps of the fleet-bridge run (default 100)")
     p.add_argument("--skip-fleet", action="store_true", help="only the round trip")
+    p.add_argument("--policy-executor", choices=("loop", "rclpy"), default="loop",
+                   help="what serves the rclpy_policy node's subscriptions: loop, the bridge's own SubscriptionLoop "
+                        "(default: the two paths differ by the bridge's architecture only), or rclpy's "
+                        "SingleThreadedExecutor (as a node written with rclpy's usual API)")
     p.add_argument("--domain-id", type=int, default=None, metavar="D",
                    help="ROS domain of the round trip, D + 1 the fleet run's (0-231; default: a random one in 150-229, "
                         "away from the robots' usual domains)")
@@ -198,17 +204,18 @@ def _round_trips(node, paths: list[tuple[str, subprocess.Popen, bool]], samples:
     return {ns: g[warm:] for ns, g in got.items()}
 
 
-def round_trip(samples: int, domain: int) -> dict:
+def round_trip(samples: int, domain: int, policy_executor: str = "loop") -> dict:
     node = _Node(domain)
     env = _env(domain)
-    out = {"domain_id": domain}
+    out = {"domain_id": domain, "rclpy_policy_executor": policy_executor}
     echo = drive = policy = None
     try:
         echo = subprocess.Popen([sys.executable, "-c", ECHO], env=env, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE, cwd=ROOT)
         # BLAS at one thread, as the drive's agent runs its policy
         policy = subprocess.Popen([sys.executable, "-m", "tools.bench_ros2_policy", "--robot", "policy", "--goal", "1000",
-                                   "0", "--timeout", str(samples / 10 + 90)], env=one_blas_thread(dict(env)),
+                                   "0", "--timeout", str(samples / 10 + 90), "--executor", policy_executor],
+                                  env=one_blas_thread(dict(env)),
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
         log_dir = tempfile.mkdtemp(prefix="hnrn-bench-ros2-")
         drive = subprocess.Popen(
@@ -298,7 +305,7 @@ def run(args) -> int:
     domain = random.randint(150, 229) if args.domain_id is None else args.domain_id
     if not 0 <= domain <= 231:
         raise UserError("--domain-id must be in 0-231 (the fleet run takes D + 1, at most 232)")
-    result = {"round_trip": round_trip(args.samples, domain)}
+    result = {"round_trip": round_trip(args.samples, domain, args.policy_executor)}
     if not args.skip_fleet:
         result["fleet_bridge"] = fleet(args.robots, args.steps, domain + 1)
     if args.json:

@@ -12,7 +12,8 @@ as CDR. What the bench measures between this path and the bridge is therefore th
 architecture alone: the agent in a process of its own, reached over Zenoh and back.
 
 Run by the bench as `python -m tools.bench_ros2_policy --robot NS --goal X Y` on its
-ROS_DOMAIN_ID. It ends on SIGTERM/SIGINT or after `--timeout` and prints one JSON line: scans,
+ROS_DOMAIN_ID (`--executor rclpy`: its callbacks from rclpy's SingleThreadedExecutor instead,
+as a node written with rclpy's usual API spins, for the executor's share of the round trip). It ends on SIGTERM/SIGINT or after `--timeout` and prints one JSON line: scans,
 commands, the policy's time per command (p50, the span the agent reports as `compute_us`) and
 the scan callback's (scan in to command published).
 """
@@ -81,11 +82,32 @@ def _p50_us(ns: list[int]) -> float | None:
     return round(float(np.median(ns)) / 1e3, 1) if ns else None
 
 
+def _spin_with_rclpy(ros):
+    """The node's callbacks from rclpy's SingleThreadedExecutor in a thread; returns its stop."""
+    import threading
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor(context=ros.context)
+    ex.add_node(ros.node)
+    thread = threading.Thread(target=ex.spin, name="rclpy-executor", daemon=True)
+    thread.start()
+
+    def stop() -> None:
+        ex.shutdown(timeout_sec=2.0)
+        thread.join(timeout=2.0)
+
+    return stop
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.bench_ros2_policy", description=__doc__.split("\n\n")[0])
     p.add_argument("--robot", required=True, help="the ROS namespace (/NS/scan, /NS/odom, /NS/cmd_vel)")
     p.add_argument("--goal", type=float, nargs=2, required=True, metavar=("X", "Y"), help="in the odometry frame")
     p.add_argument("--timeout", type=float, default=600.0, help="end after this many seconds (default 600)")
+    p.add_argument("--executor", choices=("loop", "rclpy"), default="loop",
+                   help="loop: the bridge's SubscriptionLoop (default); rclpy: rclpy's SingleThreadedExecutor, as a "
+                        "node written with rclpy's usual API spins")
     args = p.parse_args(argv)
 
     from geometry_msgs.msg import TwistStamped
@@ -130,10 +152,16 @@ def main(argv: list[str] | None = None) -> int:
     # as the drive and its agent do: what start-up loaded is out of the collector's sight
     gc.collect()
     gc.freeze()
-    ros.spin_subscriptions()
+    if args.executor == "loop":
+        ros.spin_subscriptions()
+        stop_spin = None
+    else:
+        stop_spin = _spin_with_rclpy(ros)
     try:
         stop.wait(args.timeout)
     finally:
+        if stop_spin is not None:
+            stop_spin()
         ros.close()
     print(json.dumps({"scans": scans[0], "commands": step.step, "policy_us_p50": _p50_us(step.policy_ns),
                       "callback_us_p50": _p50_us(callback_ns)}), flush=True)

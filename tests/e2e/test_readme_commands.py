@@ -267,6 +267,13 @@ def test_bench_ros2_round_trip_and_fleet_bridge_on_a_domain_of_their_own(tmp_pat
     assert rt["agent_policy_ms_p50"] > 0 and "bridge_added_ms" in rt
     assert 0 < rt["rclpy_policy_compute_ms_p50"] <= rt["rclpy_policy_callback_ms_p50"], rt
     assert rt["bridge_added_over_rclpy_policy_ms"] == round(rt["bridge"]["p50_ms"] - rt["rclpy_policy"]["p50_ms"], 3)
+    assert rt["rclpy_policy_executor"] == "loop"
+    # the policy node spun by rclpy's own executor answers as well
+    out = last_json(hnrn("bench", "ros2", "--samples", "5", "--skip-fleet", "--policy-executor", "rclpy", "--domain-id",
+                         str(domain), "--json", cwd=tmp_path, env=dict(ros_env(domain), TMPDIR=str(tmp_path))))
+    rt = out["round_trip"]
+    assert rt["rclpy_policy_executor"] == "rclpy" and "fleet_bridge" not in out
+    assert rt["rclpy_policy"]["n"] >= 5 and 0 < rt["rclpy_policy_compute_ms_p50"] <= rt["rclpy_policy_callback_ms_p50"], rt
     assert (fb["robots"], fb["steps"]) == (2, 5) and fb["states_bridged"] > 0 and fb["bridge_cpu_per_step_ms"] > 0
     assert set(fb["listener_received"]) == {"scan", "odom"}
 
