@@ -9,7 +9,9 @@ episode `max(world_steps, episode_steps)` steps long. The agents run the trainin
 (`memory_student` for variant memory: the deployed `hnrn` without its stall recovery; the paper's
 hierarchy for variant hnrn) around the trainer's actor at the fleet's start, with the run's
 exploration noise (decaying with the update count of every actor they swap in), and send each
-transition with the run's reward (`--reward`, a `RewardSpec`).
+transition with the run's reward (`--reward`, a `RewardSpec`). The worlds are paced by the
+trainer (services/pacing.py): each runs at most `max_lead_steps` steps ahead of the last of its
+steps the trainer took, so the fleet's CPU never starves the learner.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from hnrn_core.errors import UserError
+from services.pacing import DEFAULT_LEAD_STEPS, MIN_LEAD_STEPS
 
 
 def initial_weights(run_dir: Path, seed: int, variant: str = "memory") -> Path:
@@ -55,9 +58,15 @@ class Fleet:
     """Starts the fleet in a thread of this process (the launcher supervises it there) and stops it."""
 
     def __init__(self, cfg, run_dir: Path, hmm_path: Path, worlds: int, mode: str = "lockstep",
-                 lockstep_timeout_s: float = 30.0, progress: bool = False):
+                 lockstep_timeout_s: float = 30.0, progress: bool = False, max_lead_steps: int = DEFAULT_LEAD_STEPS):
+        """`max_lead_steps`: how far a world may run ahead of the trainer (0: not paced, the
+        fleet runs free and the sampler's catch-up feeds the trainer what piled up)."""
         self.cfg, self.run_dir, self.hmm_path = cfg, Path(run_dir), Path(hmm_path)
         self.n_worlds, self.mode, self.lockstep_timeout_s = int(worlds), mode, float(lockstep_timeout_s)
+        if max_lead_steps and (mode != "lockstep" or max_lead_steps < MIN_LEAD_STEPS):
+            raise UserError(f"--max-lead-steps paces lockstep worlds, at least {MIN_LEAD_STEPS} steps ahead "
+                            f"(0: unpaced), got {max_lead_steps}")
+        self.max_lead_steps = int(max_lead_steps)
         self.progress = progress
         self.stop_event = threading.Event()
         self.thread: threading.Thread | None = None
@@ -85,7 +94,9 @@ class Fleet:
             external_learner=True, port=port, seed=train_seed_base(cfg.seed) + int(skip), episodes=0,
             max_steps=max(cfg.world_steps, cfg.episode_steps), policy=policy, policy_options=options,
             log_dir=str(self.run_dir / "fleet" / "logs"), progress=self.progress, agent_args=agent_args,
-            extra_world_args=["--lockstep-timeout", str(self.lockstep_timeout_s)])
+            extra_world_args=["--lockstep-timeout", str(self.lockstep_timeout_s),
+                              *(["--pace-by-learner", "--max-lead-steps", str(self.max_lead_steps)]
+                                if self.max_lead_steps else [])])
 
     def start(self, params: dict, noise: float, skip: int = 0) -> str:
         """Write the agents' first actor, start the fleet (its worlds' first `skip` layouts
@@ -118,8 +129,10 @@ class Fleet:
     def summary(self) -> dict:
         """What the fleet's robots did while it trained (the worlds' episodes, noise and all):
         per world, episodes, mean collision rate, robot success and episode success."""
-        out = {}
+        out, pacing = {}, {}
         for w in (self.result.worlds if self.result is not None else []):
+            if "pacing" in w:
+                pacing[w["world"]] = w["pacing"]
             m = [e["metrics"] for e in w.get("episodes", [])]
             if m:
                 out[w["world"]] = {"scenario": w.get("scenario"), "episodes": len(m),
@@ -127,7 +140,11 @@ class Fleet:
                                    "robot_success_rate": float(np.mean([x["robot_success_rate"] for x in m])),
                                    "success_rate": float(np.mean([bool(x["success"]) for x in m]))}
         deaths = self.result.deaths if self.result is not None else []
-        return {"while_training": out, "process_deaths": len(deaths), "logs": str(self.run_dir / "fleet" / "logs")}
+        shares = [p["paced_share"] for p in pacing.values() if p.get("paced_share") is not None]
+        return {"max_lead_steps": self.max_lead_steps or None,
+                "paced_share": round(float(np.mean(shares)), 4) if shares else None,
+                "pacing": pacing, "while_training": out, "process_deaths": len(deaths),
+                "logs": str(self.run_dir / "fleet" / "logs")}
 
     def alive(self) -> bool:
         return self.thread is not None and self.thread.is_alive()
@@ -138,12 +155,14 @@ class Fleet:
             self.thread.join(120.0)
 
 
-def fleet_sampler(cfg, run_dir: Path, hmm_path: Path, worlds: int, progress: bool = False):
-    """The `sampler` argument of `Trainer` for a fleet of `worlds` world services."""
+def fleet_sampler(cfg, run_dir: Path, hmm_path: Path, worlds: int, progress: bool = False,
+                  max_lead_steps: int = DEFAULT_LEAD_STEPS):
+    """The `sampler` argument of `Trainer` for a fleet of `worlds` world services, paced by the
+    trainer at `max_lead_steps` (0: unpaced)."""
     from services.fleet_sampler import FleetSampler
 
     check_distributed(cfg)
-    fleet = Fleet(cfg, run_dir, hmm_path, worlds, progress=progress)
+    fleet = Fleet(cfg, run_dir, hmm_path, worlds, progress=progress, max_lead_steps=max_lead_steps)
 
     def make(trainer):
         def start(params):

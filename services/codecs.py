@@ -22,7 +22,8 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from services import wire
 from services.keys import DecodeError, parse_key
 from services.schemas import (CLOCK_MODES, EVENT_KINDS, SCHEMA_VERSION, STATUS_NAMES, ActorWeights, ActorWeightsPb,
-                              Clock, ClockPb, CmdVel, CmdVelPb, Diagnostics, DiagnosticsPb, Event, EventPb,
+                              Clock, ClockPb, CmdVel, CmdVelPb, Consumed, ConsumedPb, Diagnostics, DiagnosticsPb,
+                              Event, EventPb,
                               Experience, ExperiencePb, RobotState, RobotStatePb, Scan,
                               as_is_fields, message_type_for_key)
 from services.validation import (MAX_PAYLOAD_BYTES, check_finite, check_finite_scalars, check_ranges,
@@ -342,6 +343,23 @@ def decode_actor(payload, key: str = "") -> ActorWeights:
     return _from_pb(ActorWeights, m, params=params)
 
 
+def encode_consumed(c: Consumed) -> bytes:
+    return ConsumedPb(**_as_is(c), schema_version=SCHEMA_VERSION).SerializeToString()
+
+
+def decode_consumed(payload, key: str = "") -> Consumed:
+    """The world's own checks (a tick it published, on its time grid) are `services.pacing`'s."""
+    m = parse(ConsumedPb, payload, key)
+    if not m.world:
+        raise DecodeError("truncated", "consumed without its world", key)
+    if key and m.world != parse_key(key)[0]:
+        raise DecodeError("wrong_key", f"consumed of world {m.world!r} on {parse_key(key)[0]!r}'s key", key)
+    if m.step > m.stamp_ns:
+        # the step counts ticks of one episode, the stamp ns of all of them: never fewer
+        raise DecodeError("range", f"consumed step {m.step} beyond its stamp {m.stamp_ns} ns", key)
+    return _from_pb(Consumed, m)
+
+
 # --------------------------------------------------------------------------------------------
 # scene (drawn by services.scene) and dispatch by key.
 
@@ -353,7 +371,7 @@ def decode_scene(payload, key: str = "") -> SceneUpdate:
 DECODERS = {
     "scan": decode_scan, "pose": decode_pose, "goal": decode_pose, "state": decode_state, "cmd_vel": decode_cmd_vel,
     "experience": decode_experience, "clock": decode_clock, "events": decode_event, "scene": decode_scene,
-    "actor": decode_actor, "diagnostics": decode_diagnostics,
+    "actor": decode_actor, "diagnostics": decode_diagnostics, "consumed": decode_consumed,
 }
 
 

@@ -18,9 +18,16 @@ index order, `len(worlds)` world steps per trainer step (the in-process sampler 
 world once per trainer step). A row arriving after its step went out is still learned from, and
 counted (`late_rows`).
 
-When the trainer falls behind (an evaluation, or updates slower than the fleet produces), more
-than `max_backlog` world steps wait: the next trainer step then takes them all, so the
-backlog never grows without bound (counted in `catch_up_steps`).
+Pacing. After each trainer step it publishes on `hnrn/<world>/learner/consumed` the last step of
+each world it handed to the trainer; the training fleet's worlds are paced by it
+(services/pacing.py): none runs more than a few steps ahead, so the trainer takes
+`len(worlds)` world steps per trainer step, its own update-to-data ratio, however slow its
+updates. `lead_max` in `stats()` is, per world, the largest lead of a received row over the
+last step handed to the trainer (in steps), paced or not.
+
+Without pacing, when the trainer falls behind (an evaluation, or updates slower than the fleet
+produces), more than `max_backlog` world steps wait: the next trainer step then takes them
+all, so the backlog never grows without bound (counted in `catch_up_steps`).
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ from typing import Callable
 
 import numpy as np
 
+from hnrn_core.config import WorldConfig
 from hnrn_core.training.samplers import SamplerEnded
 from services import messages as msg
 from services.transport import ZenohConfig, declare_recorded_publisher, open_session
@@ -74,6 +82,12 @@ class FleetSampler:
         self.updates_at_start = 0
         self.world_episodes = [0] * len(self.worlds)
         """Per world, the episodes whose rows came (a resumed run's fleet starts past them)."""
+        self.dt_ns = msg.stamp_ns(1, WorldConfig().dt_s)
+        self.consumed: dict[str, msg.Consumed | None] = {w: None for w in self.worlds}
+        """Per world, the last step handed to the trainer."""
+        self.consumed_rows = {w: 0 for w in self.worlds}
+        self.consumed_pubs: dict = {}
+        self.lead_max = {w: 0 for w in self.worlds}
 
     # --- the interface of a sampler ---------------------------------------------------------
     def reset(self) -> None:
@@ -106,6 +120,7 @@ class FleetSampler:
                           "experience_per_s": self.rows / span if span > 0 else None,
                           "updates_per_s": updates / train_s if train_s > 0 else None,
                           "late_rows": self.late_rows, "catch_up_steps": self.catch_up_steps,
+                          "lead_max": dict(self.lead_max),
                           "rejected": self.rejected, "published": self.published,
                           **(self.extra_stats() if self.extra_stats is not None else {})}}
 
@@ -139,13 +154,28 @@ class FleetSampler:
             self.catch_up_steps += take - want
         batch, self.ready = self.ready[:take], self.ready[take:]
         rewards = []
-        for _, _, rows in batch:
+        advanced = set()
+        for world, k, rows in batch:
             for e in rows:
                 self.trainer.agent.add(e.transition())
                 rewards.append(e.reward)
                 self.rows += e.rows
+                self.consumed_rows[world] += e.rows
+            last = self.consumed[world]
+            if rows and (last is None or rows[0].stamp_ns > last.stamp_ns):
+                self.consumed[world] = msg.Consumed(rows[0].stamp_ns, k[1], k[0], world)
+                advanced.add(world)
+        self._publish_consumed(advanced)
         r = np.concatenate(rewards) if rewards else np.zeros(0)
         return float(r.mean()) if r.size else float("nan")
+
+    def _publish_consumed(self, worlds) -> None:
+        for w in worlds:
+            pub, c = self.consumed_pubs.get(w), self.consumed[w]
+            if pub is not None:
+                pub.put(msg.encode_consumed(msg.Consumed(c.stamp_ns, c.step, c.episode, w, self.trainer.agent.updates,
+                                                         self.consumed_rows[w])),
+                        attachment=msg.encode_attachment(c.stamp_ns, c.step, c.episode))
 
     # --- Zenoh ------------------------------------------------------------------------------
     def _open(self) -> None:
@@ -170,6 +200,10 @@ class FleetSampler:
         self.pubs = {w: declare_recorded_publisher(
             self.session, msg.actor_key(w), zenoh.Encoding(msg.MESSAGE_TYPES["actor"].zenoh_encoding),
             zenoh.CongestionControl.BLOCK, cache_samples=1) for w in self.worlds}
+        # Express: a paced world waits for this small message, it must not wait in a batch.
+        self.consumed_pubs = {w: declare_recorded_publisher(
+            self.session, msg.consumed_key(w), zenoh.Encoding(msg.MESSAGE_TYPES["consumed"].zenoh_encoding),
+            zenoh.CongestionControl.BLOCK, express=True, cache_samples=1) for w in self.worlds}
         self.subs = [self.session.declare_subscriber(f"hnrn/{w}/*/experience", self._on_experience) for w in self.worlds]
         # Declared last: once the worlds see these, the subscribers are in place.
         self.tokens = [self.session.liveliness().declare_token(msg.alive_key(w, "learner")) for w in self.worlds]
@@ -200,6 +234,9 @@ class FleetSampler:
             self.last_row_t = now
             self.heard[world] = now
             k = (int(e.episode), int(e.step))
+            last = self.consumed[world]
+            lead = (int(e.stamp_ns) - (last.stamp_ns if last is not None else -self.dt_ns)) // self.dt_ns
+            self.lead_max[world] = max(self.lead_max[world], lead)
             j = self.worlds.index(world)
             self.world_episodes[j] = max(self.world_episodes[j], k[0] + 1)
             if k in self.released[world]:

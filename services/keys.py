@@ -2,7 +2,7 @@
 
     hnrn/<world>/<robot>/{scan,pose,goal,state,cmd_vel,experience,diagnostics,alive}
     hnrn/<world>/{clock,events,scene}
-    hnrn/<world>/learner/actor
+    hnrn/<world>/learner/{actor,consumed}
 
 World and robot names are single key segments (no / and none of Zenoh's wildcard or
 reserved characters), so a key always splits back into (world, robot, topic).
@@ -57,6 +57,11 @@ def world_key(world: str, topic: str) -> str:
 
 def actor_key(world: str) -> str:
     return f"hnrn/{_check_name('world', world)}/learner/actor"
+
+
+def consumed_key(world: str) -> str:
+    """Where the learner says which step of `world` its trainer took last (`services.pacing`)."""
+    return f"hnrn/{_check_name('world', world)}/learner/consumed"
 
 
 def alive_key(world: str, who: str) -> str:

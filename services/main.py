@@ -74,6 +74,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--start-without-missing", action="store_true",
                    help="at --startup-timeout, start with the agents that are live (their robots lost until they come)")
     p.add_argument("--no-early-stop", action="store_true", help="run every episode to its cap even when all robots are done")
+    p.add_argument("--pace-by-learner", action="store_true",
+                   help="lockstep training: run at most --max-lead-steps ahead of the steps the learner took "
+                        "(hnrn/<world>/learner/consumed); needs --wait-for learner")
+    p.add_argument("--max-lead-steps", type=int, default=None, metavar="N",
+                   help="with --pace-by-learner: steps the world may run ahead of the learner (default 8, at least 4)")
     _zenoh_args(p, "client")
 
     p = sub.add_parser("agent", help="one robot's controller (the HNRN policy by default)")
@@ -147,7 +152,9 @@ def run(args) -> int:
             max_steps=args.max_steps, backend=args.backend, wait_for=args.wait_for,
             lockstep_timeout_s=args.lockstep_timeout, startup_timeout_s=args.startup_timeout,
             result_file=args.result, stop_when_done=not args.no_early_stop,
-            start_without_missing=args.start_without_missing, zenoh=_zenoh_from(args)))
+            start_without_missing=args.start_without_missing, pace_by_learner=args.pace_by_learner,
+            **({"max_lead_steps": args.max_lead_steps} if args.max_lead_steps is not None else {}),
+            zenoh=_zenoh_from(args)))
     if role == "agent":
         from services.agent import AgentConfig, main
 

@@ -239,6 +239,22 @@ class ActorWeights:
     stamp_ns: int = wire(1, UINT64, default=0)
 
 
+@own_message(version_field=7)
+@dataclass(frozen=True)
+class Consumed:
+    """The learner's progress through one world's experience: the last world step whose rows it
+    handed to its trainer (a paced world runs at most a few steps ahead of it, `services.pacing`)."""
+    stamp_ns: int = wire(1, UINT64)
+    """The simulation time of that step's state (the stamp of its rows)."""
+    step: int = wire(2, UINT32)
+    episode: int = wire(3, UINT32)
+    world: str = wire(4, STRING)
+    updates: int = wire(5, UINT64, default=0)
+    """The trainer's gradient steps when it took them."""
+    rows: int = wire(6, UINT64, default=0)
+    """Rows of this world handed to the trainer so far."""
+
+
 @dataclass(frozen=True)
 class Scan:
     """A decoded foxglove.LaserScan (the Foxglove copy of a state's ranges, on .../scan)."""
@@ -283,6 +299,7 @@ EventPb = _CLASSES["Event"]
 ExperiencePb = _CLASSES["Experience"]
 ActorWeightsPb = _CLASSES["ActorWeights"]
 DiagnosticsPb = _CLASSES["Diagnostics"]
+ConsumedPb = _CLASSES["Consumed"]
 
 
 def as_is_fields(cls) -> tuple[str, ...]:
@@ -315,8 +332,13 @@ MESSAGE_TYPES: dict[str, MessageType] = {
     t: MessageType(t, cls, f"application/protobuf;{cls.DESCRIPTOR.full_name}")
     for t, cls in (("scan", LaserScan), ("pose", PoseInFrame), ("goal", PoseInFrame), ("state", RobotStatePb),
                    ("cmd_vel", CmdVelPb), ("experience", ExperiencePb), ("clock", ClockPb), ("events", EventPb),
-                   ("scene", SceneUpdate), ("actor", ActorWeightsPb), ("diagnostics", DiagnosticsPb))
+                   ("scene", SceneUpdate), ("actor", ActorWeightsPb), ("diagnostics", DiagnosticsPb),
+                   ("consumed", ConsumedPb))
 }
+
+
+LEARNER_TOPICS = ("actor", "consumed")
+"""The learner's keys, `hnrn/<world>/learner/<topic>`."""
 
 
 def message_type_for_key(key: str) -> MessageType | None:
@@ -328,5 +350,5 @@ def message_type_for_key(key: str) -> MessageType | None:
     if robot is None:
         return MESSAGE_TYPES.get(topic) if topic in WORLD_TOPICS else None
     if robot == "learner":
-        return MESSAGE_TYPES["actor"] if topic == "actor" else None
+        return MESSAGE_TYPES[topic] if topic in LEARNER_TOPICS else None
     return MESSAGE_TYPES.get(topic) if topic in ROBOT_TOPICS else None

@@ -35,6 +35,7 @@ from hnrn_core.rollout import EVAL_CAP_S
 from hnrn_core.scenarios import make_scenario
 from services import messages as msg
 from services.input_guard import InputGuard
+from services.pacing import LearnerGone, Pacer
 from services.transport import HEARTBEAT_S, declare_recorded_publisher, now_ns, open_session, stop_on_signals
 from services.world_config import WorldServiceConfig, check_config, make_world, tick_topics
 
@@ -107,6 +108,8 @@ class WorldService:
         self._recording = "recorder" in config.wait_for
         self.results: list[dict] = []
         """Finished episodes (kept as they finish: a world that fails still reports them)."""
+        self.pacer = (Pacer(config.world, config.max_lead_steps, self.world_config.dt_s)
+                      if config.pace_by_learner else None)
         self._declare()
 
     # -- zenoh wiring ------------------------------------------------------------------------
@@ -143,6 +146,8 @@ class WorldService:
         self._cmd_index = {msg.robot_key(w, name, "cmd_vel"): i for i, name in enumerate(self.names)}
         self.cmd_sub = self.session.declare_subscriber(f"hnrn/{w}/*/cmd_vel", self._on_cmd)
         self.alive_sub = self.session.liveliness().declare_subscriber(f"hnrn/{w}/*/alive", self._on_alive, history=True)
+        if self.pacer is not None:
+            self.consumed_sub = self.session.declare_subscriber(msg.consumed_key(w), self._on_consumed)
 
     def _on_cmd(self, sample) -> None:
         recv = now_ns()
@@ -169,7 +174,27 @@ class WorldService:
         import zenoh
 
         who = str(sample.key_expr).split("/")[2]
+        if who == "learner" and self.pacer is not None:
+            self.pacer.set_learner(sample.kind == zenoh.SampleKind.PUT)  # a waiting world must hear it at once
         self.inbox.put(("alive" if sample.kind == zenoh.SampleKind.PUT else "gone", who, None, now_ns()))
+
+    def _on_consumed(self, sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            self.pacer.on_consumed(sample.payload.to_bytes(), key)
+        except msg.DecodeError as exc:
+            if self.guard.admit(key):
+                self.guard.reject(exc.reason, key, exc.detail)
+
+    def _pace(self, step: int, episode: int) -> None:
+        """Wait until the learner lets this tick out (a paced world), or end with a `lost` event."""
+        if self.pacer is None:
+            return
+        try:
+            self.pacer.wait(self.tick, self.stop)
+        except LearnerGone as exc:
+            self._event("lost", step, episode, "", {"peer": "learner", "reason": str(exc)})
+            raise
 
     def _report_rejected(self, step: int, episode: int, every_s: float = 1.0) -> None:
         """The diagnostics report: a `rejected` event with the counts per kind, when they changed
@@ -363,6 +388,7 @@ class WorldService:
         next_tick = time.monotonic()
         while True:
             final = steps >= cap or (cfg.stop_when_done and world.all_done) or self.stop.is_set()
+            self._pace(steps, episode)
             sent = self._publish(world, episode, steps, seed, final)
             if final:
                 break
@@ -420,6 +446,7 @@ class WorldService:
             "step_wall_ms_p50": float(np.median(steps) * 1e3) if steps.size else None,
             "rejected": self.guard.snapshot()["rejected"],
             "cpu_s": time.process_time(),
+            **({"pacing": self.pacer.stats()} if self.pacer is not None else {}),
         }
 
 

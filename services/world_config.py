@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from hnrn_core.config import WorldConfig
 from hnrn_core.errors import UserError
 from hnrn_core.scenarios import make_scenario
+from services.pacing import DEFAULT_LEAD_STEPS, MIN_LEAD_STEPS
 from services.transport import RECORDED_CACHE_SAMPLES, ZenohConfig, check_zenoh_config
 
 BACKENDS = ("fast", "pybullet")
@@ -47,6 +48,12 @@ class WorldServiceConfig:
     """End an episode once every robot is done; False runs to the cap (benchmarks: a fixed step count)."""
     result_file: str | None = None
     """Write the final metrics and timing figures here (JSON) when done."""
+    pace_by_learner: bool = False
+    """Lockstep, training: publish a step only while at most `max_lead_steps` ahead of the last
+    step the learner's trainer took (`hnrn/<world>/learner/consumed`, services/pacing.py), so the
+    fleet feeds the trainer at its own pace; the learner's token gone while waiting ends the run."""
+    max_lead_steps: int = DEFAULT_LEAD_STEPS
+    """How far a paced world may run ahead of its learner, in steps (at least MIN_LEAD_STEPS)."""
     cache_samples: int = RECORDED_CACHE_SAMPLES
     """Samples per key each publisher keeps for a recorder to recover (5 s at 10 Hz)."""
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
@@ -92,6 +99,14 @@ def check_config(config: WorldServiceConfig) -> None:
     for name in ("scene_every", "goal_every", "cache_samples"):
         if getattr(config, name) < 1:
             raise UserError(f"{name} must be >= 1, got {getattr(config, name)}")
+    if config.pace_by_learner:
+        if config.mode != "lockstep":
+            raise UserError("--pace-by-learner paces a lockstep world (a realtime one keeps its tick)")
+        if "learner" not in config.wait_for:
+            raise UserError("--pace-by-learner needs --wait-for learner (the world must see the learner it waits for)")
+        if config.max_lead_steps < MIN_LEAD_STEPS:
+            raise UserError(f"--max-lead-steps must be >= {MIN_LEAD_STEPS} (the learner takes a step once rows two "
+                            f"steps later came, and an episode's step 0 has none), got {config.max_lead_steps}")
     if make_scenario(config.scenario, config.seed).n_robots < 1:
         raise UserError(f"scenario {config.scenario} has no robots: pass e.g. circle-4")
     if config.result_file:

@@ -89,6 +89,10 @@ def add_arguments(p) -> None:
                         "--worlds world services in lockstep (world j runs the j-th scenario of --scenarios); this "
                         "process is their learner and publishes an actor to them only when it beats theirs on the "
                         "periodic evaluation")
+    g.add_argument("--max-lead-steps", type=int, default=None, metavar="N",
+                   help="--distributed: a world runs at most N steps ahead of the last of its steps the trainer took, "
+                        "so the trainer keeps its own update-to-data ratio however slow its updates (default 8, "
+                        "at least 4; 0: the worlds run free)")
     g.add_argument("--json", action="store_true", help="print the summary as one JSON line (it names the weights directory)")
     g.add_argument("--eval-additions", action="store_true",
                    help="evaluate (and choose the best actor) with the deployed policy's additions: stall recovery, speed guard, "
@@ -158,6 +162,8 @@ def run(args) -> int:
                         "the scripted priors with --variant hnrn")
     if not 0.0 <= cfg.movers <= 1.0 or not 0.0 <= cfg.noise_correlation < 1.0:
         raise UserError("--movers must be in [0, 1] and --noise-correlation in [0, 1)")
+    if args.max_lead_steps is not None and not args.distributed:
+        raise UserError("--max-lead-steps paces the worlds of --distributed: drop it or add --distributed")
     run_dir = Path(args.run_dir)
     eval_fn = (make_eval_fn(hazard, cfg.eval_scenario, cfg.eval_episodes, variant=cfg.variant, with_additions=args.eval_additions)
                if args.eval_every else None)
@@ -167,7 +173,8 @@ def run(args) -> int:
 
         if hazard is None:
             hazard = HazardModel.load(hmm_path)
-        sampler = fleet_sampler(cfg, run_dir, hmm_path, cfg.worlds)
+        lead = {} if args.max_lead_steps is None else {"max_lead_steps": args.max_lead_steps}
+        sampler = fleet_sampler(cfg, run_dir, hmm_path, cfg.worlds, **lead)
     log = CsvLog(run_dir / "train.csv", resume=args.resume)
     trainer = Trainer(cfg, hazard, run_dir, log, eval_fn, sampler=sampler)
     if args.resume:

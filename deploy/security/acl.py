@@ -9,8 +9,8 @@ router and its ACL; a stranger cannot bypass it by connecting to a peer. The rou
   liveliness token under `hnrn/<w>/R/...`, subscribes only to its own scan/pose/goal, the clock and
   the actor weights;
 - world: the only publisher of scans, poses, goals, the clock and its events/diagnostics;
-  subscribes to the commands and the agents' liveliness;
-- learner: the only publisher of actor weights; subscribes to experience;
+  subscribes to the commands, the liveliness tokens and the learner's progress (`consumed`);
+- learner: the only publisher of actor weights and of its progress; subscribes to experience;
 - recorder: subscribes to everything, publishes nothing; it alone may query the publishers'
   caches (zenoh-ext history/recovery, `<key>/@adv/**`), and each publisher may answer only with
   its own keys.
@@ -41,6 +41,8 @@ WORLD_KEYS = ("clock", "events", "scene", "diagnostics")
 AGENT_PUBLISHES = ("cmd_vel", "experience", "diagnostics")
 AGENT_SUBSCRIBES = ("scan", "pose", "goal", "state")
 LEARNER_KEY = "learner/actor"
+CONSUMED_KEY = "learner/consumed"
+"""The learner's progress through a world's experience (a paced world waits for it)."""
 ALIVE = "alive"
 """Liveliness tokens: `hnrn/<w>/<robot>/alive`, `hnrn/<w>/learner/alive`, `hnrn/<w>/recorder/alive`."""
 
@@ -110,21 +112,22 @@ def build_acl(dep: Deployment, identity: str = "usernames") -> dict:
     world_pub = [f"hnrn/{w}/*/{k}" for w in ws for k in WORLD_ROBOT_KEYS] + [f"hnrn/{w}/{k}" for w in ws for k in WORLD_KEYS]
     cmd_keys = [f"hnrn/{w}/*/cmd_vel" for w in ws]
     live_keys = [f"hnrn/{w}/*/{ALIVE}" for w in ws]
+    consumed_keys = [f"hnrn/{w}/{CONSUMED_KEY}" for w in ws]
     grant(dep.world_user, [
         _rule("world:publish", "ingress", PUT, world_pub),
-        _rule("world:subscribe", "ingress", SUB + LIVE_SUB, cmd_keys + live_keys),
-        _rule("world:receive", "egress", PUT, cmd_keys),
+        _rule("world:subscribe", "ingress", SUB + LIVE_SUB, cmd_keys + live_keys + consumed_keys),
+        _rule("world:receive", "egress", PUT, cmd_keys + consumed_keys),
         _rule("world:liveliness", "egress", TOKEN + ["reply"], live_keys),
         *_recorded(dep.world_user, world_pub),
     ])
     actor_keys = [f"hnrn/{w}/{LEARNER_KEY}" for w in ws]
     exp_keys = [f"hnrn/{w}/*/experience" for w in ws]
     grant(dep.learner_user, [
-        _rule("learner:publish", "ingress", PUT, actor_keys),
+        _rule("learner:publish", "ingress", PUT, actor_keys + consumed_keys),
         _rule("learner:token", "ingress", TOKEN, [f"hnrn/{w}/learner/{ALIVE}" for w in ws]),
         _rule("learner:subscribe", "ingress", SUB, exp_keys),
         _rule("learner:receive", "egress", PUT, exp_keys),
-        *_recorded(dep.learner_user, actor_keys),
+        *_recorded(dep.learner_user, actor_keys + consumed_keys),
     ])
     grant(dep.recorder_user, [
         _rule("recorder:token", "ingress", TOKEN, [f"hnrn/{w}/recorder/{ALIVE}" for w in ws]),

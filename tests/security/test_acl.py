@@ -43,6 +43,8 @@ def test_only_the_owner_may_publish_a_robots_command_and_only_the_world_its_scan
             receivers = {u for u in users if _may(acl, u, "egress", "put", key)}
             assert receivers == {"recorder", DEP.agent_user("w0", r)}
     assert [u for u in users if _may(acl, u, "ingress", "put", "hnrn/w0/learner/actor")] == ["learner"]
+    assert [u for u in users if _may(acl, u, "ingress", "put", "hnrn/w0/learner/consumed")] == ["learner"]
+    assert {u for u in users if _may(acl, u, "egress", "put", "hnrn/w0/learner/consumed")} == {"world", "recorder"}
     assert [u for u in users if _may(acl, u, "ingress", "put", "hnrn/w0/clock")] == ["world"]
     assert not any(_may(acl, "recorder", "ingress", "put", k) for k in ("hnrn/w0/robot0/cmd_vel", "hnrn/w0/clock"))
 
@@ -117,7 +119,7 @@ def test_every_topic_of_the_message_module_has_exactly_one_publishing_role():
 
     acl = build_acl(DEP)
     keys = [msg.robot_key("w0", "robot1", t) for t in msg.ROBOT_TOPICS] + [msg.world_key("w0", t) for t in msg.WORLD_TOPICS]
-    keys.append(msg.actor_key("w0"))
+    keys += [msg.actor_key("w0"), msg.consumed_key("w0")]
     for key in keys:
         assert len([u for u in DEP.users() if _may(acl, u, "ingress", "put", key)]) == 1, key
     for who in ("robot0", "learner", "recorder"):

@@ -16,7 +16,8 @@ from services import messages as msg
 KEYS = {"scan": "hnrn/w0/robot0/scan", "pose": "hnrn/w0/robot0/pose", "goal": "hnrn/w0/robot0/goal",
         "state": "hnrn/w0/robot0/state", "cmd_vel": "hnrn/w0/robot0/cmd_vel",
         "experience": "hnrn/w0/robot0/experience", "clock": "hnrn/w0/clock", "events": "hnrn/w0/events",
-        "scene": "hnrn/w0/scene", "actor": "hnrn/w0/learner/actor", "diagnostics": "hnrn/w0/robot0/diagnostics"}
+        "scene": "hnrn/w0/scene", "actor": "hnrn/w0/learner/actor", "diagnostics": "hnrn/w0/robot0/diagnostics",
+        "consumed": "hnrn/w0/learner/consumed"}
 FAST = settings(max_examples=300, deadline=None, database=None, suppress_health_check=list(HealthCheck))
 
 
@@ -39,6 +40,7 @@ def _valid() -> dict[str, bytes]:
                                   np.zeros((0, 5)), 5.0),
         "actor": msg.encode_actor(1, {"w0": np.zeros((2, 2), np.float32), "b0": np.zeros(2, np.float32)}),
         "diagnostics": msg.encode_diagnostics(msg.Diagnostics(1, "robot0", "agent", 1, {"size": 2})),
+        "consumed": msg.encode_consumed(msg.Consumed(300_000_000, 3, 0, "w0", 10, 12)),
     }
 
 
@@ -70,6 +72,8 @@ def _check(topic: str, data: bytes) -> None:
         assert m.params and all(np.all(np.isfinite(a)) for a in m.params.values())
     elif topic == "diagnostics":
         assert all(isinstance(v, int) and v >= 0 for v in m.rejected.values())
+    elif topic == "consumed":
+        assert m.world == "w0" and m.step <= m.stamp_ns
 
 
 def test_every_seed_payload_decodes():

@@ -72,9 +72,32 @@ def test_actor_round_trip_and_hash():
     assert all(np.array_equal(out.params[k], params[k]) for k in params)
 
 
+def test_consumed_round_trip():
+    c = msg.Consumed(1_200_000_000, 7, 2, "w0", updates=40, rows=96)
+    key = msg.consumed_key("w0")
+    assert key == "hnrn/w0/learner/consumed"
+    assert msg.decode_consumed(msg.encode_consumed(c), key) == c
+    assert msg.decode_any(key, msg.encode_consumed(c)) == c
+    assert msg.message_type_for_key(key).schema_name == "hnrn.v1.Consumed"
+
+
+@pytest.mark.parametrize("field, value, reason", [
+    ("world", "w1", "wrong_key"),  # another world's progress on w0's key
+    ("world", "", "truncated"),
+    ("step", 5, "range"),  # a step beyond its own stamp (ns): no tick has that
+    ("schema_version", 2, "schema"),
+])
+def test_bad_consumed_payloads_are_refused(field, value, reason):
+    fields = dict(stamp_ns=3, step=0, episode=0, world="w0", updates=1, rows=4, schema_version=msg.SCHEMA_VERSION)
+    fields[field] = value
+    with pytest.raises(msg.DecodeError) as info:
+        msg.decode_consumed(msg.ConsumedPb(**fields).SerializeToString(), msg.consumed_key("w0"))
+    assert info.value.reason == reason
+
+
 @pytest.mark.parametrize("payload", [b"\xff\xff\xff\xff", b"\x0a\x05ab", bytes(range(7, 40))])
 def test_garbage_is_a_typed_decode_error(payload):
-    for decode in (msg.decode_state, msg.decode_cmd_vel, msg.decode_scan, msg.decode_experience):
+    for decode in (msg.decode_state, msg.decode_cmd_vel, msg.decode_scan, msg.decode_experience, msg.decode_consumed):
         with pytest.raises(msg.DecodeError) as info:
             decode(payload, KEY.format("x"))
         assert info.value.reason in ("truncated", "schema", "size", "range", "unknown_robot", "wrong_key", "nonfinite")
