@@ -147,6 +147,9 @@ def run(args) -> int:
     if role == "world":
         from services.world import WorldServiceConfig, main
 
+        if args.max_lead_steps is not None and not args.pace_by_learner:
+            raise UserError("--max-lead-steps goes with --pace-by-learner")
+
         return main(WorldServiceConfig(
             world=args.world, scenario=args.scenario, seed=args.seed, mode=args.mode, episodes=args.episodes,
             max_steps=args.max_steps, backend=args.backend, wait_for=args.wait_for,

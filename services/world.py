@@ -11,6 +11,10 @@ equals the in-process episode. Modes:
 - realtime: a `period_s` tick; each robot gets its latest command, or a stop if that command is
   older than `stale_s` (the watchdog).
 
+A training fleet's lockstep world can also be paced by its learner (`pace_by_learner`,
+services/pacing.py): it publishes a step only while at most `max_lead_steps` ahead of the last
+step the learner's trainer took.
+
 Agents hold liveliness tokens (`hnrn/<world>/<robot>/alive`): the world waits for all of them
 before step 0, marks a robot lost (stopped, an obstacle) when its token goes away during an
 episode, and lets it drive again when a restarted agent rejoins.
