@@ -207,12 +207,16 @@ def stop_process_group(proc: subprocess.Popen, timeout_s: float) -> int | None:
     return proc.returncode
 
 
-def child_env(extra: dict | None = None) -> dict:
-    env = dict(os.environ, HNRN_PARENT_PID=str(os.getpid()), PYTHONUNBUFFERED="1")
-    # One BLAS thread per process: dozens of processes share two cores, and idle BLAS threads
-    # spin (the learner sets torch's own thread count).
+def one_blas_thread(env: dict) -> dict:
+    """`env` with BLAS and OpenMP at one thread unless it says otherwise: dozens of processes
+    share two cores, and idle BLAS threads spin (the learner sets torch's own thread count)."""
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         env.setdefault(var, "1")
+    return env
+
+
+def child_env(extra: dict | None = None) -> dict:
+    env = one_blas_thread(dict(os.environ, HNRN_PARENT_PID=str(os.getpid()), PYTHONUNBUFFERED="1"))
     env.update(extra or {})
     return env
 

@@ -38,7 +38,7 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -343,20 +343,14 @@ class DriveBridge:
         self.state_pub.undeclare()
 
 
-def one_blas_thread(env: dict) -> dict:
-    """`env` with BLAS and OpenMP at one thread unless it says otherwise, as the agent runs."""
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        env.setdefault(var, "1")
-    return env
-
-
 def _spawn_agent(cfg: DriveConfig, endpoint: str, log_path: Path) -> subprocess.Popen:
     from deploy.launch import resolve_policy
+    from deploy.supervisor import child_env
 
     policy, options, warning = resolve_policy(cfg.policy, cfg.policy_options)
     if warning:
         print(f"hnrn drive: {warning}", file=sys.stderr)
-    env = one_blas_thread(dict(os.environ, HNRN_PARENT_PID=str(os.getpid()), PYTHONUNBUFFERED="1"))
+    env = child_env()
     with open(log_path, "wb") as log:
         return subprocess.Popen(
             [sys.executable, "-m", "services.main", "agent", "--world", WORLD, "--robot", AGENT_ROBOT, "--policy", policy,

@@ -41,8 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.supervisor import one_blas_thread
 from hnrn_core.errors import UserError
-from services.ros2_drive import one_blas_thread
 
 ROOT = Path(__file__).resolve().parent.parent
 
