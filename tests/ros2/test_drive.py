@@ -39,13 +39,18 @@ class Drive:
         return int(re.search(r"agent pid (\d+)", line).group(1))
 
     def finish(self, timeout: float = 60.0) -> tuple[int, dict]:
+        # wait, then read stdout (one JSON line, far under a pipe's buffer): communicate() would
+        # also read stderr, taking lines from the reader thread and closing the file under it
         try:
-            out, _ = self.proc.communicate(timeout=timeout)
+            self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-            self.proc.communicate()
+            self.proc.wait()
             raise
-        self._reader.join(timeout=5)
+        finally:
+            self._reader.join(timeout=5)
+        with self.proc.stdout, self.proc.stderr:
+            out = self.proc.stdout.read()
         lines = [x for x in out.splitlines() if x.startswith("{")]
         assert lines, "".join(self.err)[-3000:]
         return self.proc.returncode, json.loads(lines[-1])
