@@ -4,8 +4,18 @@
 hnrn_core/training/samplers.py): the trainer process becomes the fleet's learner. It declares
 the learner's liveliness token of every world (the worlds wait for it before step 0), takes
 the agents' transitions from `hnrn/<world>/*/experience`, and publishes on
-`hnrn/<world>/learner/actor` the actors the trainer's periodic evaluation chose, and only those
-that beat the one the agents run (they check every version, layout and sha256 before swapping).
+`hnrn/<world>/learner/actor` the trainer's actor when it beats the one the agents run (they
+check every version, layout and sha256 before swapping).
+
+Publication. After each periodic evaluation (`offer`) the trainer's current actor and the one
+the agents run are evaluated with the trainer's evaluation on the same fresh seeds (never the
+periodic evaluation's, so the running actor was not chosen on them), and the first goes out
+when its (success rate, robot success rate) is higher. Why not against the running actor's own
+periodic-evaluation score: that score is the one it was picked on, the best of many noisy
+draws, which similar actors then rarely beat. The fleet's behaviour actor froze that way, and
+DDPG, learning only from an actor it no longer was, drifted off-policy (docs/benchmarks.md,
+Learning). On fresh seeds an actor as good as the running one wins about half the checks, so
+the agents follow the trainer a period or two behind, and a worse one stays out.
 
 Order. The trainer must see the rows in an order that does not depend on message timing: with
 one world in lockstep, the in-process sampler's. Each agent sends one transition per message
@@ -39,9 +49,21 @@ from typing import Callable
 import numpy as np
 
 from hnrn_core.config import WorldConfig
+from hnrn_core.policies.numpy_actor import NumpyActor
 from hnrn_core.training.samplers import SamplerEnded
 from services import messages as msg
 from services.transport import ZenohConfig, declare_recorded_publisher, open_session
+
+
+CHECK_SEED = 1_000_000
+"""The publication check of the actor of update u runs on seeds CHECK_SEED + u, ...: apart from
+the periodic evaluation's (10 000 on), the final evaluation's (0-99) and any a user picks to
+confirm a run on."""
+
+
+def check_key(summary: dict) -> tuple[float, float]:
+    """What the publication check compares: (success rate, robot success rate)."""
+    return float(summary["success_rate"]), float(summary["robot_success_rate"])
 
 
 class FleetEnded(SamplerEnded):
@@ -70,8 +92,10 @@ class FleetSampler:
         self.released: dict[str, set] = {w: set() for w in self.worlds}
         self.ready: list[tuple[str, tuple[int, int], list]] = []
         self.version = 0
-        self.published_key: tuple[float, float] | None = None
-        self.published: list[dict] = []
+        self.running: dict | None = None
+        """The actor parameters the agents run (their first, then the last published)."""
+        self.checks: list[dict] = []
+        """Every publication check: update, both keys, whether it went out."""
         self.rejected = 0
         self.late_rows = 0
         self.catch_up_steps = 0
@@ -94,23 +118,30 @@ class FleetSampler:
         pass  # the fleet's worlds run their own episodes
 
     def set_actor(self, params, updates: int) -> None:
-        pass  # agents only ever get evaluated actors (offer_best)
+        pass  # agents only ever get checked actors (offer)
 
-    def offer_best(self, params, key, updates: int) -> None:
-        key = (float(key[0]), float(key[1]))
-        if self.session is None:
-            # Before the fleet starts: the evaluation of the actor it will start with.
-            self.published_key = key
+    def offer(self, params, updates: int) -> None:
+        """The publication check of the trainer's actor `params` against the running one."""
+        evaluate = self.trainer.eval_fn
+        if self.session is None or evaluate is None or self.running is None:
             return
-        if self.published_key is not None and not key > self.published_key:
-            return
+        seed = CHECK_SEED + int(updates)
+        candidate = check_key(evaluate(NumpyActor.from_params(params), seed=seed))
+        running = check_key(evaluate(NumpyActor.from_params(self.running), seed=seed))
+        out = candidate > running
+        self.checks.append({"update": int(updates), "candidate": list(candidate), "running": list(running),
+                            "published": out})
+        if out:
+            self._publish(params, updates)
+
+    def _publish(self, params, updates: int) -> None:
         self.version += 1
         payload = msg.encode_actor(self.version, params, int(updates), "learner", time.time_ns())
         for pub in self.pubs.values():
             pub.put(payload)
-        self.published_key = key
-        self.published.append({"version": self.version, "update": int(updates), "success_rate": key[0],
-                               "robot_success_rate": key[1]})
+        self.running = {k: np.array(v, copy=True) for k, v in params.items()}
+        # a resumed run's fleet starts with it (the agents' actor, not the trainer's)
+        NumpyActor.from_params(self.running).save_npz(self.trainer.run_dir / "actor_fleet.npz")
 
     def stats(self) -> dict:
         span = (self.last_row_t or 0.0) - (self.first_row_t or 0.0)
@@ -121,7 +152,8 @@ class FleetSampler:
                           "updates_per_s": updates / train_s if train_s > 0 else None,
                           "late_rows": self.late_rows, "catch_up_steps": self.catch_up_steps,
                           "lead_max": dict(self.lead_max),
-                          "rejected": self.rejected, "published": self.published,
+                          "rejected": self.rejected, "published": [c for c in self.checks if c["published"]],
+                          "checks": len(self.checks),
                           **(self.extra_stats() if self.extra_stats is not None else {})}}
 
     def close(self) -> None:
@@ -181,20 +213,11 @@ class FleetSampler:
     def _open(self) -> None:
         import zenoh
 
-        from hnrn_core.policies.numpy_actor import NumpyActor
-
         t = self.trainer
-        best = t.run_dir / "actor_best.npz"
-        if best.exists() and t.best_key[0] >= 0:
-            # The agents start with the best actor so far (a resumed run: not necessarily the
-            # trainer's current one), and a new one must beat its evaluation.
-            params = NumpyActor.from_npz(best).params
-            self.published_key = (float(t.best_key[0]), float(t.best_key[1]))
-        else:
-            params = t.agent.actor_params()
-            if t.eval_fn is not None:
-                # the agents' first actor gets an evaluation for a later one to beat
-                t._consider_best(t.evaluate(), t.agent.updates)
+        fleet_actor = t.run_dir / "actor_fleet.npz"
+        # The agents start with the actor they last ran (a resumed run), else the trainer's.
+        params = NumpyActor.from_npz(fleet_actor).params if fleet_actor.exists() else t.agent.actor_params()
+        self.running = {k: np.array(v, copy=True) for k, v in params.items()}
         endpoint = self._start(params)
         self.session = open_session(ZenohConfig(mode="client", connect=[endpoint]))
         self.pubs = {w: declare_recorded_publisher(

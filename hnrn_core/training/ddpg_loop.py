@@ -134,8 +134,8 @@ class TrainConfig:
     """Gradient steps per step of all worlds."""
     sync_every: int = 10
     """Steps between actor weight pushes to the in-process behaviour policies. A fleet's agents
-    (services/fleet_sampler.py) get an actor only when it beats theirs on the periodic
-    evaluation: there the robots' safety while training comes first."""
+    (services/fleet_sampler.py) get the trainer's actor only when, after a periodic evaluation,
+    it beats theirs on an evaluation of both on the same fresh seeds."""
     log_every: int = 500
     """Updates between CSV rows."""
     eval_every: int = 5_000
@@ -299,7 +299,6 @@ class Trainer:
             self.best, self.best_key = (key[0], u), key
             params = self.agent.actor_params()
             NumpyActor.from_params(params).save_npz(self.run_dir / "actor_best.npz")
-            self.sampler.offer_best(params, key, u)
 
     def run(self, progress=None) -> dict:
         t0 = self._t0 = time.time() - self.wall_offset
@@ -344,6 +343,7 @@ class Trainer:
             if summary is not None:
                 ev, ev_robots = float(summary["success_rate"]), float(summary["robot_success_rate"])
                 self._consider_best(summary, u)
+                self.sampler.offer(self.agent.actor_params(), u)
             if u - last_log >= cfg.log_every or np.isfinite(ev):
                 row = {"update": u, "wall_s": wall,
                        "actor_loss": float(np.mean([l["actor_loss"] for l in losses])) if losses else float("nan"),

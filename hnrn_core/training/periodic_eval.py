@@ -30,7 +30,8 @@ def make_eval_fn(hazard: HazardModel | None, scenario: str, episodes: int, seed:
     stall recovery, speed guard, lambda_s cap; hnrn-plus also with the guard's side limit), so
     that the best-actor choice is made on the policy that will run it."""
 
-    def fn(actor: NumpyActor) -> dict:
+    def fn(actor: NumpyActor, seed: int = seed) -> dict:
+        # `seed` other than the run's: the fleet's publication check (services/fleet_sampler.py)
         if variant == "memory":
             # the deployed `hnrn` without its stall recovery: the best actor is the one that
             # resolves encounters itself

@@ -11,10 +11,10 @@ The interface (duck-typed):
 - `step() -> float`: add one step of every world's rows (robots in index order) to
   `trainer.agent`; the mean reward of the rows added (NaN for none).
 - `set_actor(params, updates)`: the trainer's current actor, every `sync_every` steps. The
-  in-process policies take it; the fleet ignores it (agents only get evaluated actors).
-- `offer_best(params, key, updates)`: the periodic evaluation found a best actor (`key` =
-  (success rate, robot success rate)). The fleet publishes it when it beats the one its agents
-  run; in-process nothing happens.
+  in-process policies take it; the fleet ignores it (its agents only get checked actors).
+- `offer(params, updates)`: the trainer's current actor, after each periodic evaluation. The
+  fleet publishes it when it beats the one its agents run on an evaluation of both on the same
+  fresh seeds (services/fleet_sampler.py says why); in-process nothing happens.
 - `reset()`: fresh worlds (after a resume); `stats() -> dict`; `close()`.
 
 Both make the same rows from the same seed: scenario seeds from `transitions.episode_seed`, each
@@ -100,7 +100,7 @@ class InProcessSampler:
         for slot in self.slots:
             slot["policy"].set_actor_params(params, updates)
 
-    def offer_best(self, params, key, updates: int) -> None:
+    def offer(self, params, updates: int) -> None:
         pass
 
     def stats(self) -> dict:

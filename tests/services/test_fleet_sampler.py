@@ -1,6 +1,6 @@
 """The fleet sampler's order and its publication rule, without Zenoh: rows reach the trainer
 step after step, robots in index order, whatever order their messages came in; an actor goes
-out only when its evaluation beats the one the agents run."""
+out only when it beats the one the agents run on an evaluation of both on the same fresh seeds."""
 
 from __future__ import annotations
 
@@ -73,18 +73,61 @@ def test_a_late_row_is_learned_from_and_counted():
     assert s.late_rows == 1 and sorted(obs for obs, _ in t.agent.rows) == [10, 11]
 
 
-def test_only_a_better_actor_is_published():
+def _actor(quality: float) -> dict:
+    # an actor whose "quality" the test's evaluation reads from its bias
+    return {"w0": np.ones((2, 3), np.float32), "b0": np.full(2, quality, np.float32)}
+
+
+def _checking_sampler(tmp_path, scores):
+    """A started sampler whose trainer evaluates an actor of quality q on seed s as scores(q, s);
+    returns (sampler, the evaluations made: (quality, seed))."""
+    calls = []
+
+    def evaluate(actor, seed):
+        q = float(actor.params["b0"][0])
+        calls.append((q, seed))
+        return scores(q, seed)
+
     t = _Trainer()
-    s = FleetSampler(t, ["w0"], start=lambda p: "", alive=lambda: True, stop=lambda: None)
-    params = {"w0": np.ones((2, 3), np.float32), "b0": np.zeros(2, np.float32)}
-    s.offer_best(params, (0.4, 0.7), 0)  # before the fleet starts: the agents' first actor
-    s.session = object()
+    t.eval_fn, t.run_dir = evaluate, tmp_path
+    s = _sampler(t)
     s.pubs = {"w0": _Pub()}
-    s.offer_best(params, (0.4, 0.7), 100)  # a tie does not beat it
-    s.offer_best(params, (0.2, 0.9), 200)
+    s.running = _actor(0.5)
+    return s, calls
+
+
+def test_the_candidate_and_the_running_actor_are_checked_on_the_same_fresh_seeds(tmp_path):
+    from services.fleet_sampler import CHECK_SEED
+
+    s, calls = _checking_sampler(tmp_path, lambda q, seed: {"success_rate": 0.4, "robot_success_rate": q})
+    s.offer(_actor(0.625), 4000)
+    s.offer(_actor(0.75), 8000)
+    assert calls == [(0.625, CHECK_SEED + 4000), (0.5, CHECK_SEED + 4000),
+                     (0.75, CHECK_SEED + 8000), (0.625, CHECK_SEED + 8000)]
+    assert CHECK_SEED + 4000 > 10_000 + 10**5  # never the periodic evaluation's seeds (10 000 on)
+
+
+def test_an_actor_goes_out_only_when_it_beats_the_running_one_and_then_runs(tmp_path):
+    # success first, then the share of robots home; the running actor is re-evaluated each time
+    s, _ = _checking_sampler(tmp_path, lambda q, seed: {"success_rate": np.floor(q * 4) / 4, "robot_success_rate": q})
+    s.offer(_actor(0.5), 100)      # a tie does not beat it
+    s.offer(_actor(0.375), 200)    # worse
     assert s.pubs["w0"].sent == []
-    s.offer_best(params, (0.4, 0.8), 300)
-    s.offer_best(params, (0.6, 0.8), 400)
+    s.offer(_actor(0.5625), 300)   # the same success, more robots home
+    s.offer(_actor(0.53125), 400)  # now worse than the running 0.5625
+    s.offer(_actor(0.875), 500)
     sent = s.pubs["w0"].sent
-    assert [w.version for w in sent] == [1, 2] and [w.updates for w in sent] == [300, 400]
-    assert s.published_key == (0.6, 0.8)
+    assert [w.version for w in sent] == [1, 2] and [w.updates for w in sent] == [300, 500]
+    assert float(s.running["b0"][0]) == 0.875
+    assert [c["published"] for c in s.checks] == [False, False, True, False, True]
+    # a resumed run's agents start with the actor they ran
+    from hnrn_core.policies.numpy_actor import NumpyActor
+
+    assert float(NumpyActor.from_npz(tmp_path / "actor_fleet.npz").params["b0"][0]) == 0.875
+
+
+def test_a_fleet_is_not_offered_an_actor_without_an_evaluation(tmp_path):
+    s, calls = _checking_sampler(tmp_path, lambda q, seed: {"success_rate": 1.0, "robot_success_rate": 1.0})
+    s.trainer.eval_fn = None
+    s.offer(_actor(0.9), 100)
+    assert calls == [] and s.pubs["w0"].sent == [] and s.checks == []
