@@ -83,7 +83,7 @@ class Fleet:
         mix = list(cfg.scenario_mix)
         scenarios = [mix[j % len(mix)] for j in range(self.n_worlds)]
         options = {"weights_dir": str(weights), "lambda_mode": cfg.lambda_mode, "exploration_noise": float(noise),
-                   "noise_correlation": float(cfg.noise_correlation)}
+                   "noise_correlation": float(cfg.noise_correlation), "stall_noise": float(cfg.stall_noise)}
         policy = "hnrn" if cfg.variant == "memory" else "hnrn-paper"
         if cfg.variant == "memory":
             options["recovery"] = False  # memory_student: the deployed hnrn without its stall recovery

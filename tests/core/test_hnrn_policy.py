@@ -135,3 +135,42 @@ def test_plus_actor_sees_scan_target_command_and_velocity():
     p.reset(2, 0)
     np.testing.assert_allclose(p.act(o), [[0.0, 1.0]] * 2, atol=1e-12)  # 1 + 0.4 * tanh(1), clipped
     np.testing.assert_allclose(p.last_collision_action[:, 1], np.tanh(1.0))
+
+
+def test_a_robot_that_makes_no_progress_for_the_window_counts_as_stalled():
+    from hnrn_core.policies.hnrn import STALL_PROGRESS_M, STALL_WINDOW_STEPS
+
+    p = HNRNPolicy(linear_actor([0.0, 0.0]), None, lambda_mode="fixed", fixed_lambda=1.0)
+    p.reset(2, 0)
+    o = obs()  # both robots 2 m from their targets
+    flags = []
+    for k in range(STALL_WINDOW_STEPS + 5):
+        # robot 0 stands; robot 1 comes nearer by just over the threshold per window
+        o.pose[1, 1] = k * (STALL_PROGRESS_M * 1.05 / STALL_WINDOW_STEPS)
+        flags.append(p.stalled(o).tolist())
+    assert flags[:STALL_WINDOW_STEPS] == [[False, False]] * STALL_WINDOW_STEPS  # window not full yet
+    assert flags[STALL_WINDOW_STEPS:] == [[True, False]] * 5
+    p.reset(2, 0)  # a new episode: the window starts over
+    assert p.stalled(o).tolist() == [False, False]
+
+
+def test_stall_noise_widens_the_exploration_of_stalled_robots_only():
+    from hnrn_core.policies.hnrn import STALL_WINDOW_STEPS
+
+    def draws(stall_noise):
+        p = HNRNPolicy(linear_actor([0.0, 0.0]), None, lambda_mode="fixed", fixed_lambda=1.0, exploration_noise=0.05,
+                       stall_noise=stall_noise)
+        p.reset(2, 9)
+        o = obs()
+        out = []
+        for k in range(STALL_WINDOW_STEPS + 300):
+            o.pose[1, 1] = 0.006 * k  # robot 1 drives towards its target (0.12 m a window), robot 0 stands
+            out.append(p.collision_action(o).copy())
+        return np.array(out)[STALL_WINDOW_STEPS:]
+
+    plain, wide = draws(0.0), draws(0.5)
+    np.testing.assert_allclose(wide[:, 0], np.clip(plain[:, 0] * 10.0, -1, 1), atol=1e-12)  # the same draws, 0.5 / 0.05
+    np.testing.assert_array_equal(wide[:, 1], plain[:, 1])
+    assert np.std(wide[:, 0]) > 5 * np.std(plain[:, 0])
+    with pytest.raises(UserError, match="stall noise"):
+        HNRNPolicy(linear_actor([0.0, 0.0]), None, lambda_mode="fixed", fixed_lambda=1.0, stall_noise=-0.1)
