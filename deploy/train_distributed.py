@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 import threading
 from pathlib import Path
 
@@ -54,6 +55,24 @@ def check_distributed(cfg) -> None:
         raise UserError("--distributed runs the fused policy on every robot: no --behaviour actor, no --movers")
 
 
+def world_layouts(cfg, worlds: int) -> list[str]:
+    """The layout each fleet world runs: world j the j-th of the scenario mix, in turn. A world
+    runs one layout throughout, since its agent processes (one per robot) are fixed."""
+    mix = list(cfg.scenario_mix)
+    return [mix[j % len(mix)] for j in range(int(worlds))]
+
+
+def unused_layouts_note(cfg, worlds: int) -> str | None:
+    """One line for a mix with layouts no world runs, else None."""
+    layouts = world_layouts(cfg, worlds)
+    unused = [m for m in dict.fromkeys(cfg.scenario_mix) if m not in layouts]
+    if not unused:
+        return None
+    runs = ", ".join(f"w{j} {name}" for j, name in enumerate(layouts))
+    return (f"hnrn: note: each fleet world runs one layout ({runs}); {', '.join(unused)} of --scenarios "
+            f"are not trained on: list the layouts to train on first, or pass --worlds {len(set(cfg.scenario_mix))}")
+
+
 class Fleet:
     """Starts the fleet in a thread of this process (the launcher supervises it there) and stops it."""
 
@@ -80,8 +99,7 @@ class Fleet:
         from hnrn_core.training.transitions import train_seed_base
 
         cfg = self.cfg
-        mix = list(cfg.scenario_mix)
-        scenarios = [mix[j % len(mix)] for j in range(self.n_worlds)]
+        scenarios = world_layouts(cfg, self.n_worlds)
         options = {"weights_dir": str(weights), "lambda_mode": cfg.lambda_mode, "exploration_noise": float(noise),
                    "noise_correlation": float(cfg.noise_correlation), "stall_noise": float(cfg.stall_noise)}
         policy = "hnrn" if cfg.variant == "memory" else "hnrn-paper"
@@ -162,6 +180,9 @@ def fleet_sampler(cfg, run_dir: Path, hmm_path: Path, worlds: int, progress: boo
     from services.fleet_sampler import FleetSampler
 
     check_distributed(cfg)
+    note = unused_layouts_note(cfg, worlds)
+    if note:
+        print(note, file=sys.stderr, flush=True)
     fleet = Fleet(cfg, run_dir, hmm_path, worlds, progress=progress, max_lead_steps=max_lead_steps)
 
     def make(trainer):

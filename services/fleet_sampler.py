@@ -131,6 +131,9 @@ class FleetSampler:
         out = candidate > running
         self.checks.append({"update": int(updates), "candidate": list(candidate), "running": list(running),
                             "published": out})
+        log = getattr(self.trainer, "log_line", None)
+        if log is not None:  # a line of the run's log as each check is made, not only in the summary
+            log({"publication_check": self.checks[-1]})
         if out:
             self._publish(params, updates)
 

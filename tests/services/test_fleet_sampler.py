@@ -131,3 +131,18 @@ def test_a_fleet_is_not_offered_an_actor_without_an_evaluation(tmp_path):
     s.trainer.eval_fn = None
     s.offer(_actor(0.9), 100)
     assert calls == [] and s.pubs["w0"].sent == [] and s.checks == []
+
+
+def test_each_fleet_world_runs_one_layout_and_the_unused_ones_are_named():
+    from dataclasses import replace
+
+    from deploy.train_distributed import unused_layouts_note, world_layouts
+    from hnrn_core.training.ddpg_loop import TrainConfig
+
+    cfg = replace(TrainConfig(), scenario_mix=("random-20", "ring-12", "parked-8", "ring-12"))
+    assert world_layouts(cfg, 2) == ["random-20", "ring-12"]
+    assert world_layouts(cfg, 5) == ["random-20", "ring-12", "parked-8", "ring-12", "random-20"]
+    note = unused_layouts_note(cfg, 2)
+    assert "w0 random-20, w1 ring-12" in note and "parked-8 of --scenarios are not trained on" in note
+    assert "--worlds 3" in note
+    assert unused_layouts_note(cfg, 3) is None
