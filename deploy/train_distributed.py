@@ -101,7 +101,7 @@ class Fleet:
         cfg = self.cfg
         scenarios = world_layouts(cfg, self.n_worlds)
         options = {"weights_dir": str(weights), "lambda_mode": cfg.lambda_mode, "exploration_noise": float(noise),
-                   "noise_correlation": float(cfg.noise_correlation), "stall_noise": float(cfg.stall_noise)}
+                   "noise_correlation": float(cfg.noise_correlation)}
         policy = "hnrn" if cfg.variant == "memory" else "hnrn-paper"
         if cfg.variant == "memory":
             options["recovery"] = False  # memory_student: the deployed hnrn without its stall recovery

@@ -36,11 +36,6 @@ command by up to 0.4 x 5 = 2, the whole range of a component, so the actor can s
 above it a scan-only avoidance outweighs the target so far that a robot in a crowd drives
 wherever it pushes. The shipped `hnrn` deploys without it (make_hnrn says why); `hnrn-paper` has
 none."""
-STALL_WINDOW_STEPS = 20
-STALL_PROGRESS_M = 0.1
-"""A robot that came less than STALL_PROGRESS_M nearer its steering point over the last
-STALL_WINDOW_STEPS steps (2 s) counts as stalled for `stall_noise` (a robot driving on at even
-0.05 m/s comes 0.1 m nearer)."""
 PLUS_LAMBDA_MAX = 6.0
 """The cap of `hnrn-plus` and `hnrn-scripted`: each avoidance has the cap it measured best with
 (at 5, `hnrn-scripted` collided more on circle-16)."""
@@ -84,7 +79,7 @@ class HNRNPolicy(ActorPolicy):
                  lambda1: float = LAMBDA1, lambda2: float = LAMBDA2, actor_version: int = 0,
                  noise_correlation: float = 0.0, recovery: StallRecovery | None = None,
                  guard: SpeedGuard | None = None, lambda_max: float | None = None,
-                 approach: ClearApproach | None = None, stall_noise: float = 0.0):
+                 approach: ClearApproach | None = None):
         if lambda_mode not in LAMBDA_MODES:
             raise UserError(f"unknown lambda mode {lambda_mode!r}: use one of {', '.join(LAMBDA_MODES)}")
         if lambda_mode == "fixed" and fixed_lambda is None:
@@ -116,14 +111,6 @@ class HNRNPolicy(ActorPolicy):
         self.approach = approach
         """Clear approach (hnrn_core/policies/approach.py): lambda_s lowered where the straight way
         to the steering point is free; on and off like `recovery`."""
-        if stall_noise < 0:
-            raise UserError(f"stall noise must be >= 0, got {stall_noise}")
-        self.stall_noise = float(stall_noise)
-        """Training only: the exploration noise std of a stalled robot (STALL_WINDOW_STEPS says
-        when one is), 0 = the same noise for every robot. Why: where the target's pull and the
-        avoidance cancel (a robot beside one that arrived, its target beyond it), a turn held
-        for half a second gets it out, but the run's noise (0.15 -> 0.05) almost never holds
-        one that long, so the critic never sees what getting out is worth."""
         self._seed = seed
         self.engagement = Engagement()
         """How often each addition changed what eq 9 alone would do, over every act() since
@@ -140,8 +127,6 @@ class HNRNPolicy(ActorPolicy):
         self._noise = None
         self._history = ScanHistory()
         self._last_goal = None
-        self._distances = None
-        self._distance_steps = 0
         if self.recovery is not None:
             self.recovery.reset(n_robots)
 
@@ -188,27 +173,8 @@ class HNRNPolicy(ActorPolicy):
         self.last_actor_input = x
         a = self.actor(x)
         if self.exploration_noise > 0:
-            noise = self._exploration(a.shape)
-            if self.stall_noise > 0:
-                noise = noise * np.where(self.stalled(obs), self.stall_noise / self.exploration_noise, 1.0)[:, None]
-            a = np.clip(a + noise, -1.0, 1.0)
+            a = np.clip(a + self._exploration(a.shape), -1.0, 1.0)
         return a
-
-    def stalled(self, obs: Observation) -> np.ndarray:
-        """(N,) bool: each robot came less than STALL_PROGRESS_M nearer its steering point over
-        the last STALL_WINDOW_STEPS calls (False until that many were made). Keeps the window:
-        call once per step."""
-        goal = obs.goal if self._last_goal is None else self._last_goal
-        d = np.hypot(goal[:, 0] - obs.pose[:, 0], goal[:, 1] - obs.pose[:, 1])
-        if self._distances is None or self._distances.shape[1] != d.shape[0]:
-            self._distances = np.full((STALL_WINDOW_STEPS, d.shape[0]), np.nan)
-            self._distance_steps = 0
-        k = self._distance_steps % STALL_WINDOW_STEPS
-        before = self._distances[k].copy()
-        self._distances[k] = d
-        self._distance_steps += 1
-        with np.errstate(invalid="ignore"):
-            return (before - d) < STALL_PROGRESS_M  # NaN (window not full yet): False
 
     def _exploration(self, shape) -> np.ndarray:
         """Gaussian noise of std `exploration_noise`; with `noise_correlation` rho > 0 an AR(1)

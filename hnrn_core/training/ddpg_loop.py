@@ -128,9 +128,6 @@ class TrainConfig:
     noise_correlation: float = 0.0
     """AR(1) correlation of the exploration noise from one 0.1 s step to the next (0 = white
     noise; 0.9 = about a second, like the DDPG paper's Ornstein-Uhlenbeck noise)."""
-    stall_noise: float = 0.0
-    """Exploration noise std of a robot that has not come nearer its target for 2 s (0 = the
-    run's noise for every robot; HNRNPolicy.stall_noise says why)."""
     learning_starts: int = 5_000
     """Transitions gathered before the first update."""
     updates_per_step: int = 1

@@ -73,10 +73,10 @@ class InProcessSampler:
             return ActorOnlyPolicy(actor, cfg.noise, seed)
         if cfg.variant == "memory":
             return memory_student(actor, t.hazard, cfg.lambda_mode, exploration_noise=cfg.noise, seed=seed,
-                                  noise_correlation=cfg.noise_correlation, stall_noise=cfg.stall_noise)
+                                  noise_correlation=cfg.noise_correlation)
         cls = HNRNPlusPolicy if cfg.variant == "plus" else HNRNPolicy
         return cls(actor, t.hazard, lambda_mode=cfg.lambda_mode, exploration_noise=cfg.noise, seed=seed,
-                   noise_correlation=cfg.noise_correlation, stall_noise=cfg.stall_noise)
+                   noise_correlation=cfg.noise_correlation)
 
     def _new_slot(self, k: int) -> dict:
         t = self.trainer

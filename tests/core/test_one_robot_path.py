@@ -248,35 +248,3 @@ def test_fusion_one_robot_equals_the_batch(vt, vc, hazard, lambdas, others, seed
     for i in range(len(h)):
         assert bits(fuse_one(v_t[i:i + 1], v_c[i:i + 1], h[i:i + 1], *lambdas)).tolist() == bits(batch[i:i + 1]).tolist()
     assert bits(fuse_one(np.array([[np.nan, 0.0]]), v_c[:1], h[:1], *lambdas))[0, 0] == bits(np.nan)  # NaN passes
-
-
-def test_stall_noise_is_the_same_in_the_batch_and_in_one_policy_per_robot():
-    """Training roll-outs: the in-process batch draws each robot's noise from that robot's own
-    generator (PerRobotNoise), as an agent does; with stall noise on, each robot's stall window
-    and widened noise must come out the same on both paths, robots stalling included."""
-    from hnrn_core.policies.base import to_cmd_vel
-    from hnrn_core.training.transitions import PerRobotNoise, robot_seed
-
-    seed, options = 2, dict(recovery=False, exploration_noise=0.1, noise_correlation=0.9, stall_noise=0.5)
-    world = World(make_scenario("random-20", seed))
-    n = world.n_robots
-    batch = make_policy("hnrn", **options)
-    batch.reset(n, seed)
-    PerRobotNoise(n, seed, 0.9).install(batch)
-    alone = [make_policy("hnrn", **options) for _ in range(n)]
-    for i, p in enumerate(alone):
-        p.reset(1, robot_seed(seed, i))
-    stalled = []
-    flags = batch.stalled
-    batch.stalled = lambda o: stalled.append(flags(o) & o.active) or stalled[-1]
-    for _ in range(200):
-        if world.all_done:
-            break
-        o = observe(world)
-        a = batch.act(o)
-        for i in np.flatnonzero(o.active):  # an agent acts until its robot is done
-            np.testing.assert_allclose(alone[i].act(row(o, i))[0], a[i], rtol=0, atol=1e-12)
-        cmd = to_cmd_vel(a, world.config)
-        cmd[~o.active] = 0.0
-        world.step(cmd)
-    assert sum(int(f.sum()) for f in stalled) >= 10  # robots stalled, and got the wider noise
