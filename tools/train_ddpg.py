@@ -86,9 +86,9 @@ def add_arguments(p) -> None:
                    help="collision-only: the reward inside HNRN (default); hybrid / two-stage: the Fig 4 comparisons")
     g.add_argument("--distributed", action="store_true",
                    help="the same training with its experience from agent processes over Zenoh (one per robot), fed by "
-                        "--worlds world services in lockstep (world j runs the j-th scenario of --scenarios); this "
-                        "process is their learner and publishes an actor to them only when it beats theirs on the "
-                        "periodic evaluation")
+                        "--worlds world services in lockstep (world j runs the j-th scenario of --scenarios throughout); "
+                        "this process is their learner and, after each periodic evaluation, publishes its actor to "
+                        "them only when it beats theirs on the same fresh seeds")
     g.add_argument("--max-lead-steps", type=int, default=None, metavar="N",
                    help="--distributed: a world runs at most N steps ahead of the last of its steps the trainer took, "
                         "so the trainer keeps its own update-to-data ratio however slow its updates (default 8, "
