@@ -12,10 +12,10 @@ the agents run are evaluated with the trainer's evaluation on the same fresh see
 periodic evaluation's, so the running actor was not chosen on them), and the first goes out
 when its (success rate, robot success rate) is higher. Why not against the running actor's own
 periodic-evaluation score: that score is the one it was picked on, the best of many noisy
-draws, which similar actors then rarely beat. The fleet's behaviour actor froze that way, and
-DDPG, learning only from an actor it no longer was, drifted off-policy (docs/benchmarks.md,
-Learning). On fresh seeds an actor as good as the running one wins about half the checks, so
-the agents follow the trainer a period or two behind, and a worse one stays out.
+draws, which an actor as good then rarely beats. On fresh seeds an actor as good as the running
+one wins about half the checks, and a worse one stays out. (With the shipped recipe the
+trainer's actor is worse than the distilled prior at every check, so the agents keep the prior:
+docs/benchmarks.md, Learning.)
 
 Order. The trainer must see the rows in an order that does not depend on message timing: with
 one world in lockstep, the in-process sampler's. Each agent sends one transition per message
