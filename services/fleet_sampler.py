@@ -50,6 +50,7 @@ import numpy as np
 
 from hnrn_core.config import WorldConfig
 from hnrn_core.policies.numpy_actor import NumpyActor
+from hnrn_core.training.periodic_eval import evaluation_key
 from hnrn_core.training.samplers import SamplerEnded
 from services import messages as msg
 from services.transport import ZenohConfig, declare_recorded_publisher, open_session
@@ -59,11 +60,6 @@ CHECK_SEED = 1_000_000
 """The publication check of the actor of update u runs on seeds CHECK_SEED + u, ...: apart from
 the periodic evaluation's (10 000 on), the final evaluation's (0-99) and any a user picks to
 confirm a run on."""
-
-
-def check_key(summary: dict) -> tuple[float, float]:
-    """What the publication check compares: (success rate, robot success rate)."""
-    return float(summary["success_rate"]), float(summary["robot_success_rate"])
 
 
 class FleetEnded(SamplerEnded):
@@ -126,8 +122,8 @@ class FleetSampler:
         if self.session is None or evaluate is None or self.running is None:
             return
         seed = CHECK_SEED + int(updates)
-        candidate = check_key(evaluate(NumpyActor.from_params(params), seed=seed))
-        running = check_key(evaluate(NumpyActor.from_params(self.running), seed=seed))
+        candidate = evaluation_key(evaluate(NumpyActor.from_params(params), seed=seed))
+        running = evaluation_key(evaluate(NumpyActor.from_params(self.running), seed=seed))
         out = candidate > running
         self.checks.append({"update": int(updates), "candidate": list(candidate), "running": list(running),
                             "published": out})

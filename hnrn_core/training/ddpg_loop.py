@@ -39,6 +39,7 @@ from hnrn_core.policies.target import target_velocity
 from hnrn_core.training.ddpg import DDPG, DDPGConfig
 from hnrn_core.training.logs import command_line
 from hnrn_core.training.memory import VARIANTS, distill_orca
+from hnrn_core.training.periodic_eval import evaluation_key
 from hnrn_core.training.rewards import COLLISION_PENALTY, REWARD_RANGE_M
 from hnrn_core.training.samplers import InProcessSampler, SamplerEnded
 from hnrn_core.training.transitions import noise_at
@@ -292,9 +293,7 @@ class Trainer:
             self.log.write(**row)
 
     def _consider_best(self, summary: dict, u: int) -> None:
-        # Best-actor order: episode success first, then the fraction of robots that arrived
-        # (while no episode brings every robot home, success alone cannot tell actors apart).
-        key = (float(summary["success_rate"]), float(summary["robot_success_rate"]))
+        key = evaluation_key(summary)
         if key >= tuple(self.best_key):
             self.best, self.best_key = (key[0], u), key
             params = self.agent.actor_params()

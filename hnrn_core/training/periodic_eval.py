@@ -23,6 +23,13 @@ def evaluation_summary(policy, scenario: str, episodes: int, seed: int = 10_000)
                       for name in names for e in range(episodes)])
 
 
+def evaluation_key(summary: dict) -> tuple[float, float]:
+    """How evaluations of two actors are ordered: episode success first, then the fraction of
+    robots that arrived (while no episode brings every robot home, success alone cannot tell
+    actors apart). The best-actor choice and the fleet's publication check both use it."""
+    return float(summary["success_rate"]), float(summary["robot_success_rate"])
+
+
 def make_eval_fn(hazard: HazardModel | None, scenario: str, episodes: int, seed: int = 10_000,
                  lambda_mode: str = "rank", variant: str = "hnrn", with_additions: bool = False) -> Callable[[NumpyActor], dict]:
     """The full HNRN policy with a given actor, through `evaluation_summary`: the paper's
