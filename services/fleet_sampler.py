@@ -117,30 +117,30 @@ class FleetSampler:
         pass  # agents only ever get checked actors (offer)
 
     def offer(self, params, updates: int) -> None:
-        """The publication check of the trainer's actor `params` against the running one."""
+        """The publication check of the trainer's actor `params` (its own copy, as
+        `agent.actor_params()` gives) against the running one."""
         evaluate = self.trainer.eval_fn
-        if self.session is None or evaluate is None or self.running is None:
+        if self.session is None or evaluate is None:  # `running` is set once the fleet started
             return
         seed = CHECK_SEED + int(updates)
-        candidate = evaluation_key(evaluate(NumpyActor.from_params(params), seed=seed))
+        actor = NumpyActor.from_params(params)
+        candidate = evaluation_key(evaluate(actor, seed=seed))
         running = evaluation_key(evaluate(NumpyActor.from_params(self.running), seed=seed))
         out = candidate > running
         self.checks.append({"update": int(updates), "candidate": list(candidate), "running": list(running),
                             "published": out})
-        log = getattr(self.trainer, "log_line", None)
-        if log is not None:  # a line of the run's log as each check is made, not only in the summary
-            log({"publication_check": self.checks[-1]})
+        self.trainer.log_line({"publication_check": self.checks[-1]})  # as each check is made
         if out:
-            self._publish(params, updates)
+            self._publish(actor, updates)
 
-    def _publish(self, params, updates: int) -> None:
+    def _publish(self, actor: NumpyActor, updates: int) -> None:
         self.version += 1
-        payload = msg.encode_actor(self.version, params, int(updates), "learner", time.time_ns())
+        payload = msg.encode_actor(self.version, actor.params, int(updates), "learner", time.time_ns())
         for pub in self.pubs.values():
             pub.put(payload)
-        self.running = {k: np.array(v, copy=True) for k, v in params.items()}
+        self.running = actor.params
         # a resumed run's fleet starts with it (the agents' actor, not the trainer's)
-        NumpyActor.from_params(self.running).save_npz(self.trainer.run_dir / "actor_fleet.npz")
+        actor.save_npz(self.trainer.run_dir / "actor_fleet.npz")
 
     def stats(self) -> dict:
         span = (self.last_row_t or 0.0) - (self.first_row_t or 0.0)
@@ -216,7 +216,7 @@ class FleetSampler:
         fleet_actor = t.run_dir / "actor_fleet.npz"
         # The agents start with the actor they last ran (a resumed run), else the trainer's.
         params = NumpyActor.from_npz(fleet_actor).params if fleet_actor.exists() else t.agent.actor_params()
-        self.running = {k: np.array(v, copy=True) for k, v in params.items()}
+        self.running = params
         endpoint = self._start(params)
         self.session = open_session(ZenohConfig(mode="client", connect=[endpoint]))
         self.pubs = {w: declare_recorded_publisher(

@@ -25,6 +25,10 @@ class _Trainer:
     def __init__(self):
         self.agent = _Agent()
         self.eval_fn = None
+        self.lines = []
+
+    def log_line(self, row):
+        self.lines.append(row)
 
 
 class _Pub:
@@ -120,6 +124,7 @@ def test_an_actor_goes_out_only_when_it_beats_the_running_one_and_then_runs(tmp_
     assert [w.version for w in sent] == [1, 2] and [w.updates for w in sent] == [300, 500]
     assert float(s.running["b0"][0]) == 0.875
     assert [c["published"] for c in s.checks] == [False, False, True, False, True]
+    assert s.trainer.lines == [{"publication_check": c} for c in s.checks]  # each check is a log line
     # a resumed run's agents start with the actor they ran
     from hnrn_core.policies.numpy_actor import NumpyActor
 
