@@ -95,6 +95,7 @@ class DriveResult:
     steps: int
     commands: int
     scans: int
+    """Scans received while driving (start-up's are not counted: steps per scan is then the rate ratio)."""
     stale_stops: int
     cmd_vel_type: str | None
     agent_pid: int | None
@@ -198,7 +199,8 @@ class DriveBridge:
         odom = self.odom
         pose = rc.pose_at(*odom, now) if odom is not None else None
         self.scan = (now, r, pose, stamp)
-        self.scans += 1
+        if self.stepping:
+            self.scans += 1
         if self.cfg.step_on == "scan" and self.stepping and not self.halts and self.fresh(now):
             self.send_state(now)  # from this callback: no hand-over to another thread on the way
 

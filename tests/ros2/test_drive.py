@@ -83,8 +83,8 @@ def test_drive_brings_the_turtlebot_to_its_goal_round_an_obstacle_from_5_hz_scan
     # where it passed it, it was off the line by more than the obstacle reaches into it
     beside = [abs(y) for x, y in bot.track if 0.6 <= x <= 1.0]
     assert beside and max(beside) > 0.15
-    # the policy ran at 10 Hz on 5 Hz scans: about two steps per scan, a command for each step
-    assert 1.6 < res["steps"] / res["scans"] < 2.4
+    # the policy ran at 10 Hz on 5 Hz scans: about two steps per scan while driving, a command for each step
+    assert 1.6 < res["steps"] / res["scans"] < 2.4, res
     assert res["commands"] >= 0.9 * res["steps"]
     assert max(abs(v) for _, v, _ in commands) <= 0.22 + 1e-9 and max(abs(w) for _, _, w in commands) <= 2.84 + 1e-9
     assert commands[-1][1:] == (0.0, 0.0)  # stopped on arrival
