@@ -88,6 +88,8 @@ class FleetSampler:
         self.released: dict[str, set] = {w: set() for w in self.worlds}
         self.ready: list[tuple[str, tuple[int, int], list]] = []
         self.version = 0
+        self.behaviour_updates = trainer.agent.updates
+        """The trainer's update count of the actor the agents run (a resume restores it)."""
         self.running: dict | None = None
         """The actor parameters the agents run (their first, then the last published)."""
         self.checks: list[dict] = []
@@ -110,6 +112,10 @@ class FleetSampler:
         self.lead_max = {w: 0 for w in self.worlds}
 
     # --- the interface of a sampler ---------------------------------------------------------
+    chooses_best = True
+    """The run's best actor is the one the agents run: each beat the one before on fresh seeds,
+    where the periodic evaluation's best is the luckiest of many noisy draws."""
+
     def reset(self) -> None:
         pass  # the fleet's worlds run their own episodes
 
@@ -138,9 +144,10 @@ class FleetSampler:
         payload = msg.encode_actor(self.version, actor.params, int(updates), "learner", time.time_ns())
         for pub in self.pubs.values():
             pub.put(payload)
-        self.running = actor.params
+        self.running, self.behaviour_updates = actor.params, int(updates)
         # a resumed run's fleet starts with it (the agents' actor, not the trainer's)
         actor.save_npz(self.trainer.run_dir / "actor_fleet.npz")
+        self.trainer.keep_best(actor, tuple(self.checks[-1]["candidate"]), updates)
 
     def stats(self) -> dict:
         span = (self.last_row_t or 0.0) - (self.first_row_t or 0.0)
@@ -217,6 +224,10 @@ class FleetSampler:
         # The agents start with the actor they last ran (a resumed run), else the trainer's.
         params = NumpyActor.from_npz(fleet_actor).params if fleet_actor.exists() else t.agent.actor_params()
         self.running = params
+        if not fleet_actor.exists():
+            self.behaviour_updates = t.agent.updates
+        if not (t.run_dir / "actor_best.npz").exists():  # no prior evaluated: the first actor is the best so far
+            t.keep_best(NumpyActor.from_params(params), (-1.0, -1.0), t.agent.updates)
         endpoint = self._start(params)
         self.session = open_session(ZenohConfig(mode="client", connect=[endpoint]))
         self.pubs = {w: declare_recorded_publisher(

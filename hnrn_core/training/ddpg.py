@@ -129,14 +129,15 @@ class DDPG:
         with torch.no_grad():
             return self.actor(torch.as_tensor(np.asarray(obs, np.float32))).numpy()
 
-    def update(self, n: int = 1, train_actor: bool = True) -> dict:
+    def update(self, n: int = 1, train_actor: bool = True, anchor_weight: float | None = None) -> dict:
         """n gradient steps; mean losses. Target: r + gamma * (1 - terminated) * Q'(s', mu'(s')):
         a truncated row (cap, arrival) bootstraps, a terminated row (collision) does not.
         `train_actor=False` steps the critic only (the actor and its target stay as they are;
-        the actor loss is still reported)."""
+        the actor loss is still reported). `anchor_weight` replaces the config's for these steps."""
         if not self.ready:
             raise UserError(f"DDPG buffer has {len(self.buffer)} rows, needs {self.config.batch_size} before updating")
         c = self.config
+        anchor_w = c.anchor_weight if anchor_weight is None else float(anchor_weight)
         a_losses, c_losses = [], []
         for _ in range(int(n)):
             b = self.buffer.sample(c.batch_size, self.rng)
@@ -154,10 +155,10 @@ class DDPG:
             actor_loss = -self.critic(obs, a_pi).mean()
             if c.action_l2 > 0:
                 actor_loss = actor_loss + c.action_l2 * (a_pi ** 2).sum(dim=1).mean()
-            if self.anchor is not None and c.anchor_weight > 0:
+            if self.anchor is not None and anchor_w > 0:
                 with torch.no_grad():
                     a_anchor = self.anchor(obs[:, :d])
-                actor_loss = actor_loss + c.anchor_weight * ((a_pi - a_anchor) ** 2).sum(dim=1).mean()
+                actor_loss = actor_loss + anchor_w * ((a_pi - a_anchor) ** 2).sum(dim=1).mean()
             self.actor_opt.zero_grad()
             if train_actor:
                 actor_loss.backward()

@@ -122,6 +122,21 @@ class TrainConfig:
     critic_warmup: int = 0
     """The first this many DDPG updates train the critic only. Why: a fresh critic's gradient is
     noise, and following it would erase an imitated actor before the critic knows what it does."""
+    stale_anchor_gain: float = 5.0
+    """The anchor's weight (`ddpg.anchor_weight`) is multiplied by this while the actor the robots
+    run is more than `stale_after` updates behind the trainer's. Why: DDPG's actor climbs the
+    critic's Q(s, mu(s)), and the critic knows only the actions in the buffer. In-process the
+    robots run the trainer's actor (pushed every `sync_every` steps), so the buffer holds actions
+    near mu. A fleet's agents run a checked actor that changes only when the trainer's beats it
+    (services/fleet_sampler.py): the buffer then holds an older actor's actions, and the further
+    mu moves from them the more the critic's answer is extrapolation. Holding mu nearer the prior
+    (TD3+BC's remedy for experience from another policy) keeps it where the critic knows.
+    Measured (docs/benchmarks.md, Learning): a fleet at weight 1.0 throughout lost every check and
+    collapsed; at 5.0 it passed checks and reached the shipped success; in-process, 5.0
+    throughout gave a slower actor than 1.0."""
+    stale_after: int = 1_000
+    """Updates the robots' actor may lag the trainer's before `stale_anchor_gain` applies. In-process
+    the lag is at most `sync_every * updates_per_step` (20 in the shipped recipe): never stale."""
     noise: float = 0.3
     """Initial std of the Gaussian exploration noise on the collision action."""
     noise_final: float = 0.1
@@ -229,6 +244,7 @@ class Trainer:
     def checkpoint(self, wall_s: float) -> None:
         extra = {"steps": self.steps, "episodes": self.episodes, "wall_s": wall_s, "best": list(self.best), "best_key": list(self.best_key), "command": self.command,
                  "prior_fit": self.prior_fit, "world_episodes": list(getattr(self.sampler, "world_episodes", [])),
+                 "behaviour_updates": self.sampler.behaviour_updates,
                  "rng": self.rng.bit_generator.state, "train_config": asdict(self.cfg)}
         self.agent.save(self.run_dir / "checkpoint.pt", extra)
 
@@ -250,6 +266,7 @@ class Trainer:
             # every world goes on with its next layout, none repeated
             done = list(extra["world_episodes"])
             self.sampler.world_episodes = (done + [0] * self.cfg.worlds)[:self.cfg.worlds]
+        self.sampler.behaviour_updates = int(extra.get("behaviour_updates", self.agent.updates))
         self.sampler.set_actor(self.agent.actor_params(), self.agent.updates)  # the resumed actor drives
         self.sampler.reset()
         return True
@@ -295,9 +312,19 @@ class Trainer:
     def _consider_best(self, summary: dict, u: int) -> None:
         key = evaluation_key(summary)
         if key >= tuple(self.best_key):
-            self.best, self.best_key = (key[0], u), key
-            params = self.agent.actor_params()
-            NumpyActor.from_params(params).save_npz(self.run_dir / "actor_best.npz")
+            self.keep_best(NumpyActor.from_params(self.agent.actor_params()), key, u)
+
+    def keep_best(self, actor: NumpyActor, key: tuple, u: int) -> None:
+        """`actor` (of update u, evaluated to `key`) becomes the run's best: RUN_DIR/actor_best.npz."""
+        self.best, self.best_key = (key[0], u), tuple(key)
+        actor.save_npz(self.run_dir / "actor_best.npz")
+
+    def anchor_weight(self) -> float:
+        """The anchor's weight for the next updates: the configured one, times
+        `stale_anchor_gain` while the robots' actor lags the trainer's by over `stale_after` updates."""
+        w = self.cfg.ddpg.anchor_weight
+        lag = self.agent.updates - self.sampler.behaviour_updates
+        return w * self.cfg.stale_anchor_gain if lag > self.cfg.stale_after else w
 
     def run(self, progress=None) -> dict:
         t0 = self._t0 = time.time() - self.wall_offset
@@ -332,7 +359,8 @@ class Trainer:
             if len(self.agent.buffer) < max(cfg.learning_starts, cfg.ddpg.batch_size):
                 continue
             before = self.agent.updates
-            losses.append(self.agent.update(cfg.updates_per_step, train_actor=self.agent.updates >= cfg.critic_warmup))
+            losses.append(self.agent.update(cfg.updates_per_step, train_actor=self.agent.updates >= cfg.critic_warmup,
+                                            anchor_weight=self.anchor_weight()))
             u = self.agent.updates
             if progress is not None:
                 progress.update(u - before)
@@ -341,7 +369,8 @@ class Trainer:
             summary = self.evaluate() if cfg.eval_every and (u // cfg.eval_every) > (before // cfg.eval_every) else None
             if summary is not None:
                 ev, ev_robots = float(summary["success_rate"]), float(summary["robot_success_rate"])
-                self._consider_best(summary, u)
+                if not self.sampler.chooses_best:
+                    self._consider_best(summary, u)
                 self.sampler.offer(self.agent.actor_params(), u)
             if u - last_log >= cfg.log_every or np.isfinite(ev):
                 row = {"update": u, "wall_s": wall,

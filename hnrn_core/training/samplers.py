@@ -16,6 +16,10 @@ The interface (duck-typed):
   fleet publishes it when it beats the one its agents run on an evaluation of both on the same
   fresh seeds (services/fleet_sampler.py says why); in-process nothing happens.
 - `reset()`: fresh worlds (after a resume); `stats() -> dict`; `close()`.
+- `behaviour_updates`: the trainer's update count of the actor the robots run (the anchor holds
+  tighter while it lags: TrainConfig.stale_anchor_gain).
+- `chooses_best`: False, the trainer's best actor is its best periodic evaluation; True (the
+  fleet), the best is the actor the agents run, each of which beat the one before on fresh seeds.
 
 Both make the same rows from the same seed: scenario seeds from `transitions.episode_seed`, each
 robot's exploration noise from its own generator (`transitions.PerRobotNoise`, the agent's own),
@@ -63,6 +67,7 @@ class InProcessSampler:
         self.behaviour = trainer.agent.actor_params()
         """The actor the robots run: the trainer's as of its last `set_actor` (a new layout's
         policy too, as a fleet's agents keep theirs from one episode to the next)."""
+        self.behaviour_updates = trainer.agent.updates
         self.reset()
 
     # --- worlds -----------------------------------------------------------------------------
@@ -95,8 +100,10 @@ class InProcessSampler:
     def reset(self) -> None:
         self.slots = [self._new_slot(k) for k in range(self.cfg.worlds)]
 
+    chooses_best = False
+
     def set_actor(self, params, updates: int) -> None:
-        self.behaviour = params
+        self.behaviour, self.behaviour_updates = params, int(updates)
         for slot in self.slots:
             slot["policy"].set_actor_params(params, updates)
 

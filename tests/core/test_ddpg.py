@@ -194,3 +194,43 @@ def test_an_interrupted_run_keeps_its_checkpoint_and_final_actor(tmp_path, monke
     assert (tmp_path / "checkpoint.pt").exists() and (tmp_path / "actor_final.npz").exists()
     again = Trainer(cfg, None, tmp_path, CsvLog(tmp_path / "train.csv", resume=True))
     assert again.resume() and again.agent.updates == trainer.agent.updates >= 6
+
+
+def test_an_update_anchor_weight_replaces_the_configured_one_for_those_steps():
+    def trained(config_weight: float, override: float | None):
+        cfg = DDPGConfig(batch_size=32, hidden=(16, 16), buffer_size=1000, anchor_weight=config_weight)
+        agent = DDPG(8, 2, cfg, seed=0)
+        fill(agent, 0.0, 1.0)
+        agent.set_anchor()
+        agent.update(30, anchor_weight=override)
+        return agent.actor_params()
+
+    strong, overridden, weak = trained(5.0, None), trained(1.0, 5.0), trained(1.0, None)
+    for k in strong:
+        np.testing.assert_array_equal(overridden[k], strong[k])
+    assert max(float(np.abs(weak[k] - strong[k]).max()) for k in strong) > 1e-6  # the weight matters
+
+
+def test_the_anchor_holds_tighter_only_while_the_robots_actor_lags(tmp_path):
+    from hnrn_core.training.ddpg_loop import TrainConfig, Trainer
+
+    cfg = TrainConfig(seed=0, updates=60, worlds=1, scenario_mix=("ring-4",), behaviour="actor", learning_starts=64,
+                      updates_per_step=2, sync_every=5, stale_after=100, stale_anchor_gain=4.0, eval_every=0,
+                      checkpoint_every=0, ddpg=DDPGConfig(batch_size=32, hidden=(16,), buffer_size=2000, anchor_weight=0.5))
+    t = Trainer(cfg, None, tmp_path)
+    t.sampler.behaviour_updates, t.agent.updates = 0, 100
+    assert t.anchor_weight() == 0.5  # at the limit: not yet stale
+    t.agent.updates = 101
+    assert t.anchor_weight() == 2.0
+    # in-process the robots get the trainer's actor every sync_every steps: it never lags that far
+    t.agent.updates = 0
+    lags, update = [], t.agent.update
+
+    def recording(*args, **kw):
+        lags.append((t.agent.updates - t.sampler.behaviour_updates, kw["anchor_weight"]))
+        return update(*args, **kw)
+
+    t.agent.update = recording
+    t.run()
+    assert lags and max(lag for lag, _ in lags) <= cfg.sync_every * cfg.updates_per_step
+    assert {w for _, w in lags} == {0.5}

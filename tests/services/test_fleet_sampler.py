@@ -23,9 +23,13 @@ class _Agent:
 
 class _Trainer:
     def __init__(self):
+        from hnrn_core.training.ddpg_loop import Trainer
+
         self.agent = _Agent()
         self.eval_fn = None
         self.lines = []
+        self.best, self.best_key = (-1.0, -1), (-1.0, -1.0)
+        self.keep_best = Trainer.keep_best.__get__(self)  # the trainer's own
 
     def log_line(self, row):
         self.lines.append(row)
@@ -129,6 +133,10 @@ def test_an_actor_goes_out_only_when_it_beats_the_running_one_and_then_runs(tmp_
     from hnrn_core.policies.numpy_actor import NumpyActor
 
     assert float(NumpyActor.from_npz(tmp_path / "actor_fleet.npz").params["b0"][0]) == 0.875
+    # the run's best is the actor the agents run, with the key it won its check with
+    assert float(NumpyActor.from_npz(tmp_path / "actor_best.npz").params["b0"][0]) == 0.875
+    assert s.trainer.best == (0.75, 500) and s.trainer.best_key == (0.75, 0.875)
+    assert s.behaviour_updates == 500  # the anchor's lag counts from the published actor
 
 
 def test_a_fleet_is_not_offered_an_actor_without_an_evaluation(tmp_path):
