@@ -13,9 +13,10 @@ periodic evaluation's, so the running actor was not chosen on them), and the fir
 when its (success rate, robot success rate) is higher. Why not against the running actor's own
 periodic-evaluation score: that score is the one it was picked on, the best of many noisy
 draws, which an actor as good then rarely beats. On fresh seeds an actor as good as the running
-one wins about half the checks, and a worse one stays out. (With the shipped recipe the
-trainer's actor is worse than the distilled prior at every check, so the agents keep the prior:
-docs/benchmarks.md, Learning.)
+one wins about half the checks, and a worse one stays out. The agents' actor is also the run's
+best (`chooses_best`), and while it lags the trainer's the anchor to the prior holds tighter
+(TrainConfig.stale_anchor_gain): without that the trainer's actor lost every check
+(docs/benchmarks.md, Learning).
 
 Order. The trainer must see the rows in an order that does not depend on message timing: with
 one world in lockstep, the in-process sampler's. Each agent sends one transition per message

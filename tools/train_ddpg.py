@@ -103,7 +103,8 @@ def add_arguments(p) -> None:
                    help="evaluate (and choose the best actor) with the deployed policy's additions: stall recovery, speed guard, "
                         "lambda_s cap (default: the paper's bare hierarchy)")
     g.add_argument("--select", choices=["best", "final"], default="best",
-                   help="which actor to export: best periodic evaluation (default) or the last")
+                   help="which actor to export: the best (default: the best periodic evaluation; with --distributed, "
+                        "the actor the agents run, each of which beat the one before on fresh seeds) or the last")
     g.add_argument("--run-dir", default="runs/ddpg", help="checkpoint, CSV and PNG go here (default: %(default)s)")
     g.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt")
     g.add_argument("--out", default=None,
