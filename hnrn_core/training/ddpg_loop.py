@@ -132,8 +132,9 @@ class TrainConfig:
     mu moves from them the more the critic's answer is extrapolation. Holding mu nearer the prior
     (TD3+BC's remedy for experience from another policy) keeps it where the critic knows.
     Measured (docs/benchmarks.md, Learning): a fleet at weight 1.0 throughout lost every check and
-    collapsed; at 5.0 it passed checks and reached the shipped success; in-process, 5.0
-    throughout gave a slower actor than 1.0."""
+    collapsed; with this rule, training seed 0 passed 5 of 11 checks and reached the shipped
+    success, seed 1 (a weaker prior) passed none; in-process, 5.0 throughout gave a slower actor
+    than 1.0."""
     stale_after: int = 1_000
     """Updates the robots' actor may lag the trainer's before `stale_anchor_gain` applies. In-process
     the lag is at most `sync_every * updates_per_step` (20 in the shipped recipe): never stale."""
