@@ -231,17 +231,33 @@ def stop_on_signals(also: threading.Event | None = None) -> threading.Event:
 
 
 PR_SET_PDEATHSIG = 1
+PARENT_WATCH_S = 2.0
+"""How often a launcher's child checks that its parent is still the launcher (a backstop for
+the parent-death signal)."""
 
 
 def die_with_parent(parent_pid: int | None = None) -> None:
-    """Ask Linux to SIGTERM this process when its parent dies; exit now if it already did."""
+    """Ask Linux to SIGTERM this process when its parent dies; exit now if it already did.
+    With `parent_pid`, a daemon thread also checks every PARENT_WATCH_S that the parent is still
+    that process and, once it is not (re-parented: the parent died), sends this process the same
+    SIGTERM. Why both: an agent of a SIGKILLed launcher was seen running on, re-parented to init,
+    with no SIGTERM received; the check costs one wake-up per 2 s against 10 steps a second."""
     try:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
     except OSError:
         return
-    if parent_pid is not None and os.getppid() != parent_pid:
+    if parent_pid is None:
+        return
+    if os.getppid() != parent_pid:
         os._exit(0)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), name="parent-watch", daemon=True).start()
+
+
+def _watch_parent(parent_pid: int, period_s: float = PARENT_WATCH_S) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(period_s)
+    os.kill(os.getpid(), signal.SIGTERM)
 
 
 def apply_launcher_environment() -> None:
