@@ -138,9 +138,10 @@ class FleetSampler:
                             "published": out})
         self.trainer.log_line({"publication_check": self.checks[-1]})  # as each check is made
         if out:
-            self._publish(actor, updates)
+            self._publish(actor, candidate, updates)
 
-    def _publish(self, actor: NumpyActor, updates: int) -> None:
+    def _publish(self, actor: NumpyActor, key: tuple[float, float], updates: int) -> None:
+        """Send `actor` (evaluated to `key` by its check) to the agents; it becomes the run's best."""
         self.version += 1
         payload = msg.encode_actor(self.version, actor.params, int(updates), "learner", time.time_ns())
         for pub in self.pubs.values():
@@ -148,7 +149,7 @@ class FleetSampler:
         self.running, self.behaviour_updates = actor.params, int(updates)
         # a resumed run's fleet starts with it (the agents' actor, not the trainer's)
         actor.save_npz(self.trainer.run_dir / "actor_fleet.npz")
-        self.trainer.keep_best(actor, tuple(self.checks[-1]["candidate"]), updates)
+        self.trainer.keep_best(actor, key, updates)
 
     def stats(self) -> dict:
         span = (self.last_row_t or 0.0) - (self.first_row_t or 0.0)
@@ -223,9 +224,10 @@ class FleetSampler:
         t = self.trainer
         fleet_actor = t.run_dir / "actor_fleet.npz"
         # The agents start with the actor they last ran (a resumed run), else the trainer's.
-        params = NumpyActor.from_npz(fleet_actor).params if fleet_actor.exists() else t.agent.actor_params()
+        resumed = fleet_actor.exists()
+        params = NumpyActor.from_npz(fleet_actor).params if resumed else t.agent.actor_params()
         self.running = params
-        if not fleet_actor.exists():
+        if not resumed:
             self.behaviour_updates = t.agent.updates
         if not (t.run_dir / "actor_best.npz").exists():  # no prior evaluated: the first actor is the best so far
             t.keep_best(NumpyActor.from_params(params), (-1.0, -1.0), t.agent.updates)
