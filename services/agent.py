@@ -34,7 +34,7 @@ from hnrn_core.policies.registry import make_policy
 from services import messages as msg
 from services.input_guard import InputGuard
 from services.transport import (AGENT_HEARTBEAT_S, ZenohConfig, check_zenoh_config, declare_recorded_publisher,
-                                open_session, stop_on_signals, use_agent_runtime)
+                                inbox_queue, open_session, stop_on_signals, use_agent_runtime)
 from services.weights_verify import WeightsGate
 from hnrn_core.training.rewards import COLLISION_PENALTY, REWARD_RANGE_M
 from hnrn_core.training.transitions import RewardSpec, Transition, goal_distance, noise_at, robot_seed  # noqa: F401  (robot_seed: the agent's own)
@@ -166,7 +166,7 @@ class Agent:
         self._reward = RewardSpec.from_dict(config.reward) if config.reward is not None else RewardSpec(
             variant="hnrn", collision_penalty=COLLISION_PENALTY, reward_range_m=REWARD_RANGE_M, episode_steps=None)
         stop_counting(policy)
-        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.inbox: queue.Queue = inbox_queue()
         self._lock = threading.Lock()
         self._wake = wake if wake is not None else threading.Event()
         """Set by every rejection (and by a stop): the only reasons for the main thread to wake."""

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 from hnrn_core.errors import UserError
 from services import messages as msg
-from services.transport import ZenohConfig, open_session, stop_on_signals
+from services.transport import ZenohConfig, inbox_queue, open_session, stop_on_signals
 
 
 @dataclass
@@ -31,7 +31,7 @@ def main(config: FoxgloveConfig) -> int:
     except ImportError:
         raise UserError("--foxglove needs foxglove-sdk: pip install foxglove-sdk") from None
     stop = stop_on_signals()
-    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    inbox: queue.Queue = inbox_queue()
     channels: dict[str, object] = {}
     served = skipped = failed = 0
     server = foxglove.start_server(name="hnrn", host=config.host, port=config.port)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import ctypes
 import json
 import os
+import queue
 import signal
 import socket
 import threading
@@ -203,6 +204,18 @@ def wait_for_port(host: str, port: int, timeout_s: float) -> bool:
         except OSError:
             time.sleep(0.02)
     return False
+
+
+def inbox_queue() -> queue.Queue:
+    """The queue a service's Zenoh callbacks fill and its main thread drains with a timeout.
+
+    Not queue.SimpleQueue: CPython 3.11's C SimpleQueue.get(timeout=...) recomputes the wait
+    after a signal interrupts it and, when the signal's handler ran past the deadline, waits with
+    the negative remainder, which means forever. A service SIGTERMed while idle then hung in its
+    inbox, no message ever coming to wake it (gdb showed `hnrn serve foxglove` in
+    PyThread_acquire_lock_timed with -71 us). queue.Queue waits on a threading lock, whose
+    timed acquire stops at the deadline however often it is interrupted."""
+    return queue.Queue()
 
 
 def stop_on_signals(also: threading.Event | None = None) -> threading.Event:

@@ -40,7 +40,7 @@ from hnrn_core.scenarios import make_scenario
 from services import messages as msg
 from services.input_guard import InputGuard
 from services.pacing import LearnerGone, Pacer
-from services.transport import HEARTBEAT_S, declare_recorded_publisher, now_ns, open_session, stop_on_signals
+from services.transport import HEARTBEAT_S, declare_recorded_publisher, inbox_queue, now_ns, open_session, stop_on_signals
 from services.world_config import WorldServiceConfig, check_config, make_world, tick_topics
 
 WARMUP_STEPS = 10
@@ -97,7 +97,7 @@ class WorldService:
         first = make_scenario(config.scenario, config.seed)
         self.n = first.n_robots
         self.names = [msg.robot_name(i) for i in range(self.n)]
-        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.inbox: queue.Queue = inbox_queue()
         # A lockstep world may legitimately run at hundreds of steps/s: one command per step per key.
         self.guard = InputGuard(f"world {config.world}", rate_hz=5000.0, burst=500)
         self.live: set[str] = set()
