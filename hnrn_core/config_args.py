@@ -115,19 +115,41 @@ def _option(name: str, hint, default, owner: type, flag: Flag) -> tuple[list[str
     if kind is bool and flag.parse is None:
         if default and not flag.clear:
             raise TypeError(f"{owner.__name__}.{name} defaults to True: give it a Flag(clear=True, names=...)")
-        return names, {"dest": name, "action": "store_false" if flag.clear else "store_true", "help": help_text}
+        return names, {"dest": name, "action": _GivenOption, "nargs": 0, "const": not flag.clear, "default": default,
+                       "help": help_text}
     parse = flag.parse or (kind if kind in (int, float) else None)
     if parse is None and kind is not str and flag.to_field is None:
         raise TypeError(f"{owner.__name__}.{name} ({hint}) needs a Flag with parse or to_field")
     shown = flag.show(default) if flag.show else default
     if "%(default" not in help_text:
         help_text = f"{help_text.rstrip('.')} (default: %(default)s)".lstrip()
-    kw = {"dest": name, "default": shown, "help": help_text, "metavar": names[0].lstrip("-").replace("-", "_").upper()}
+    kw = {"dest": name, "default": shown, "help": help_text, "metavar": names[0].lstrip("-").replace("-", "_").upper(),
+          "action": _GivenOption}
     if parse is not None:
         kw["type"] = parse
     if flag.choices is not None:
         kw["choices"], kw["metavar"] = flag.choices, None
     return names, {k: v for k, v in kw.items() if v is not None}
+
+
+GIVEN = "_config_options_given"
+"""Namespace attribute: the dests of the config options the command line gave (a frozenset)."""
+
+
+class _GivenOption(argparse.Action):
+    """argparse's `store` (`store_const` with nargs=0) that also remembers that the option was
+    given, so that a config can be built from another base than the parser's defaults
+    (`config_from_args(..., only=given_options(args))`)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, self.const if self.nargs == 0 else values)
+        setattr(namespace, GIVEN, getattr(namespace, GIVEN, frozenset()) | {self.dest})
+
+
+def given_options(args: argparse.Namespace) -> frozenset | None:
+    """The config fields whose options were on the command line; None for a namespace that
+    `add_config_arguments`' parser did not make."""
+    return getattr(args, GIVEN, None)
 
 
 def option_name(name: str, flags: dict[str, Flag] | None = None) -> str:
@@ -153,6 +175,7 @@ def add_config_arguments(parser: argparse.ArgumentParser, config, flags: dict[st
     if unknown:
         raise KeyError(f"flags for no field of {type(config).__name__}: {sorted(unknown)}")
     group = parser.add_argument_group(title) if title else parser
+    parser.set_defaults(**{GIVEN: frozenset()})
     for name, hint, default, owner in config_fields(config, flags):
         flag = flags.get(name, Flag())
         if not flag.skip:
@@ -160,9 +183,11 @@ def add_config_arguments(parser: argparse.ArgumentParser, config, flags: dict[st
             group.add_argument(*names, **kw)
 
 
-def config_from_args(config, args: argparse.Namespace, flags: dict[str, Flag] | None = None):
+def config_from_args(config, args: argparse.Namespace, flags: dict[str, Flag] | None = None,
+                     only: frozenset | set | None = None):
     """`config` with every field that has an option replaced by the parsed value (through
-    `Flag.to_field`); nested dataclasses likewise."""
+    `Flag.to_field`); nested dataclasses likewise. With `only` (e.g. `given_options(args)`),
+    just those fields: the others keep `config`'s values, whatever the parser's defaults."""
     flags = flags or {}
     changes = {}
     for f in dataclasses.fields(config):
@@ -170,7 +195,9 @@ def config_from_args(config, args: argparse.Namespace, flags: dict[str, Flag] | 
         if flag.skip or not (dataclasses.is_dataclass(value) or hasattr(args, f.name)):
             continue
         if dataclasses.is_dataclass(value):
-            changes[f.name] = config_from_args(value, args, flags)
+            changes[f.name] = config_from_args(value, args, flags, only)
+            continue
+        if only is not None and f.name not in only:
             continue
         parsed = getattr(args, f.name)
         changes[f.name] = flag.to_field(parsed) if flag.to_field else parsed

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import shutil
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 
@@ -60,22 +61,27 @@ def train_flags() -> dict:
 
 
 def train_config(args):
-    """The TrainConfig that `hnrn train ddpg` options describe."""
-    from hnrn_core.config_args import config_from_args
-    from hnrn_core.training.ddpg_loop import TrainConfig
+    """The TrainConfig that `hnrn train ddpg` options describe: the recipe of `--variant` (the
+    shipped `hnrn` actor's unless named; hnrn_core/training/recipes.py) with each option given
+    replacing its field."""
+    from hnrn_core.config_args import config_from_args, given_options
+    from hnrn_core.training.recipes import recipe
 
-    return config_from_args(TrainConfig(), args, train_flags())
+    return config_from_args(recipe(args.variant), args, train_flags(), only=given_options(args))
 
 
 def regime_config(args):
-    """The TrainConfig of `--regime hybrid|two-stage`, refusing the options those regimes do not read."""
-    from hnrn_core.config_args import changed_fields, option_name
+    """The TrainConfig of `--regime hybrid|two-stage`: TrainConfig() with the options given,
+    refusing those the regimes do not read."""
+    from hnrn_core.config_args import changed_fields, config_from_args, given_options, option_name
     from hnrn_core.errors import UserError
     from hnrn_core.training.ddpg_loop import TrainConfig
     from hnrn_core.training.regimes import REGIME_UNUSED
 
-    cfg, flags = train_config(args), train_flags()
-    unused = changed_fields(cfg, TrainConfig(), REGIME_UNUSED)
+    flags, given = train_flags(), given_options(args)
+    cfg = config_from_args(TrainConfig(), args, flags, only=given)
+    unused = ([n for n in REGIME_UNUSED if n in given] if given is not None
+              else changed_fields(cfg, TrainConfig(), REGIME_UNUSED))
     if unused:
         raise UserError(f"--regime {args.regime} does not use {', '.join(option_name(n, flags) for n in unused)} "
                         "(options of the collision-only trainer): drop them")
@@ -84,7 +90,7 @@ def regime_config(args):
 
 def add_arguments(p) -> None:
     from hnrn_core.config_args import add_config_arguments
-    from hnrn_core.training.ddpg_loop import TrainConfig
+    from hnrn_core.training.recipes import recipe
 
     g = p.add_argument_group("run")
     g.add_argument("--regime", choices=["collision-only", "hybrid", "two-stage"], default="collision-only",
@@ -112,7 +118,11 @@ def add_arguments(p) -> None:
                         "(default: none; RUN_DIR/weights is always written)")
     g.add_argument("--hmm", default=None, help="hazard model for the behaviour policy (default: OUT/hmm.npz, else the shipped one)")
     g.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
-    add_config_arguments(p, TrainConfig(), train_flags(), title="training (TrainConfig, hnrn_core/training/ddpg_loop.py)")
+    add_config_arguments(p, recipe(), train_flags(), title=(
+        "training (TrainConfig, hnrn_core/training/ddpg_loop.py). The defaults shown are the shipped hnrn actor's "
+        "recipe (hnrn_core/training/recipes.py): `hnrn train ddpg` alone trains it. --variant hnrn / plus start "
+        "from the recipe of hnrn-paper's / hnrn-plus' actor instead; --regime hybrid / two-stage from TrainConfig's "
+        "own values. Each option given replaces one field"))
 
 
 def stop_on_sigterm() -> None:
@@ -207,7 +217,7 @@ def run(args) -> int:
         record_manifest(where, [actor_name, ckpt_name], cfg.seed, result["wall_s"],
                         {"updates": result["updates"], "transitions": result["transitions"], "selected": src.name,
                          "best_eval": list(result["best"]), **({"prior_fit": result["prior_fit"]} if "prior_fit" in result else {}),
-                         **resumed_by}, command=command)
+                         "train_config": asdict(cfg), **resumed_by}, command=command)
         print(f"wrote {where / actor_name} (from {src.name}) and {where / ckpt_name}", file=sys.stderr if args.json else sys.stdout)
     summary = {k: (list(v) if isinstance(v, tuple) else v) for k, v in result.items()}
     summary.update({"sampler": "fleet" if args.distributed else "in-process", "run_dir": str(run_dir),

@@ -195,6 +195,6 @@ def test_anchor_holds_the_actor_near_the_prior_and_survives_a_checkpoint(tmp_pat
 def test_cli_prior_weight_without_a_prior_is_one_clear_error(tmp_path, capsys):
     from tools.cli import main
 
-    rc = main(["train", "ddpg", "--prior-weight", "0.3", "--out", "none", "--run-dir", str(tmp_path / "run")])
+    rc = main(["train", "ddpg", "--prior", "none", "--prior-weight", "0.3", "--out", "none", "--run-dir", str(tmp_path / "run")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "--prior-weight needs --prior" in err[0]

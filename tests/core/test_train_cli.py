@@ -1,5 +1,6 @@
 """`hnrn train ddpg`'s training options are generated from TrainConfig (hnrn_core/config_args.py):
-every field is an option, the defaults parse back to `TrainConfig()`, and a value given on the
+every field is an option, no options give the shipped actor's recipe (hnrn_core/training/recipes.py)
+and each shipped actor's recorded command is its variant's recipe, and a value given on the
 command line lands in its field."""
 
 from __future__ import annotations
@@ -39,9 +40,50 @@ def test_every_field_has_an_option_with_help():
         assert actions[name].help and len(actions[name].help) > 10, name
 
 
-def test_the_defaults_parse_to_the_default_config():
-    assert config() == TrainConfig()
-    assert config() == config("--scenarios", ",".join(TrainConfig().scenario_mix), "--prior", "none")
+def test_no_options_give_the_shipped_actors_recipe_and_a_variant_its_own():
+    from hnrn_core.training.recipes import RECIPES, recipe
+
+    assert config() == recipe("memory") != TrainConfig()
+    assert config() == config("--scenarios", ",".join(recipe().scenario_mix), "--prior", "orca")
+    for variant in RECIPES:
+        assert config("--variant", variant) == recipe(variant)
+        assert recipe(variant).variant == variant
+
+
+def test_an_option_given_replaces_its_field_of_the_variants_recipe_even_at_the_shown_default():
+    from hnrn_core.training.recipes import recipe
+
+    # -50 is the shown default (the memory recipe's); given with --variant hnrn it still counts
+    assert recipe("hnrn").collision_penalty != -50.0
+    got = config("--variant", "hnrn", "--collision-penalty", "-50", "--noise", "0.2")
+    assert got == replace(recipe("hnrn"), collision_penalty=-50.0, noise=0.2)
+    assert config("--variant", "plus", "--hidden", "256,256").ddpg.hidden == (256, 256)
+
+
+def shipped_commands():
+    """{weights file: argv after `hnrn train ddpg`} of the shipped actors the collision-only trainer made."""
+    import json
+    import shlex
+
+    from hnrn_core.policies.hnrn import WEIGHTS_DIR
+
+    out = {}
+    for name, entry in json.loads((WEIGHTS_DIR / "MANIFEST.json").read_text()).items():
+        argv = shlex.split(entry.get("command", ""))
+        if argv[:3] == ["hnrn", "train", "ddpg"] and "--regime" not in argv:
+            out[name] = argv[3:]
+    return out
+
+
+def test_every_shipped_actors_recorded_command_is_its_variants_recipe():
+    from hnrn_core.training.recipes import recipe
+
+    commands = shipped_commands()
+    assert {"actor.npz", "actor_paper.npz", "actor_plus.npz"} <= set(commands)
+    for name, argv in commands.items():
+        got = config(*argv)
+        assert got == recipe(got.variant), name
+    assert config(*commands["actor.npz"]) == config()
 
 
 def test_the_flags_users_know_keep_their_names_and_defaults():
@@ -56,7 +98,7 @@ def test_the_flags_users_know_keep_their_names_and_defaults():
                  "--eval-additions", "--checkpoint-every", "--select", "--run-dir", "--resume", "--out", "--hmm",
                  "--threads", "--regime", "--json"):
         assert flag in by_flag, flag
-    assert by_flag["--hidden"].default == "128,128" and by_flag["--prior"].default == "none"
+    assert by_flag["--hidden"].default == "256,256" and by_flag["--prior"].default == "orca"
     assert by_flag["--reward-range-m"].default == 1.0 and by_flag["--critic-lr"].default == 1e-3
     assert set(by_flag["--variant"].choices) == {"hnrn", "memory", "plus"}
     assert by_flag["--run-dir"].default == "runs/ddpg" and by_flag["--out"].default is None
@@ -67,7 +109,9 @@ def test_values_given_land_in_their_fields():
                  "--prior", "orca", "--prior-weight", "0.3", "--collision-bootstrap", "--scan-only-critic",
                  "--reward-range-m", "0", "--hidden", "64,32", "--actor-lr", "3e-4", "--eval-scenarios", "circle-4",
                  "--lambda-mode", "expected", "--batch-size", "64")
-    d = TrainConfig()
+    from hnrn_core.training.recipes import recipe
+
+    d = recipe("memory")
     want = replace(d, seed=3, max_wall_s=12.0, scenario_mix=("ring-8", "dense-4"), variant="memory", prior="orca",
                    collision_terminal=False, critic_sees_target=False, reward_range_m=None, eval_scenario="circle-4",
                    lambda_mode="expected",

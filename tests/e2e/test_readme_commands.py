@@ -149,7 +149,10 @@ TRAINING = {
                 "--epochs", "1", "--minibatch", "32", "--eval-every", "1", "--eval-episodes", "1", "--no-progress"],
                "runs/e2e-rl/weights/e2e_rl.npz"),
     "two-stage": (["train", "two-stage", *DDPG_TINY, "--stage1-worlds", "1"], "runs/two-stage/weights/two_stage.npz"),
-    "ddpg": (["train", "ddpg", *DDPG_TINY], "runs/ddpg/weights/actor_paper.npz"),
+    "ddpg": (["train", "ddpg", *DDPG_TINY, "--prior-rounds", "1", "--prior-episodes", "1", "--prior-updates", "10"],
+             "runs/ddpg/weights/actor.npz"),
+    "ddpg-paper": (["train", "ddpg", "--variant", "hnrn", *DDPG_TINY, "--prior-updates", "10"],
+                   "runs/ddpg/weights/actor_paper.npz"),
     "ddpg-hybrid": (["train", "ddpg", "--regime", "hybrid", *DDPG_TINY], "runs/ddpg-hybrid/weights/ddpg_hybrid.npz"),
 }
 
@@ -161,8 +164,11 @@ def test_training_writes_its_run_folder_and_leaves_the_shipped_weights(name, tmp
     before = shipped_weights()
     hnrn(*argv, cwd=tmp_path)
     assert (tmp_path / written).is_file()
-    assert (tmp_path / written).with_name("MANIFEST.json").is_file()
+    manifest = json.loads((tmp_path / written).with_name("MANIFEST.json").read_text())
     assert shipped_weights() == before
+    if name == "ddpg":  # no --variant: the shipped actor's recipe, recorded in full beside the command
+        config = manifest["actor.npz"]["train_config"]
+        assert (config["variant"], config["prior"], config["ddpg"]["hidden"]) == ("memory", "orca", [256, 256])
 
 
 @pytest.mark.slow
