@@ -62,12 +62,13 @@ def train_flags() -> dict:
 
 def train_config(args):
     """The TrainConfig that `hnrn train ddpg` options describe: the recipe of `--variant` (the
-    shipped `hnrn` actor's unless named; hnrn_core/training/recipes.py) with each option given
-    replacing its field."""
+    shipped `hnrn` actor's unless named; hnrn_core/training/recipes.py, with `--distributed` its
+    mix in a fleet's order) with each option given replacing its field."""
     from hnrn_core.config_args import config_from_args, given_options
     from hnrn_core.training.recipes import recipe
 
-    return config_from_args(recipe(args.variant), args, train_flags(), only=given_options(args))
+    base = recipe(args.variant, fleet=bool(getattr(args, "distributed", False)))
+    return config_from_args(base, args, train_flags(), only=given_options(args))
 
 
 def regime_config(args):

@@ -50,6 +50,17 @@ def test_no_options_give_the_shipped_actors_recipe_and_a_variant_its_own():
         assert recipe(variant).variant == variant
 
 
+def test_a_fleet_takes_the_same_layouts_in_its_order_and_two_worlds_a_crowd_and_a_ring():
+    from deploy.train_distributed import world_layouts
+    from hnrn_core.training.recipes import recipe
+
+    fleet = config("--distributed")
+    assert fleet == replace(recipe(), scenario_mix=fleet.scenario_mix)
+    assert sorted(fleet.scenario_mix) == sorted(recipe().scenario_mix)
+    assert world_layouts(fleet, 2) == ["random-20", "ring-12"]
+    assert config("--distributed", "--scenarios", "ring-4,ring-8").scenario_mix == ("ring-4", "ring-8")
+
+
 def test_an_option_given_replaces_its_field_of_the_variants_recipe_even_at_the_shown_default():
     from hnrn_core.training.recipes import recipe
 
