@@ -51,7 +51,8 @@ def test_train_ddpg_distributed_runs_the_recipe_and_resumes(tmp_path):
 
     run = tmp_path / "run"
     base = [sys.executable, "-m", "tools.cli", "train", "ddpg", "--distributed", "--worlds", "1", "--variant", "memory",
-            "--scenarios", "circle-4", "--learning-starts", "200", "--eval-every", "30", "--eval-episodes", "1",
+            "--scenarios", "circle-4", "--prior-rounds", "1", "--prior-episodes", "1", "--prior-updates", "10",
+            "--critic-warmup", "20", "--learning-starts", "200", "--eval-every", "30", "--eval-episodes", "1",
             "--eval-scenarios", "circle-4", "--checkpoint-every", "30", "--hidden", "32,32", "--run-dir", str(run),
             "--json"]
 
