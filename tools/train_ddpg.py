@@ -63,11 +63,17 @@ def train_flags() -> dict:
 def train_config(args):
     """The TrainConfig that `hnrn train ddpg` options describe: the recipe of `--variant` (the
     shipped `hnrn` actor's unless named; hnrn_core/training/recipes.py, with `--distributed` its
-    mix in a fleet's order) with each option given replacing its field."""
+    mix in a fleet's order), or with `--regime` TrainConfig() (Fig 4's runs), each option given
+    replacing its field."""
     from hnrn_core.config_args import config_from_args, given_options
     from hnrn_core.training.recipes import recipe
 
-    base = recipe(args.variant, fleet=bool(getattr(args, "distributed", False)))
+    from hnrn_core.training.ddpg_loop import TrainConfig
+
+    if getattr(args, "regime", None) is not None:  # Fig 4's regimes: TrainConfig's own values
+        base = TrainConfig()
+    else:
+        base = recipe(args.variant, fleet=bool(getattr(args, "distributed", False)))
     return config_from_args(base, args, train_flags(), only=given_options(args))
 
 
@@ -94,8 +100,10 @@ def add_arguments(p) -> None:
     from hnrn_core.training.recipes import recipe
 
     g = p.add_argument_group("run")
-    g.add_argument("--regime", choices=["collision-only", "hybrid", "two-stage"], default="collision-only",
-                   help="collision-only: the reward inside HNRN (default); hybrid / two-stage: the Fig 4 comparisons")
+    g.add_argument("--regime", choices=["collision-only", "hybrid", "two-stage"], default=None,
+                   help="one of Fig 4's training regimes, from TrainConfig's own values rather than a recipe: "
+                        "collision-only = the paper's HNRN trainer (with the options below), hybrid / two-stage = the "
+                        "end-to-end comparisons (default: none, the HNRN trainer with the recipe of --variant)")
     g.add_argument("--distributed", action="store_true",
                    help="the same training with its experience from agent processes over Zenoh (one per robot), fed by "
                         "--worlds world services in lockstep (world j runs the j-th scenario of --scenarios throughout); "
@@ -122,7 +130,7 @@ def add_arguments(p) -> None:
     add_config_arguments(p, recipe(), train_flags(), title=(
         "training (TrainConfig, hnrn_core/training/ddpg_loop.py). The defaults shown are the shipped hnrn actor's "
         "recipe (hnrn_core/training/recipes.py): `hnrn train ddpg` alone trains it. --variant hnrn / plus start "
-        "from the recipe of hnrn-paper's / hnrn-plus' actor instead; --regime hybrid / two-stage from TrainConfig's "
+        "from the recipe of hnrn-paper's / hnrn-plus' actor instead; --regime (Fig 4's runs) from TrainConfig's "
         "own values. Each option given replaces one field"))
 
 
@@ -143,7 +151,7 @@ def stop_on_sigterm() -> None:
 def run(args) -> int:
     from hnrn_core.errors import UserError
 
-    if args.regime != "collision-only":
+    if args.regime not in (None, "collision-only"):
         try:
             from hnrn_core.training.regimes import train_regime
         except ModuleNotFoundError as exc:

@@ -48,6 +48,9 @@ def test_no_options_give_the_shipped_actors_recipe_and_a_variant_its_own():
     for variant in RECIPES:
         assert config("--variant", variant) == recipe(variant)
         assert recipe(variant).variant == variant
+    # Fig 4's collision-only regime is the paper's trainer at TrainConfig's own values
+    assert config("--regime", "collision-only") == TrainConfig()
+    assert config("--regime", "collision-only", "--updates", "40") == replace(TrainConfig(), updates=40)
 
 
 def test_a_fleet_takes_the_same_layouts_in_its_order_and_two_worlds_a_crowd_and_a_ring():
