@@ -66,9 +66,8 @@ def train_config(args):
     mix in a fleet's order), or with `--regime` TrainConfig() (Fig 4's runs), each option given
     replacing its field."""
     from hnrn_core.config_args import config_from_args, given_options
-    from hnrn_core.training.recipes import recipe
-
     from hnrn_core.training.ddpg_loop import TrainConfig
+    from hnrn_core.training.recipes import recipe
 
     if getattr(args, "regime", None) is not None:  # Fig 4's regimes: TrainConfig's own values
         base = TrainConfig()
@@ -80,13 +79,12 @@ def train_config(args):
 def regime_config(args):
     """The TrainConfig of `--regime hybrid|two-stage`: TrainConfig() with the options given,
     refusing those the regimes do not read."""
-    from hnrn_core.config_args import changed_fields, config_from_args, given_options, option_name
+    from hnrn_core.config_args import changed_fields, given_options, option_name
     from hnrn_core.errors import UserError
     from hnrn_core.training.ddpg_loop import TrainConfig
     from hnrn_core.training.regimes import REGIME_UNUSED
 
-    flags, given = train_flags(), given_options(args)
-    cfg = config_from_args(TrainConfig(), args, flags, only=given)
+    cfg, flags, given = train_config(args), train_flags(), given_options(args)  # --regime set: TrainConfig()'s base
     unused = ([n for n in REGIME_UNUSED if n in given] if given is not None
               else changed_fields(cfg, TrainConfig(), REGIME_UNUSED))
     if unused:

@@ -22,8 +22,8 @@ RING_AND_CROWD_MIX = ("ring-2", "ring-4", "ring-8", "ring-12", "random-20", "ran
 """The memory actor's layouts: head-on rings of 2-12 robots (passing), random crowds of 20-32,
 a dense start, and crowds with robots parked on their goals (what an arrived robot looks like)."""
 
-PAPER_MIX = ("random-24", "random-32", "dense-16", "ring-12", "ring-8", "obstacles-16", "ring-2", "ring-3", "ring-4")
-"""The scan-only actors' layouts (hnrn-paper's and hnrn-plus')."""
+PAPER_MIX = TrainConfig().scenario_mix + ("ring-2", "ring-3", "ring-4")
+"""The scan-only actors' layouts (hnrn-paper's and hnrn-plus'): TrainConfig's mix and small head-on rings."""
 
 RECIPES: dict[str, tuple[dict, dict]] = {
     "memory": ({"variant": "memory", "prior": "orca", "prior_rounds": 6, "prior_episodes": 32, "prior_updates": 3000,
