@@ -31,7 +31,7 @@ RECIPES: dict[str, tuple[dict, dict]] = {
                 "noise_correlation": 0.9, "world_steps": 150, "updates_per_step": 2, "updates": 200_000,
                 "max_wall_s": 1700.0, "eval_every": 4000, "eval_episodes": 5,
                 "eval_scenario": "circle-16,random-20,random-32", "collision_penalty": -50.0, "checkpoint_every": 8000},
-               {"anchor_weight": 1.0, "hidden": (256, 256)}),
+               {"anchor_weight": 0.3, "hidden": (256, 256)}),
     "hnrn": ({"variant": "hnrn", "prior": "corridor", "critic_warmup": 5000, "scenario_mix": PAPER_MIX, "noise": 0.3,
               "noise_final": 0.1, "noise_correlation": 0.9, "world_steps": 150, "updates_per_step": 2,
               "updates": 120_000, "max_wall_s": 1500.0, "eval_every": 10_000, "eval_episodes": 10,
