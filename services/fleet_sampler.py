@@ -15,7 +15,7 @@ periodic-evaluation score: that score is the one it was picked on, the best of m
 draws, which an actor as good then rarely beats. On fresh seeds an actor as good as the running
 one wins about half the checks, and a worse one stays out. The agents' actor is also the run's
 best (`chooses_best`), and while it lags the trainer's the anchor to the prior holds tighter
-(TrainConfig.stale_anchor_gain): without that the trainer's actor lost every check
+(TrainConfig.stale_anchor_weight): without that the trainer's actor lost every check
 (docs/benchmarks.md, Learning).
 
 Order. The trainer must see the rows in an order that does not depend on message timing: with

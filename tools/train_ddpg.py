@@ -52,10 +52,11 @@ def train_flags() -> dict:
         "anchor_weight": Flag("--prior-weight", help=(
             "weight of the squared distance to the imitated prior actor in the actor loss (TD3+BC style; "
             "default: %(default)s)")),
-        "stale_anchor_gain": Flag("--stale-prior-gain", help=(
-            "--prior-weight is multiplied by this while the robots' actor lags the trainer's by more than --stale-after "
-            "updates, as a fleet's checked actor does (TrainConfig.stale_anchor_gain says why; default: %(default)s)")),
-        "stale_after": Flag(help="updates the robots' actor may lag the trainer's before --stale-prior-gain applies; "
+        "stale_anchor_weight": Flag("--stale-prior-weight", help=(
+            "the anchor's weight (at least --prior-weight) while the robots' actor lags the trainer's by more than "
+            "--stale-after updates, as a fleet's checked actor does (TrainConfig.stale_anchor_weight says why; "
+            "default: %(default)s)")),
+        "stale_after": Flag(help="updates the robots' actor may lag the trainer's before --stale-prior-weight applies; "
                                  "in-process it lags at most --sync-every x --updates-per-step (default: %(default)s)"),
     }
 

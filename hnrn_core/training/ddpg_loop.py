@@ -122,21 +122,24 @@ class TrainConfig:
     critic_warmup: int = 0
     """The first this many DDPG updates train the critic only. Why: a fresh critic's gradient is
     noise, and following it would erase an imitated actor before the critic knows what it does."""
-    stale_anchor_gain: float = 5.0
-    """The anchor's weight (`ddpg.anchor_weight`) is multiplied by this while the actor the robots
-    run is more than `stale_after` updates behind the trainer's. Why: DDPG's actor climbs the
+    stale_anchor_weight: float = 5.0
+    """The anchor's weight while the actor the robots run is more than `stale_after` updates
+    behind the trainer's (the larger of this and `ddpg.anchor_weight`; no anchor stays none).
+    Why: DDPG's actor climbs the
     critic's Q(s, mu(s)), and the critic knows only the actions in the buffer. In-process the
     robots run the trainer's actor (pushed every `sync_every` steps), so the buffer holds actions
     near mu. A fleet's agents run a checked actor that changes only when the trainer's beats it
     (services/fleet_sampler.py): the buffer then holds an older actor's actions, and the further
     mu moves from them the more the critic's answer is extrapolation. Holding mu nearer the prior
     (TD3+BC's remedy for experience from another policy) keeps it where the critic knows.
-    Measured (docs/benchmarks.md, Learning): a fleet at weight 1.0 throughout lost every check and
-    collapsed; with this rule, training seed 0 passed 5 of 11 checks and reached the shipped
-    success, seed 1 (a weaker prior) passed none; in-process, 5.0 throughout gave a slower actor
-    than 1.0."""
+    The weight a stale buffer needs follows from how far the robots' actions lag, not from the
+    anchor that suits fresh experience, so it is a weight of its own rather than a multiple.
+    Measured (docs/benchmarks.md, Learning): a fleet at weight 1.0 throughout, or at 1.5 while
+    stale, lost every check and its actor collapsed; at 5 while stale, training seed 0 passed 5
+    of 11 checks and reached the shipped success, seed 1 (a weaker prior) passed none;
+    in-process, 5.0 throughout gave a slower actor than 1.0, and 0.3 the shipped one."""
     stale_after: int = 1_000
-    """Updates the robots' actor may lag the trainer's before `stale_anchor_gain` applies. In-process
+    """Updates the robots' actor may lag the trainer's before `stale_anchor_weight` applies. In-process
     the lag is at most `sync_every * updates_per_step` (20 in the shipped recipe): never stale."""
     noise: float = 0.3
     """Initial std of the Gaussian exploration noise on the collision action."""
@@ -321,11 +324,12 @@ class Trainer:
         actor.save_npz(self.run_dir / "actor_best.npz")
 
     def anchor_weight(self) -> float:
-        """The anchor's weight for the next updates: the configured one, times
-        `stale_anchor_gain` while the robots' actor lags the trainer's by over `stale_after` updates."""
+        """The anchor's weight for the next updates: the configured one, raised to
+        `stale_anchor_weight` while the robots' actor lags the trainer's by over `stale_after`
+        updates (a run without an anchor keeps none)."""
         w = self.cfg.ddpg.anchor_weight
         lag = self.agent.updates - self.sampler.behaviour_updates
-        return w * self.cfg.stale_anchor_gain if lag > self.cfg.stale_after else w
+        return max(w, self.cfg.stale_anchor_weight) if w and lag > self.cfg.stale_after else w
 
     def run(self, progress=None) -> dict:
         t0 = self._t0 = time.time() - self.wall_offset

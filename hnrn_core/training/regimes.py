@@ -149,7 +149,7 @@ def make_actor_eval_fn(scenario: str, episodes: int, seed: int = 10_000):
 
 REGIME_UNUSED = ("world_steps", "variant", "lambda_mode", "reward_range_m", "collision_penalty", "collision_terminal",
                  "critic_sees_target", "movers", "prior", "prior_episodes", "prior_updates", "prior_rounds",
-                 "noise_correlation", "anchor_weight", "stale_anchor_gain", "stale_after")
+                 "noise_correlation", "anchor_weight", "stale_anchor_weight", "stale_after")
 """TrainConfig (and DDPGConfig) fields the regimes do not read: they have their own actor,
 reward, roll-outs and noise, and no prior to anchor to."""
 

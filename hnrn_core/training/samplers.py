@@ -17,7 +17,7 @@ The interface (duck-typed):
   fresh seeds (services/fleet_sampler.py says why); in-process nothing happens.
 - `reset()`: fresh worlds (after a resume); `stats() -> dict`; `close()`.
 - `behaviour_updates`: the trainer's update count of the actor the robots run (the anchor holds
-  tighter while it lags: TrainConfig.stale_anchor_gain).
+  tighter while it lags: TrainConfig.stale_anchor_weight).
 - `chooses_best`: False, the trainer's best actor is its best periodic evaluation; True (the
   fleet), the best is the actor the agents run, each of which beat the one before on fresh seeds.
 

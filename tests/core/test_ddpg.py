@@ -1,6 +1,8 @@
 """DDPG: updates change the actor; terminated rows do not bootstrap, truncated rows do;
 a checkpoint restores the exact state (an update after resume equals one without the break)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -215,13 +217,18 @@ def test_the_anchor_holds_tighter_only_while_the_robots_actor_lags(tmp_path):
     from hnrn_core.training.ddpg_loop import TrainConfig, Trainer
 
     cfg = TrainConfig(seed=0, updates=60, worlds=1, scenario_mix=("ring-4",), behaviour="actor", learning_starts=64,
-                      updates_per_step=2, sync_every=5, stale_after=100, stale_anchor_gain=4.0, eval_every=0,
+                      updates_per_step=2, sync_every=5, stale_after=100, stale_anchor_weight=2.0, eval_every=0,
                       checkpoint_every=0, ddpg=DDPGConfig(batch_size=32, hidden=(16,), buffer_size=2000, anchor_weight=0.5))
     t = Trainer(cfg, None, tmp_path)
     t.sampler.behaviour_updates, t.agent.updates = 0, 100
     assert t.anchor_weight() == 0.5  # at the limit: not yet stale
     t.agent.updates = 101
     assert t.anchor_weight() == 2.0
+    # the stale weight is a floor: a stronger configured anchor stays, and a run without one keeps none
+    for configured, stale in ((3.0, 3.0), (0.0, 0.0)):
+        t.cfg = replace(cfg, ddpg=replace(cfg.ddpg, anchor_weight=configured))
+        assert t.anchor_weight() == stale
+    t.cfg = cfg
     # in-process the robots get the trainer's actor every sync_every steps: it never lags that far
     t.agent.updates = 0
     lags, update = [], t.agent.update
