@@ -170,8 +170,8 @@ class Recording:
 
 
 @pytest.mark.parametrize("method, scenario, seed, steps, detours, guarded", [
-    ("hnrn", "random-8", 0, 150, True, True),  # a detour, the front and rear limits engage
-    ("hnrn", "random-20", 2, 150, True, True),  # the guard engages, and robots detour
+    ("hnrn", "random-8", 12, 150, True, True),  # a detour, the front and rear limits engage
+    ("hnrn", "random-20", 6, 150, True, True),  # the guard engages, and robots detour
     ("hnrn-plus", "random-8", 3, 150, True, True),  # the side limit too, and a detour
 ])
 def test_policy_batch_equals_one_policy_per_robot(method, scenario, seed, steps, detours, guarded):
