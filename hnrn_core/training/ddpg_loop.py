@@ -135,9 +135,10 @@ class TrainConfig:
     The weight a stale buffer needs follows from how far the robots' actions lag, not from the
     anchor that suits fresh experience, so it is a weight of its own rather than a multiple.
     Measured (docs/benchmarks.md, Learning): a fleet at weight 1.0 throughout, or at 1.5 while
-    stale, lost every check and its actor collapsed; at 5 while stale, training seed 0 passed 5
-    of 11 checks and reached the shipped success, seed 1 (a weaker prior) passed none;
-    in-process, 5.0 throughout gave a slower actor than 1.0, and 0.3 the shipped one."""
+    stale, lost every check and its actor collapsed; at 5 while stale, training seed 0 reached the
+    in-process actor's success (5 of 11 checks passed with the anchor at 1.0, 8 of 13 at 0.3),
+    seed 2 came within 0.04 of it, seed 1 (a weaker prior) passed no check; in-process, 5.0
+    throughout gave a slower actor than 1.0, and 0.3 the shipped one."""
     stale_after: int = 1_000
     """Updates the robots' actor may lag the trainer's before `stale_anchor_weight` applies. In-process
     the lag is at most `sync_every * updates_per_step` (20 in the shipped recipe): never stale."""
