@@ -123,13 +123,12 @@ class TrainConfig:
     """The first this many DDPG updates train the critic only. Why: a fresh critic's gradient is
     noise, and following it would erase an imitated actor before the critic knows what it does."""
     stale_anchor_weight: float = 5.0
-    """The anchor's weight while the actor the robots run is more than `stale_after` updates
-    behind the trainer's (the larger of this and `ddpg.anchor_weight`; no anchor stays none).
-    Why: DDPG's actor climbs the
-    critic's Q(s, mu(s)), and the critic knows only the actions in the buffer. In-process the
-    robots run the trainer's actor (pushed every `sync_every` steps), so the buffer holds actions
-    near mu. A fleet's agents run a checked actor that changes only when the trainer's beats it
-    (services/fleet_sampler.py): the buffer then holds an older actor's actions, and the further
+    """The anchor's weight while the actor the robots run is more than `stale_after` updates behind the
+    trainer's (the larger of this and `ddpg.anchor_weight`; no anchor stays none). Why: DDPG's actor
+    climbs the critic's Q(s, mu(s)), and the critic knows only the actions in the buffer. In-process
+    the robots run the trainer's actor (pushed every `sync_every` steps), so the buffer holds
+    actions near mu. A fleet's agents run a checked actor that changes only when the trainer's beats
+    it (services/fleet_sampler.py): the buffer then holds an older actor's actions, and the further
     mu moves from them the more the critic's answer is extrapolation. Holding mu nearer the prior
     (TD3+BC's remedy for experience from another policy) keeps it where the critic knows.
     The weight a stale buffer needs follows from how far the robots' actions lag, not from the
@@ -137,8 +136,9 @@ class TrainConfig:
     Measured (docs/benchmarks.md, Learning): a fleet at weight 1.0 throughout, or at 1.5 while
     stale, lost every check and its actor collapsed; at 5 while stale, training seed 0 reached the
     in-process actor's success (5 of 11 checks passed with the anchor at 1.0, 8 of 13 at 0.3),
-    seed 2 came within 0.04 of it, seed 1 (a weaker prior) passed no check; in-process, 5.0
-    throughout gave a slower actor than 1.0, and 0.3 the shipped one."""
+    seeds 1 and 2 fell 0.04-0.06 short at random-32 (seed 1's weaker prior passed no check at 1.0,
+    2 of 10 at 0.3); in-process, 5.0 throughout gave a slower actor than 1.0, and 0.3 the shipped
+    one."""
     stale_after: int = 1_000
     """Updates the robots' actor may lag the trainer's before `stale_anchor_weight` applies. In-process
     the lag is at most `sync_every * updates_per_step` (20 in the shipped recipe): never stale."""
