@@ -172,7 +172,8 @@ class DriveBridge:
         self._scan_stamps: dict[int, int] = {}  # step -> the stamp of the scan it used
         self._step_event = threading.Event()
         self.stepping = False
-        """Set once start-up is over: with step_on "scan", scans then step the agent themselves."""
+        """True while the drive runs (after start-up, until arrival or a stop): its scans are counted, and with
+        step_on "scan" they step the agent themselves."""
         ns = cfg.robot
         self.topics = {t: f"/{ns}/{t}" if ns else f"/{t}" for t in ("scan", "odom", "cmd_vel", "goal_pose")}
         # Both as CDR bytes, read by `services.ros2_cdr` (rclpy's own message objects cost more)
@@ -385,6 +386,7 @@ def drive(cfg: DriveConfig) -> DriveResult:
             print(f"hnrn drive: agent pid {agent.pid} (log {agent_log}); waiting for {bridge.topics['scan']}, "
                   f"{bridge.topics['odom']} and a subscriber on {bridge.topics['cmd_vel']}", file=sys.stderr, flush=True)
             outcome = _run(cfg, bridge, agent, stop, t0)
+            bridge.stepping = False  # the scans of the shutdown (the agent may take seconds to exit) are not the drive's
             bridge.flush_zero()
             bridge.close()
     finally:
