@@ -130,7 +130,12 @@ def resolve_scenario(scenario: str, agents: int | None) -> tuple[str, int]:
         if agents is None:
             raise UserError(f"scenario family {scenario!r} needs --agents N (or pass {scenario}-N)")
         scenario = f"{scenario}-{agents}"
-    _, n = parse_name(scenario)
+    if "," in scenario:  # a cycle of layouts (hnrn_core/scenarios/cycle.py): as many robots as its largest
+        from hnrn_core.scenarios.cycle import cycle_robots, parse_cycle
+
+        n = cycle_robots(parse_cycle(scenario))
+    else:
+        _, n = parse_name(scenario)
     if agents is not None and agents != n:
         raise UserError(f"scenario {scenario} has {n} robots but --agents is {agents}: pass --agents {n} "
                         f"or --scenario {scenario.rpartition('-')[0]}-{agents}")

@@ -3,9 +3,10 @@ robot, started as `hnrn launch --learn` starts them (deploy/launch.py, deploy/su
 with the trainer process as their learner (services/fleet_sampler.py).
 
 The trainer runs the recipe of `hnrn train ddpg` (its prior in-process, then DDPG); only its
-rows come from here. World j runs the j-th scenario of the training mix (in turn) with the
-scenario seeds the in-process sampler would give its world j (`transitions.episode_seed`), each
-episode `max(world_steps, episode_steps)` steps long. The agents run the training policy
+rows come from here. Each world cycles through its share of the training mix (`world_layouts`:
+a smaller layout's spare robots sit out, hnrn_core/scenarios/cycle.py) with the scenario seeds
+the in-process sampler would give its world j (`transitions.episode_seed`), each episode
+`max(world_steps, episode_steps)` steps long. The agents run the training policy
 (`memory_student` for variant memory: the deployed `hnrn` without its stall recovery; the paper's
 hierarchy for variant hnrn) around the trainer's actor at the fleet's start, with the run's
 exploration noise (decaying with the update count of every actor they swap in), and send each
@@ -18,7 +19,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import sys
 import threading
 from pathlib import Path
 
@@ -56,21 +56,29 @@ def check_distributed(cfg) -> None:
 
 
 def world_layouts(cfg, worlds: int) -> list[str]:
-    """The layout each fleet world runs: world j the j-th of the scenario mix, in turn. A world
-    runs one layout throughout, since its agent processes (one per robot) are fixed."""
-    mix = list(cfg.scenario_mix)
-    return [mix[j % len(mix)] for j in range(int(worlds))]
+    """The layout cycle each fleet world runs (hnrn_core/scenarios/cycle.py), every layout of the
+    mix in one of them: the mix, largest layouts first, cut into `worlds` runs of similar robot
+    totals (the fewest agent processes among equal cuts). A world has as many agents as its
+    largest layout, so grouping large with large keeps the fleet small: 2 worlds of the shipped
+    mix are random-32,random-24,random-20 (32 agents) and the rings, dense and parked layouts (16).
+    With more worlds than layouts, world j runs the j-th layout alone, in turn."""
+    from itertools import combinations
 
+    from hnrn_core.scenarios import parse_name
 
-def unused_layouts_note(cfg, worlds: int) -> str | None:
-    """One line for a mix with layouts no world runs, else None."""
-    layouts = world_layouts(cfg, worlds)
-    unused = [m for m in dict.fromkeys(cfg.scenario_mix) if m not in layouts]
-    if not unused:
-        return None
-    runs = ", ".join(f"w{j} {name}" for j, name in enumerate(layouts))
-    return (f"hnrn: note: each fleet world runs one layout ({runs}); {', '.join(unused)} of --scenarios "
-            f"are not trained on: list the layouts to train on first, or pass --worlds {len(set(cfg.scenario_mix))}")
+    mix = sorted(cfg.scenario_mix, key=lambda name: -parse_name(name)[1])
+    size = [parse_name(name)[1] for name in mix]
+    w = int(worlds)
+    if w >= len(mix):
+        return [mix[j % len(mix)] for j in range(w)]
+    best = None
+    for cuts in combinations(range(1, len(mix)), w - 1):
+        bounds = (0, *cuts, len(mix))
+        groups = [range(a, b) for a, b in zip(bounds, bounds[1:])]
+        key = (max(sum(size[i] for i in g) for g in groups), sum(size[g[0]] for g in groups))
+        if best is None or key < best[0]:
+            best = (key, groups)
+    return [",".join(mix[i] for i in g) for g in best[1]]
 
 
 class Fleet:
@@ -180,9 +188,6 @@ def fleet_sampler(cfg, run_dir: Path, hmm_path: Path, worlds: int, progress: boo
     from services.fleet_sampler import FleetSampler
 
     check_distributed(cfg)
-    note = unused_layouts_note(cfg, worlds)
-    if note:
-        print(note, file=sys.stderr, flush=True)
     fleet = Fleet(cfg, run_dir, hmm_path, worlds, progress=progress, max_lead_steps=max_lead_steps)
 
     def make(trainer):

@@ -60,7 +60,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     p = sub.add_parser("world", help="owns the simulation: publishes scans/poses, applies cmd_vel")
     p.add_argument("--world", default="w0", help="the <world> key segment")
-    p.add_argument("--scenario", default="circle-4", help="scenario name, e.g. circle-16 (see `hnrn scenarios`)")
+    p.add_argument("--scenario", default="circle-4", help="scenario name, e.g. circle-16 (see `hnrn scenarios`), or a comma-separated "
+                   "cycle, e.g. random-32,random-20 (one per episode in turn; smaller layouts' spare robots sit out)")
     p.add_argument("--seed", type=_positive(int), default=0)
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--episodes", type=_positive(int), default=1, help="episodes to run (0 = until stopped)")

@@ -37,6 +37,7 @@ from hnrn_core.errors import UserError
 from hnrn_core.metrics import episode_metrics
 from hnrn_core.rollout import EVAL_CAP_S
 from hnrn_core.scenarios import make_scenario
+from hnrn_core.scenarios.cycle import cycle_layout, cycle_robots, parse_cycle, with_absent
 from services import messages as msg
 from services.input_guard import InputGuard
 from services.pacing import LearnerGone, Pacer
@@ -94,8 +95,11 @@ class WorldService:
         self.session = session
         self.stop = stop
         self.world_config = WorldConfig()
-        first = make_scenario(config.scenario, config.seed)
-        self.n = first.n_robots
+        self.layouts = parse_cycle(config.scenario)
+        """The layouts episode e takes in turn (hnrn_core/scenarios/cycle.py): one, or a training cycle."""
+        self.n = cycle_robots(self.layouts) if len(self.layouts) > 1 else make_scenario(self.layouts[0], config.seed).n_robots
+        self.present = self.n
+        """The robots of the running episode's layout: the first `present`; the others are absent."""
         self.names = [msg.robot_name(i) for i in range(self.n)]
         self.inbox: queue.Queue = inbox_queue()
         # A lockstep world may legitimately run at hundreds of steps/s: one command per step per key.
@@ -230,7 +234,7 @@ class WorldService:
                 if world is not None and who in self.names:
                     i = self.names.index(who)
                     st = world.state
-                    if st.lost[i] and not (st.arrived[i] or st.collided[i]):
+                    if st.lost[i] and not (st.arrived[i] or st.collided[i]) and i < self.present:
                         st.lost[i] = False  # a restarted agent takes its robot back
                         st.done_step[i] = -1
                     self._event("joined", step, episode, who)
@@ -311,7 +315,8 @@ class WorldService:
         if scene_now:
             obs = world.scenario.obstacles
             static = step % 50 == 0 or final
-            self.scene_pub.put(msg.encode_scene(stamp, pose, st.radius, st.goal, status, obs.circles, obs.boxes,
+            k = self.present  # absent robots are parked out of the arena: not drawn
+            self.scene_pub.put(msg.encode_scene(stamp, pose[:k], st.radius[:k], st.goal[:k], status[:k], obs.circles, obs.boxes,
                                                 world.scenario.arena_half_m, static), attachment=att)
         self.clock_pub.put(msg.encode_clock(msg.Clock(stamp, step, episode, self.cfg.mode, self.n, len(self.live & set(self.names)),
                                                       final, time.time_ns())), attachment=att)
@@ -372,10 +377,14 @@ class WorldService:
     def run_episode(self, episode: int) -> dict:
         cfg = self.cfg
         seed = cfg.seed + episode
-        scenario = make_scenario(cfg.scenario, seed)
-        if scenario.n_robots != self.n:
+        layout = cycle_layout(self.layouts, episode)
+        scenario = make_scenario(layout, seed)
+        if len(self.layouts) == 1 and scenario.n_robots != self.n:
             raise UserError(f"scenario {cfg.scenario} changed its robot count between seeds")
-        world = make_world(cfg.backend, scenario, self.world_config)
+        self.present = n = scenario.n_robots
+        world = make_world(cfg.backend, with_absent(scenario, self.n), self.world_config)
+        for i in range(n, self.n):
+            world.mark_lost(i)  # absent from this layout: parked out of sight, never moves
         dt = self.world_config.dt_s
         cap = cfg.max_steps if cfg.max_steps is not None else int(round(EVAL_CAP_S / dt))
         start = world.state.pose()[:, :2].copy()
@@ -384,7 +393,7 @@ class WorldService:
         for name in self.names:  # agents that vanished between episodes start lost
             if name not in self.live:
                 world.mark_lost(self.names.index(name))
-        self._event("episode_start", 0, episode, "", {"scenario": cfg.scenario, "seed": seed, "n_robots": self.n,
+        self._event("episode_start", 0, episode, "", {"scenario": layout, "seed": seed, "n_robots": n,
                     "mode": cfg.mode, "dt_s": dt, "max_steps": cap, "backend": cfg.backend, "world": cfg.world})
         steps = 0
         t0 = time.monotonic()
@@ -416,20 +425,21 @@ class WorldService:
         wall = time.monotonic() - t0
         st = world.state
         straight = np.hypot(*(st.goal - start).T)
-        m = episode_metrics(st.arrived, st.collided, st.done_step, st.path_length_m, straight, dt,
-                            self.world_config.v_max_mps, steps)
+        here = slice(0, n)  # the layout's robots: absent ones count in no metric
+        m = episode_metrics(st.arrived[here], st.collided[here], st.done_step[here], st.path_length_m[here],
+                            straight[here], dt, self.world_config.v_max_mps, steps)
         warm = WARMUP_STEPS
         steady = (steps - warm) / (stamps[-1] - stamps[warm]) if steps > 2 * warm and stamps[-1] > stamps[warm] else None
-        result = {"episode": episode, "seed": seed, "steps": steps, "wall_s": wall, "lost": int(st.lost.sum()),
+        result = {"episode": episode, "scenario": layout, "seed": seed, "steps": steps, "wall_s": wall, "lost": int(st.lost[here].sum()),
                   "steps_per_s_after_10": steady,
-                  "metrics": asdict(m), "final_pose": st.pose().tolist()}
+                  "metrics": asdict(m), "final_pose": st.pose()[here].tolist()}
         self._event("episode_end", steps, episode, "", {k: v for k, v in result.items() if k != "final_pose"})
         self.tick += 1  # the final observation takes a tick of its own on the clock
         return result
 
     def run(self) -> list[dict]:
         # Load the compiled laser before the agents wait on us (the first call pays for numba).
-        make_world(self.cfg.backend, make_scenario(self.cfg.scenario, self.cfg.seed), self.world_config).scans()
+        make_world(self.cfg.backend, make_scenario(self.layouts[0], self.cfg.seed), self.world_config).scans()
         self._wait_startup()
         episode = 0
         while not self.stop.is_set() and (self.cfg.episodes == 0 or episode < self.cfg.episodes):

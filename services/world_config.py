@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from hnrn_core.config import WorldConfig
 from hnrn_core.errors import UserError
 from hnrn_core.scenarios import make_scenario
+from hnrn_core.scenarios.cycle import parse_cycle
 from services.pacing import DEFAULT_LEAD_STEPS, MIN_LEAD_STEPS
 from services.transport import RECORDED_CACHE_SAMPLES, ZenohConfig, check_zenoh_config
 
@@ -18,6 +19,8 @@ class WorldServiceConfig:
     world: str = "w0"
     """The <world> segment of every key."""
     scenario: str = "circle-4"
+    """A registry scenario, or a comma-separated cycle of them (one per episode in turn, the
+    world as large as the largest: hnrn_core/scenarios/cycle.py)."""
     seed: int = 0
     """Episode e uses scenario seed `seed + e` (one seed derives everything)."""
     mode: str = "lockstep"
@@ -107,8 +110,9 @@ def check_config(config: WorldServiceConfig) -> None:
         if config.max_lead_steps < MIN_LEAD_STEPS:
             raise UserError(f"--max-lead-steps must be >= {MIN_LEAD_STEPS} (the learner takes a step once rows two "
                             f"steps later came, and an episode's step 0 has none), got {config.max_lead_steps}")
-    if make_scenario(config.scenario, config.seed).n_robots < 1:
-        raise UserError(f"scenario {config.scenario} has no robots: pass e.g. circle-4")
+    for layout in parse_cycle(config.scenario):
+        if make_scenario(layout, config.seed).n_robots < 1:
+            raise UserError(f"scenario {layout} has no robots: pass e.g. circle-4")
     if config.result_file:
         parent = os.path.dirname(os.path.abspath(config.result_file))
         if not os.path.isdir(parent):

@@ -63,8 +63,8 @@ def train_flags() -> dict:
 
 def train_config(args):
     """The TrainConfig that `hnrn train ddpg` options describe: the recipe of `--variant` (the
-    shipped `hnrn` actor's unless named; hnrn_core/training/recipes.py, with `--distributed` its
-    mix in a fleet's order), or with `--regime` TrainConfig() (Fig 4's runs), each option given
+    shipped `hnrn` actor's unless named; hnrn_core/training/recipes.py, in-process and
+    `--distributed` alike), or with `--regime` TrainConfig() (Fig 4's runs), each option given
     replacing its field."""
     from hnrn_core.config_args import config_from_args, given_options
     from hnrn_core.training.ddpg_loop import TrainConfig
@@ -73,7 +73,7 @@ def train_config(args):
     if getattr(args, "regime", None) is not None:  # Fig 4's regimes: TrainConfig's own values
         base = TrainConfig()
     else:
-        base = recipe(args.variant, fleet=bool(getattr(args, "distributed", False)))
+        base = recipe(args.variant)
     return config_from_args(base, args, train_flags(), only=given_options(args))
 
 
@@ -105,7 +105,8 @@ def add_arguments(p) -> None:
                         "end-to-end comparisons (default: none, the HNRN trainer with the recipe of --variant)")
     g.add_argument("--distributed", action="store_true",
                    help="the same training with its experience from agent processes over Zenoh (one per robot), fed by "
-                        "--worlds world services in lockstep (world j runs the j-th scenario of --scenarios throughout); "
+                        "--worlds world services in lockstep (each cycles through its share of --scenarios, largest "
+                        "first: with 2 worlds the crowds and the rest); "
                         "this process is their learner and, after each periodic evaluation, publishes its actor to "
                         "them only when it beats theirs on the same fresh seeds")
     g.add_argument("--max-lead-steps", type=int, default=None, metavar="N",

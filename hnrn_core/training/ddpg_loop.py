@@ -54,8 +54,8 @@ class TrainConfig:
     max_wall_s: float = 1800.0
     """Wall-time budget in s (the 30-minute budget): training stops at `updates` or at this, whichever comes first."""
     worlds: int = 4
-    """Worlds stepped side by side (a fleet: world services, world j running the j-th scenario of
-    the mix in turn)."""
+    """Worlds stepped side by side (a fleet: world services, each cycling through its share of
+    the mix, deploy/train_distributed.py `world_layouts`)."""
     episode_steps: int = 30
     """Training episode cap (Table 1): a robot's episode is truncated (bootstrapped) every 30 steps."""
     world_steps: int = 30

@@ -48,20 +48,12 @@ is actor.npz / ddpg.pt (the shipped `hnrn`), 'hnrn' actor_paper.npz / ddpg_paper
 'plus' actor_plus.npz / ddpg_plus.pt (`hnrn-plus`). The 'memory' recipe's choices are argued in
 docs/design.md and docs/results.md."""
 
-FLEET_MIX = {"memory": ("random-20", "ring-12", "ring-2", "ring-4", "ring-8", "random-24", "random-32", "dense-16",
-                         "parked-8", "parked-16")}
-"""The same layouts in the order a fleet (`--distributed`) takes them. A fleet world runs one
-layout throughout (its agent processes, one per robot, are fixed), world j the j-th of the mix,
-so the first layouts are all a small fleet trains on: with 2 worlds a random crowd of 20 and a
-ring of 12 (32 agent processes on the machine), the small rings next. The in-process order
-stays the shipped actor's (its DAgger rounds and its sampler take layouts by index)."""
-
 DEFAULT_VARIANT = "memory"
 
 
-def recipe(variant: str = DEFAULT_VARIANT, fleet: bool = False) -> TrainConfig:
-    """TrainConfig() with the fields of `variant`'s recipe (`fleet`: its mix in FLEET_MIX's order)."""
+def recipe(variant: str = DEFAULT_VARIANT) -> TrainConfig:
+    """TrainConfig() with the fields of `variant`'s recipe (in-process and `--distributed` alike:
+    a fleet's worlds cycle through the same mix, deploy/train_distributed.py `world_layouts`)."""
     outer, ddpg = RECIPES[variant]
     base = TrainConfig()
-    cfg = replace(base, **outer, ddpg=replace(base.ddpg, **ddpg))
-    return replace(cfg, scenario_mix=FLEET_MIX[variant]) if fleet and variant in FLEET_MIX else cfg
+    return replace(base, **outer, ddpg=replace(base.ddpg, **ddpg))

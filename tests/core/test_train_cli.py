@@ -53,14 +53,14 @@ def test_no_options_give_the_shipped_actors_recipe_and_a_variant_its_own():
     assert config("--regime", "collision-only", "--updates", "40") == replace(TrainConfig(), updates=40)
 
 
-def test_a_fleet_takes_the_same_layouts_in_its_order_and_two_worlds_a_crowd_and_a_ring():
+def test_a_fleet_trains_the_recipe_and_its_two_worlds_cycle_through_the_crowds_and_the_rest():
     from deploy.train_distributed import world_layouts
     from hnrn_core.training.recipes import recipe
 
     fleet = config("--distributed")
-    assert fleet == replace(recipe(), scenario_mix=fleet.scenario_mix)
-    assert sorted(fleet.scenario_mix) == sorted(recipe().scenario_mix)
-    assert world_layouts(fleet, 2) == ["random-20", "ring-12"]
+    assert fleet == recipe()
+    assert world_layouts(fleet, 2) == ["random-32,random-24,random-20",
+                                       "dense-16,parked-16,ring-12,ring-8,parked-8,ring-4,ring-2"]
     assert config("--distributed", "--scenarios", "ring-4,ring-8").scenario_mix == ("ring-4", "ring-8")
 
 

@@ -146,16 +146,21 @@ def test_a_fleet_is_not_offered_an_actor_without_an_evaluation(tmp_path):
     assert calls == [] and s.pubs["w0"].sent == [] and s.checks == []
 
 
-def test_each_fleet_world_runs_one_layout_and_the_unused_ones_are_named():
+def test_fleet_worlds_cycle_through_every_layout_of_the_mix_largest_together():
     from dataclasses import replace
 
-    from deploy.train_distributed import unused_layouts_note, world_layouts
+    from deploy.train_distributed import world_layouts
     from hnrn_core.training.ddpg_loop import TrainConfig
 
-    cfg = replace(TrainConfig(), scenario_mix=("random-20", "ring-12", "parked-8", "ring-12"))
-    assert world_layouts(cfg, 2) == ["random-20", "ring-12"]
-    assert world_layouts(cfg, 5) == ["random-20", "ring-12", "parked-8", "ring-12", "random-20"]
-    note = unused_layouts_note(cfg, 2)
-    assert "w0 random-20, w1 ring-12" in note and "parked-8 of --scenarios are not trained on" in note
-    assert "--worlds 3" in note
-    assert unused_layouts_note(cfg, 3) is None
+    cfg = replace(TrainConfig(), scenario_mix=("ring-2", "random-20", "ring-12", "parked-8", "random-32"))
+    # sorted largest first and cut where the robot totals are most even: 32 and 42 robots (not 52 and 22)
+    assert world_layouts(cfg, 2) == ["random-32", "random-20,ring-12,parked-8,ring-2"]
+    assert world_layouts(cfg, 1) == ["random-32,random-20,ring-12,parked-8,ring-2"]
+    # each layout in exactly one world, for every world count up to the mix's length
+    for w in range(1, 6):
+        cycles = [c.split(",") for c in world_layouts(cfg, w)]
+        assert len(cycles) == w and sorted(sum(cycles, [])) == sorted(cfg.scenario_mix)
+    assert world_layouts(cfg, 7) == ["random-32", "random-20", "ring-12", "parked-8", "ring-2", "random-32", "random-20"]
+    # among equally even cuts, the one with fewer agent processes (the sum of each world's largest)
+    even = replace(cfg, scenario_mix=("ring-4", "ring-4", "ring-8"))
+    assert world_layouts(even, 2) == ["ring-8", "ring-4,ring-4"]
