@@ -182,9 +182,11 @@ class Fleet:
 
 
 def fleet_sampler(cfg, run_dir: Path, hmm_path: Path, worlds: int, progress: bool = False,
-                  max_lead_steps: int = DEFAULT_LEAD_STEPS):
+                  max_lead_steps: int = DEFAULT_LEAD_STEPS, learner_worlds: int = 0):
     """The `sampler` argument of `Trainer` for a fleet of `worlds` world services, paced by the
-    trainer at `max_lead_steps` (0: unpaced)."""
+    trainer at `max_lead_steps` (0: unpaced), with `learner_worlds` on-policy worlds of the
+    learner's own (hnrn_core/training/samplers.py `WithLearnerWorlds`)."""
+    from hnrn_core.training.samplers import WithLearnerWorlds
     from services.fleet_sampler import FleetSampler
 
     check_distributed(cfg)
@@ -196,6 +198,6 @@ def fleet_sampler(cfg, run_dir: Path, hmm_path: Path, worlds: int, progress: boo
 
         s = FleetSampler(trainer, fleet.names, start, fleet.alive, fleet.stop, extra_stats=fleet.summary)
         s.fleet = fleet
-        return s
+        return WithLearnerWorlds(trainer, s, learner_worlds) if learner_worlds else s
 
     return make

@@ -113,6 +113,10 @@ def add_arguments(p) -> None:
                    help="--distributed: a world runs at most N steps ahead of the last of its steps the trainer took, "
                         "so the trainer keeps its own update-to-data ratio however slow its updates (default 8, "
                         "at least 4; 0: the worlds run free)")
+    g.add_argument("--learner-worlds", type=int, default=0, metavar="N",
+                   help="--distributed: N worlds the learner also steps itself with the trainer's current actor, for "
+                        "on-policy rows beside the fleet's (whose agents run only checked actors); the fleet never "
+                        "gets an unchecked actor (default 0)")
     g.add_argument("--json", action="store_true", help="print the summary as one JSON line (it names the weights directory)")
     g.add_argument("--eval-additions", action="store_true",
                    help="evaluate (and choose the best actor) with the deployed policy's additions: stall recovery, speed guard, "
@@ -189,6 +193,10 @@ def run(args) -> int:
         raise UserError("--movers must be in [0, 1] and --noise-correlation in [0, 1)")
     if args.max_lead_steps is not None and not args.distributed:
         raise UserError("--max-lead-steps paces the worlds of --distributed: drop it or add --distributed")
+    if args.learner_worlds and not args.distributed:
+        raise UserError("--learner-worlds adds worlds to a fleet's learner: drop it or add --distributed")
+    if args.learner_worlds < 0:
+        raise UserError(f"--learner-worlds must be 0 or more, got {args.learner_worlds}")
     run_dir = Path(args.run_dir)
     eval_fn = (make_eval_fn(hazard, cfg.eval_scenario, cfg.eval_episodes, variant=cfg.variant, with_additions=args.eval_additions)
                if args.eval_every else None)
@@ -199,7 +207,7 @@ def run(args) -> int:
         if hazard is None:
             hazard = HazardModel.load(hmm_path)
         lead = {} if args.max_lead_steps is None else {"max_lead_steps": args.max_lead_steps}
-        sampler = fleet_sampler(cfg, run_dir, hmm_path, cfg.worlds, **lead)
+        sampler = fleet_sampler(cfg, run_dir, hmm_path, cfg.worlds, learner_worlds=args.learner_worlds, **lead)
     log = CsvLog(run_dir / "train.csv", resume=args.resume)
     trainer = Trainer(cfg, hazard, run_dir, log, eval_fn, sampler=sampler)
     if args.resume:

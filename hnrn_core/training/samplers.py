@@ -55,15 +55,18 @@ def reward_spec(cfg) -> RewardSpec:
 
 
 class InProcessSampler:
-    """`trainer.cfg.worlds` worlds in this process; world k's e-th layout has the scenario seed
-    `episode_seed(train_seed_base(seed), k, e)`, its scenario drawn from the mix by `trainer.rng`."""
+    """`worlds` worlds in this process (default `trainer.cfg.worlds`); world k's e-th layout has
+    the scenario seed `episode_seed(train_seed_base(seed), first_world + k, e)`, its scenario
+    drawn from the mix by `trainer.rng`."""
 
-    def __init__(self, trainer):
+    def __init__(self, trainer, worlds: int | None = None, first_world: int = 0):
         self.trainer = trainer
         self.cfg = trainer.cfg
+        self.n_worlds = int(self.cfg.worlds if worlds is None else worlds)
+        self.first_world = int(first_world)
         self.reward = reward_spec(self.cfg)
         self.base = train_seed_base(self.cfg.seed)
-        self.world_episodes = [0] * self.cfg.worlds
+        self.world_episodes = [0] * self.n_worlds
         self.behaviour = trainer.agent.actor_params()
         """The actor the robots run: the trainer's as of its last `set_actor` (a new layout's
         policy too, as a fleet's agents keep theirs from one episode to the next)."""
@@ -85,7 +88,7 @@ class InProcessSampler:
 
     def _new_slot(self, k: int) -> dict:
         t = self.trainer
-        seed = episode_seed(self.base, k, self.world_episodes[k])
+        seed = episode_seed(self.base, self.first_world + k, self.world_episodes[k])
         self.world_episodes[k] += 1
         name = self.cfg.scenario_mix[int(t.rng.integers(len(self.cfg.scenario_mix)))]
         world = World(training_scenario(name, seed))
@@ -98,7 +101,7 @@ class InProcessSampler:
         return {"world": world, "policy": policy, "noise": noise, "t": 0, "obs": observe(world), "movers": movers}
 
     def reset(self) -> None:
-        self.slots = [self._new_slot(k) for k in range(self.cfg.worlds)]
+        self.slots = [self._new_slot(k) for k in range(self.n_worlds)]
 
     chooses_best = False
 
@@ -167,3 +170,69 @@ class InProcessSampler:
                 slot["obs"] = nobs
         rows = np.concatenate(rewards) if rewards else np.zeros(0)
         return float(rows.mean()) if rows.size else float("nan")
+
+
+class WithLearnerWorlds:
+    """A fleet's rows and on-policy rows of the learner's own: `worlds` worlds stepped in the
+    learner's process with the trainer's current actor (an `InProcessSampler`, its worlds
+    numbered after the fleet's so their scenario seeds differ), one step of them after each of
+    the fleet's.
+
+    Why: a fleet's agents run only actors that beat theirs on a check, so its rows are of a
+    behaviour the trainer's actor may have left; an actor whose early versions all fall short of
+    the prior then learns from the prior's rows alone and drifts (docs/benchmarks.md, Learning).
+    In-process, acting with those early actors is what corrects them. The learner's worlds give
+    that correction without ever sending an unchecked actor to the fleet. Everything else (the
+    publication check, the run's best, the anchor's lag) is the fleet's."""
+
+    chooses_best = True
+
+    def __init__(self, trainer, fleet, worlds: int):
+        self.fleet = fleet
+        self.own = InProcessSampler(trainer, worlds, first_world=len(fleet.worlds))
+        self.own_rows = 0
+
+    @property
+    def behaviour_updates(self) -> int:
+        return self.fleet.behaviour_updates
+
+    @behaviour_updates.setter
+    def behaviour_updates(self, updates: int) -> None:
+        self.fleet.behaviour_updates = updates
+
+    @property
+    def world_episodes(self) -> list[int]:
+        return self.fleet.world_episodes
+
+    @world_episodes.setter
+    def world_episodes(self, episodes: list[int]) -> None:
+        self.fleet.world_episodes = episodes
+
+    def step(self) -> float:
+        """The fleet's step, then one of the learner's worlds; the mean of the two mean rewards."""
+        agent = self.own.trainer.agent
+        fleet_r = self.fleet.step()
+        before = agent.buffer.added
+        own_r = self.own.step()
+        self.own_rows += agent.buffer.added - before
+        means = [r for r in (fleet_r, own_r) if not np.isnan(r)]
+        return float(np.mean(means)) if means else float("nan")
+
+    def set_actor(self, params, updates: int) -> None:
+        self.own.set_actor(params, updates)  # the fleet ignores it: its agents get checked actors only
+
+    def offer(self, params, updates: int) -> None:
+        self.fleet.offer(params, updates)
+
+    def reset(self) -> None:
+        self.fleet.reset()
+        self.own.reset()
+
+    def stats(self) -> dict:
+        out = self.fleet.stats()
+        out.setdefault("fleet", {})["learner_worlds"] = {"worlds": self.own.n_worlds, "rows": self.own_rows,
+                                                        "episodes": sum(self.own.world_episodes)}
+        return out
+
+    def close(self) -> None:
+        self.fleet.close()

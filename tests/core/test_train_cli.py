@@ -195,3 +195,13 @@ def test_e2e_rl_options_are_its_config_fields():
     got = config_from_args(E2ETrainConfig(), p.parse_args(["--rows", "64", "--scenarios", "circle-2, random-4",
                                                            "--lr", "1e-3", "--hidden", "32,32"]), e2e_flags())
     assert (got.rows_per_iteration, got.scenarios, got.ppo.lr, got.ppo.hidden) == (64, ("circle-2", "random-4"), 1e-3, (32, 32))
+
+
+@pytest.mark.parametrize("argv, problem", [(["--learner-worlds", "1"], "add --distributed"),
+                                           (["--distributed", "--learner-worlds", "-1"], "0 or more")])
+def test_learner_worlds_need_a_fleet_and_a_count(tmp_path, argv, problem):
+    from tools.train_ddpg import run
+
+    with pytest.raises(UserError, match=problem):
+        run(parser().parse_args([*argv, "--run-dir", str(tmp_path)]))
+    assert not (tmp_path / "train.csv").exists()  # refused before anything ran

@@ -89,3 +89,24 @@ def test_a_paced_fleet_never_runs_ahead_of_a_slow_trainer_and_gives_the_same_row
     assert pacing["paced_ticks"] > 10 and stats["paced_share"] > 0, stats
     assert stats["late_rows"] == 0 and stats["catch_up_steps"] == 0, stats
     _same_rows_and_actor(local, fleet)
+
+
+def test_a_fleets_learner_with_a_world_of_its_own_learns_from_both(tmp_path):
+    import torch
+
+    from deploy.train_distributed import fleet_sampler
+    from hnrn_core.policies.hazard import HazardModel
+    from hnrn_core.policies.hnrn import WEIGHTS_DIR
+    from hnrn_core.training.ddpg_loop import Trainer
+
+    torch.set_num_threads(1)
+    hmm = WEIGHTS_DIR / "hmm.npz"
+    cfg = _config(K)
+    trainer = Trainer(cfg, HazardModel.load(hmm), tmp_path,
+                      sampler=fleet_sampler(cfg, tmp_path, hmm, worlds=1, learner_worlds=1))
+    stats = trainer.run()["fleet"]
+    own = stats["learner_worlds"]
+    assert trainer.agent.updates == K and own["worlds"] == 1
+    # both sources gave rows, every row the buffer holds came from one of them
+    assert stats["rows"] > 0 and own["rows"] > 0, stats
+    assert trainer.agent.buffer.added == stats["rows"] + own["rows"]
