@@ -249,6 +249,7 @@ class Trainer:
     def checkpoint(self, wall_s: float) -> None:
         extra = {"steps": self.steps, "episodes": self.episodes, "wall_s": wall_s, "best": list(self.best), "best_key": list(self.best_key), "command": self.command,
                  "prior_fit": self.prior_fit, "world_episodes": list(getattr(self.sampler, "world_episodes", [])),
+                 "learner_world_episodes": list(getattr(self.sampler, "learner_world_episodes", [])),
                  "behaviour_updates": self.sampler.behaviour_updates,
                  "rng": self.rng.bit_generator.state, "train_config": asdict(self.cfg)}
         self.agent.save(self.run_dir / "checkpoint.pt", extra)
@@ -271,6 +272,8 @@ class Trainer:
             # every world goes on with its next layout, none repeated
             done = list(extra["world_episodes"])
             self.sampler.world_episodes = (done + [0] * self.cfg.worlds)[:self.cfg.worlds]
+        if extra.get("learner_world_episodes") and hasattr(self.sampler, "learner_world_episodes"):
+            self.sampler.learner_world_episodes = extra["learner_world_episodes"]
         self.sampler.behaviour_updates = int(extra.get("behaviour_updates", self.agent.updates))
         self.sampler.set_actor(self.agent.actor_params(), self.agent.updates)  # the resumed actor drives
         self.sampler.reset()

@@ -208,6 +208,16 @@ class WithLearnerWorlds:
     def world_episodes(self, episodes: list[int]) -> None:
         self.fleet.world_episodes = episodes
 
+    @property
+    def learner_world_episodes(self) -> list[int]:
+        """Layouts each of the learner's own worlds has started: kept in the checkpoint, so a
+        resumed run goes on with new scenario seeds rather than repeating them."""
+        return self.own.world_episodes
+
+    @learner_world_episodes.setter
+    def learner_world_episodes(self, episodes: list[int]) -> None:
+        self.own.world_episodes = (list(episodes) + [0] * self.own.n_worlds)[:self.own.n_worlds]
+
     def step(self) -> float:
         """The fleet's step, then one of the learner's worlds; the mean of the two mean rewards."""
         agent = self.own.trainer.agent

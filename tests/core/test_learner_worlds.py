@@ -92,3 +92,20 @@ def test_learner_world_seeds_are_numbered_after_the_fleets(tmp_path, monkeypatch
     assert seen == [episode_seed(base, 2, 0), episode_seed(base, 3, 0)]
     fleet_seeds = {episode_seed(base, k, e) for k in range(len(fleet.worlds)) for e in range(1000)}
     assert not fleet_seeds & set(seen)
+
+
+def test_a_resumed_run_gives_its_learner_worlds_new_scenario_seeds(tmp_path, monkeypatch):
+    seen = []
+    real = samplers.training_scenario
+    monkeypatch.setattr(samplers, "training_scenario", lambda name, seed: seen.append(seed) or real(name, seed))
+    trainer, _ = _trainer(tmp_path)
+    trainer.sampler.own.world_episodes[0] = 5  # as after five layouts of the learner's world
+    trainer.checkpoint(wall_s=1.0)
+    first_run = set(seen)
+    seen.clear()
+    resumed, _ = _trainer(tmp_path)
+    seen.clear()  # the fresh sampler's own first layout; what counts is the one after resume()
+    assert resumed.resume()
+    base = train_seed_base(3)
+    assert seen == [episode_seed(base, 2, 5)]
+    assert not first_run & set(seen)
