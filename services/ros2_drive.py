@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.supervisor import child_env, stop_process_group
 from hnrn_core.errors import UserError
 from services import messages as msg
 from services import ros2_cdr as cdr
@@ -53,6 +54,9 @@ from services.transport import ZenohConfig, free_port, open_session, stop_on_sig
 WORLD, AGENT_ROBOT = "ros2", "robot0"
 CMD_TYPES = ("TwistStamped", "Twist")
 EXIT_ARRIVED, EXIT_TIMEOUT, EXIT_AGENT_DIED, EXIT_INTERRUPTED = 0, 1, 3, 130
+AGENT_EXIT_S = 5.0
+"""How long the drive waits for its agent to exit after SIGTERM (the supervisor's stop: then a
+stack dump into the agent's log, then SIGKILL)."""
 _NS = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
 
 
@@ -104,6 +108,10 @@ class DriveResult:
     """The median time the agent's policy took per command (each command reports it)."""
     agent_round_trip_us_p50: float | None = None
     """The median time from a state's put to its command's arrival (Zenoh both ways + the agent)."""
+    agent_exit_code: int | None = None
+    """0: the agent exited cleanly; negative: the signal that ended it (-9: still there AGENT_EXIT_S
+    after SIGTERM, its stack dumped into its log first)."""
+    agent_exit_s: float | None = None  # from the drive's SIGTERM to the agent's exit (0: it had ended)
 
     @property
     def exit_code(self) -> int:
@@ -348,7 +356,6 @@ class DriveBridge:
 
 def _spawn_agent(cfg: DriveConfig, endpoint: str, log_path: Path) -> subprocess.Popen:
     from deploy.launch import resolve_policy
-    from deploy.supervisor import child_env
 
     policy, options, warning = resolve_policy(cfg.policy, cfg.policy_options)
     if warning:
@@ -358,7 +365,7 @@ def _spawn_agent(cfg: DriveConfig, endpoint: str, log_path: Path) -> subprocess.
         return subprocess.Popen(
             [sys.executable, "-m", "services.main", "agent", "--world", WORLD, "--robot", AGENT_ROBOT, "--policy", policy,
              "--policy-options", json.dumps(options), "--connect", endpoint],
-            stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
+            stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
             cwd=str(Path(__file__).resolve().parent.parent))
 
 
@@ -390,13 +397,10 @@ def drive(cfg: DriveConfig) -> DriveResult:
             bridge.flush_zero()
             bridge.close()
     finally:
+        t = time.monotonic()
         if agent is not None and agent.poll() is None:
-            agent.terminate()
-            try:
-                agent.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                agent.kill()
-                agent.wait()
+            stop_process_group(agent, AGENT_EXIT_S)
+        exit_s = round(time.monotonic() - t, 3) if agent is not None else None
         ros.close()
     pose = bridge.pose_now(time.monotonic()) if bridge is not None else None
     goal = bridge.goal if bridge is not None else cfg.goal
@@ -406,7 +410,9 @@ def drive(cfg: DriveConfig) -> DriveResult:
                        bridge.scans if bridge else 0, bridge.stale_stops if bridge else 0,
                        bridge.cmd_type if bridge else None, agent.pid if agent else None, str(agent_log),
                        float(np.median(bridge.compute_us)) if bridge is not None and bridge.compute_us else None,
-                       float(np.median(bridge.agent_rtt_ns)) / 1e3 if bridge is not None and bridge.agent_rtt_ns else None)
+                       float(np.median(bridge.agent_rtt_ns)) / 1e3 if bridge is not None and bridge.agent_rtt_ns else None,
+                       agent.poll() if agent is not None else None, exit_s)
+
 
 
 def _run(cfg: DriveConfig, b: DriveBridge, agent: subprocess.Popen, stop: threading.Event, t0: float) -> str:

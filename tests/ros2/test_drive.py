@@ -88,6 +88,9 @@ def test_drive_brings_the_turtlebot_to_its_goal_round_an_obstacle_from_5_hz_scan
     assert res["commands"] >= 0.9 * res["steps"]
     assert max(abs(v) for _, v, _ in commands) <= 0.22 + 1e-9 and max(abs(w) for _, _, w in commands) <= 2.84 + 1e-9
     assert commands[-1][1:] == (0.0, 0.0)  # stopped on arrival
+    # the drive stopped its agent and reaped it: a clean exit, no process left behind
+    assert res["agent_exit_code"] == 0, open(res["agent_log"]).read()[-2000:]
+    assert not Path(f"/proc/{res['agent_pid']}").exists()
 
 
 @pytest.mark.slow
@@ -118,6 +121,7 @@ def test_a_sigkilled_agent_stops_the_robot_within_half_a_second_twist_and_goal_p
     assert stopped - killed < 0.5
     assert all(c == (0.0, 0.0) for c in after)  # nothing but zeros once stopped
     assert rc == 3 and res["result"] == "agent_died" and res["cmd_vel_type"] == "Twist"
+    assert res["agent_exit_code"] == -signal.SIGKILL  # the drive reaped the agent it lost
     assert res["goal"] == [-1.5, -0.2]
 
 
@@ -146,6 +150,7 @@ def test_a_stale_scan_and_sigterm_stop_the_robot(step_on):
     assert stale - silent < 0.5 + 0.2 + 0.15  # 0.5 s stale, the last scan up to 0.2 s old, a 10 Hz check
     assert stopped - termed < 0.5
     assert rc == 130 and res["result"] == "interrupted" and res["stale_stops"] >= 1
+    assert res["agent_exit_code"] == 0  # the drive's SIGTERM reached its agent, in a session of its own
     assert bot.commands[-1][1:] == (0.0, 0.0)
     if step_on == "scan":
         assert 0 < res["steps"] <= res["scans"]  # one step per scan at most (none while halted)
