@@ -414,7 +414,6 @@ def drive(cfg: DriveConfig) -> DriveResult:
                        agent.poll() if agent is not None else None, exit_s)
 
 
-
 def _run(cfg: DriveConfig, b: DriveBridge, agent: subprocess.Popen, stop: threading.Event, t0: float) -> str:
     period = rc.POLICY_DT_S
     startup_deadline = t0 + min(cfg.startup_timeout_s, cfg.timeout_s)
