@@ -17,6 +17,7 @@ from tests.ros2.rosenv import RosTestNode, new_domain_id, ros_env, wait_until
 
 ROBOTS = [f"robot{i}" for i in range(4)]
 STEPS = 40
+STEP_NS = 100_000_000  # the simulation's dt
 
 
 @pytest.fixture(scope="module")
@@ -76,6 +77,10 @@ def _graph(node) -> dict:
     return out
 
 
+def _stamps_ns(msgs) -> list[int]:
+    return [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in msgs]
+
+
 def _full(graph: dict) -> dict | None:
     return graph if all(graph[f"/{r}/{t}"] for r in ROBOTS for t in ("scan", "odom", "goal_pose", "cmd_vel")) else None
 
@@ -99,7 +104,13 @@ def test_every_robot_is_on_its_topics_with_types_and_qos(fleet_run):
     for r in ROBOTS:
         for t in ("scan", "odom", "goal_pose", "cmd_vel"):
             assert len(got.get(f"{r}/{t}", [])) > 0, f"no {t} from {r}"
-        assert len(got[f"{r}/scan"]) >= STEPS // 2 and len(got[f"{r}/cmd_vel"]) >= STEPS // 2
+        # Discovery under load can take a good part of the run, so how much arrives before the
+        # listener is matched is not asserted; from then on the streams flow to the run's end.
+        scans, cmds = (_stamps_ns(got[f"{r}/{t}"]) for t in ("scan", "cmd_vel"))
+        assert scans[-1] >= (STEPS - 1) * STEP_NS and cmds[-1] >= (STEPS - 1) * STEP_NS, (scans[-1], cmds[-1])
+        assert all(b - a == STEP_NS for a, b in zip(cmds, cmds[1:])), "a reliable cmd_vel was lost"
+        assert all(b > a for a, b in zip(scans, scans[1:]))
+        assert len(scans) >= 5 and len(scans) >= (scans[-1] - scans[0]) // STEP_NS // 2  # best effort: few lost
 
 
 @pytest.mark.slow
