@@ -121,9 +121,14 @@ def add_arguments(p) -> None:
     g.add_argument("--eval-additions", action="store_true",
                    help="evaluate (and choose the best actor) with the deployed policy's additions: stall recovery, speed guard, "
                         "lambda_s cap (default: the paper's bare hierarchy)")
-    g.add_argument("--select", choices=["best", "final"], default="best",
-                   help="which actor to export: the best (default: the best periodic evaluation; with --distributed, "
-                        "the actor the agents run, each of which beat the one before on fresh seeds) or the last")
+    g.add_argument("--select", choices=["compare", "best", "final"], default="compare",
+                   help="which actor to export: compare (default) evaluates the run's best and last actors with the "
+                        "deployed policy, stall recovery included, on --select-episodes fresh episodes of each "
+                        "evaluation scenario and exports the better (hnrn_core/training/selection.py); best: the best "
+                        "periodic evaluation (with --distributed, the actor the agents run, each of which beat the one "
+                        "before on fresh seeds); final: the last. Fig 4's --regime runs take compare as best")
+    g.add_argument("--select-episodes", type=int, default=None, metavar="N",
+                   help="--select compare: episodes of each evaluation scenario per candidate (default: 40)")
     g.add_argument("--run-dir", default="runs/ddpg", help="checkpoint, CSV and PNG go here (default: %(default)s)")
     g.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt")
     g.add_argument("--out", default=None,
@@ -150,6 +155,26 @@ def stop_on_sigterm() -> None:
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, interrupt)
+
+
+def choose_exported_actor(args, cfg, run_dir: Path, hmm_path: Path):
+    """`--select`'s choice between the run's best and last actors (a progress bar while compared)."""
+    from tqdm import tqdm
+
+    from hnrn_core.training.selection import SELECT_EPISODES, choose_export
+
+    episodes = SELECT_EPISODES if args.select_episodes is None else args.select_episodes
+    n_scenarios = len([s for s in cfg.eval_scenario.split(",") if s.strip()])
+    with tqdm(total=2 * episodes * n_scenarios, desc="select", unit="ep", mininterval=2.0,
+              disable=args.select != "compare") as bar:
+        choice = choose_export(run_dir, args.select, cfg.variant, hmm_path, cfg.eval_scenario, episodes,
+                               on_episode=lambda: bar.update(1))
+    if choice.keys:
+        shown = "; ".join(f"{name}: success {k[0]:.3f}, robots home {k[1]:.4f}, last arrival {-k[2]:.1f} s"
+                          for name, k in choice.keys.items())
+        print(f"exporting {choice.chosen} ({shown}; {episodes} episodes of {cfg.eval_scenario} each)",
+              file=sys.stderr)
+    return choice
 
 
 def run(args) -> int:
@@ -195,6 +220,8 @@ def run(args) -> int:
         raise UserError("--max-lead-steps paces the worlds of --distributed: drop it or add --distributed")
     if args.learner_worlds and not args.distributed:
         raise UserError("--learner-worlds adds worlds to a fleet's learner: drop it or add --distributed")
+    if args.select_episodes is not None and (args.select != "compare" or args.select_episodes < 1):
+        raise UserError(f"--select-episodes {args.select_episodes}: give a count of 1 or more, with --select compare")
     if args.learner_worlds < 0:
         raise UserError(f"--learner-worlds must be 0 or more, got {args.learner_worlds}")
     run_dir = Path(args.run_dir)
@@ -220,7 +247,8 @@ def run(args) -> int:
              "hnrn": "HNRN DDPG (collision-only reward)"}[cfg.variant]
     plot_curves(run_dir / "train.csv", run_dir / "train.png",
                 f"{title}, seed {cfg.seed}" + (f", {cfg.worlds} world services" if args.distributed else ""))
-    src = run_dir / ("actor_best.npz" if args.select == "best" and (run_dir / "actor_best.npz").exists() else "actor_final.npz")
+    choice = choose_exported_actor(args, cfg, run_dir, hmm_path)
+    src = run_dir / choice.chosen
     suffix = {"plus": "_plus", "memory": "", "hnrn": "_paper"}[cfg.variant]
     actor_name, ckpt_name = f"actor{suffix}.npz", f"ddpg{suffix}.pt"
     command, resumed_by = trainer.provenance()
@@ -233,11 +261,13 @@ def run(args) -> int:
             shutil.copy(hmm_path, where / "hmm.npz")
         record_manifest(where, [actor_name, ckpt_name], cfg.seed, result["wall_s"],
                         {"updates": result["updates"], "transitions": result["transitions"], "selected": src.name,
+                         "selection": choice.record(),
                          "best_eval": list(result["best"]), **({"prior_fit": result["prior_fit"]} if "prior_fit" in result else {}),
                          "train_config": asdict(cfg), **resumed_by}, command=command)
         print(f"wrote {where / actor_name} (from {src.name}) and {where / ckpt_name}", file=sys.stderr if args.json else sys.stdout)
     summary = {k: (list(v) if isinstance(v, tuple) else v) for k, v in result.items()}
     summary.update({"sampler": "fleet" if args.distributed else "in-process", "run_dir": str(run_dir),
-                    "weights_dir": str(weights), "actor": str(weights / actor_name), "selected": src.name})
+                    "weights_dir": str(weights), "actor": str(weights / actor_name), "selected": src.name,
+                    "selection": choice.record()})
     print(json.dumps(summary, default=str))
     return 0

@@ -196,7 +196,7 @@ def train_regime(args, cfg: TrainConfig) -> int:
                      | {"regime": regime, "stage1_updates": stage1_updates, "run_dir": str(run_dir), "session_wall_s": time.time() - t0}))
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        src = run_dir / ("actor_best.npz" if args.select == "best" and (run_dir / "actor_best.npz").exists() else "actor_final.npz")
+        src = run_dir / ("actor_best.npz" if args.select in ("best", "compare") and (run_dir / "actor_best.npz").exists() else "actor_final.npz")
         name = WEIGHTS_FILES[regime]
         NumpyActor.from_npz(src).save_npz(out / name)
         command, resumed_by = trainer.provenance()

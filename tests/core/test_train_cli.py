@@ -109,13 +109,14 @@ def test_the_flags_users_know_keep_their_names_and_defaults():
                  "--prior-episodes", "--prior-rounds", "--prior-updates", "--prior-weight", "--critic-warmup", "--noise",
                  "--noise-correlation", "--noise-final", "--learning-starts", "--updates-per-step", "--actor-lr",
                  "--critic-lr", "--tau", "--gamma", "--action-l2", "--hidden", "--eval-every", "--eval-episodes",
-                 "--eval-additions", "--checkpoint-every", "--select", "--run-dir", "--resume", "--out", "--hmm",
+                 "--eval-additions", "--checkpoint-every", "--select", "--select-episodes", "--run-dir", "--resume", "--out", "--hmm",
                  "--threads", "--regime", "--json"):
         assert flag in by_flag, flag
     assert by_flag["--hidden"].default == "256,256" and by_flag["--prior"].default == "orca"
     assert by_flag["--reward-range-m"].default == 1.0 and by_flag["--critic-lr"].default == 1e-3
     assert set(by_flag["--variant"].choices) == {"hnrn", "memory", "plus"}
     assert by_flag["--run-dir"].default == "runs/ddpg" and by_flag["--out"].default is None
+    assert by_flag["--select"].default == "compare" and set(by_flag["--select"].choices) == {"compare", "best", "final"}
 
 
 def test_values_given_land_in_their_fields():
@@ -198,8 +199,10 @@ def test_e2e_rl_options_are_its_config_fields():
 
 
 @pytest.mark.parametrize("argv, problem", [(["--learner-worlds", "1"], "add --distributed"),
-                                           (["--distributed", "--learner-worlds", "-1"], "0 or more")])
-def test_learner_worlds_need_a_fleet_and_a_count(tmp_path, argv, problem):
+                                           (["--distributed", "--learner-worlds", "-1"], "0 or more"),
+                                           (["--select-episodes", "0"], "1 or more"),
+                                           (["--select", "best", "--select-episodes", "5"], "with --select compare")])
+def test_learner_worlds_and_the_export_choice_are_checked_before_training(tmp_path, argv, problem):
     from tools.train_ddpg import run
 
     with pytest.raises(UserError, match=problem):

@@ -49,12 +49,14 @@ def test_train_ddpg_distributed_runs_the_recipe_and_resumes(tmp_path):
     import subprocess
     import sys
 
+    import numpy as np
+
     run = tmp_path / "run"
     base = [sys.executable, "-m", "tools.cli", "train", "ddpg", "--distributed", "--worlds", "1", "--variant", "memory",
             "--scenarios", "circle-4", "--prior-rounds", "1", "--prior-episodes", "1", "--prior-updates", "10",
             "--critic-warmup", "20", "--learning-starts", "200", "--eval-every", "30", "--eval-episodes", "1",
             "--eval-scenarios", "circle-4", "--checkpoint-every", "30", "--hidden", "32,32", "--run-dir", str(run),
-            "--json"]
+            "--select-episodes", "2", "--json"]
 
     def train(*extra):
         out = subprocess.run(base + list(extra), capture_output=True, text=True, timeout=300)
@@ -70,6 +72,15 @@ def test_train_ddpg_distributed_runs_the_recipe_and_resumes(tmp_path):
     ran = fleet["while_training"]["w0"]
     assert ran["scenario"] == "circle-4" and ran["episodes"] >= 1 and 0.0 <= ran["collision_rate"] <= 1.0, fleet
     assert (run / "checkpoint.pt").exists() and (run / "weights" / "hmm.npz").exists()
+    # the export is the actor --select compare chose, and the manifest says on what evidence
+    chosen = first["selection"]
+    assert chosen["rule"] == "compare" and first["selected"] == chosen["chosen"]
+    assert "keys" not in chosen or (set(chosen["keys"]) == {"actor_best.npz", "actor_final.npz"} and chosen["episodes"] == 2)
+    manifest = json.loads((run / "weights" / "MANIFEST.json").read_text())["actor.npz"]
+    assert manifest["selection"] == chosen
+    exported = np.load(run / "weights" / "actor.npz")
+    with np.load(run / chosen["chosen"]) as src:
+        assert all(np.array_equal(exported[k], src[k]) for k in src.files)
     again = train("--updates", "90", "--resume")
     assert again["updates"] == 90 and again["fleet"]["rows"] > 0
     ev = subprocess.run([sys.executable, "-m", "tools.cli", "evaluate", "--weights-dir", again["weights_dir"],
