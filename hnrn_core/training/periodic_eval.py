@@ -15,12 +15,19 @@ from hnrn_core.training.training_scenarios import training_scenario
 from hnrn_core.world import World
 
 
-def evaluation_summary(policy, scenario: str, episodes: int, seed: int = 10_000) -> dict:
+def evaluation_summary(policy, scenario: str, episodes: int, seed: int = 10_000,
+                       on_episode: Callable[[], None] | None = None) -> dict:
     """`aggregate` metrics of `episodes` of each scenario of the comma-separated `scenario`, pooled,
-    seeds seed, seed+1, ... (the periodic evaluation: distinct from the final evaluation's 0-99)."""
+    seeds seed, seed+1, ... (the periodic evaluation: distinct from the final evaluation's 0-99).
+    `on_episode` is called after each episode (a progress bar)."""
     names = [s.strip() for s in scenario.split(",") if s.strip()]
-    return aggregate([run_episode(World(training_scenario(name, seed + e)), policy, seed=seed + e).metrics
-                      for name in names for e in range(episodes)])
+    results = []
+    for name in names:
+        for e in range(episodes):
+            results.append(run_episode(World(training_scenario(name, seed + e)), policy, seed=seed + e).metrics)
+            if on_episode is not None:
+                on_episode()
+    return aggregate(results)
 
 
 def evaluation_key(summary: dict) -> tuple[float, float]:

@@ -23,10 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from hnrn_core.metrics import aggregate
-from hnrn_core.rollout import run_episode
-from hnrn_core.training.training_scenarios import training_scenario
-from hnrn_core.world import World
+from hnrn_core.training.periodic_eval import evaluation_key, evaluation_summary
 
 SELECT_SEED = 50_000
 SELECT_EPISODES = 40
@@ -42,7 +39,7 @@ DEPLOYED_METHOD = {"memory": ("hnrn", "actor.npz"), "hnrn": ("hnrn-paper", "acto
 def selection_key(summary: dict) -> tuple[float, float, float]:
     """Episode success, robots home, then minus the mean last arrival (s; -inf without a success)."""
     t = summary["time_spent_s"]
-    return float(summary["success_rate"]), float(summary["robot_success_rate"]), -t if math.isfinite(t) else -math.inf
+    return *evaluation_key(summary), -t if math.isfinite(t) else -math.inf
 
 
 @dataclass
@@ -75,13 +72,7 @@ def evaluate_deployed(actor_path: Path, variant: str, hmm_path: Path, scenarios:
         shutil.copy(hmm_path, Path(tmp) / "hmm.npz")
         shutil.copy(actor_path, Path(tmp) / actor_name)
         policy = make_policy(method, weights_dir=tmp)
-    results = []
-    for name in [s.strip() for s in scenarios.split(",") if s.strip()]:
-        for e in range(episodes):
-            results.append(run_episode(World(training_scenario(name, seed + e)), policy, seed=seed + e).metrics)
-            if on_episode is not None:
-                on_episode()
-    return aggregate(results)
+    return evaluation_summary(policy, scenarios, episodes, seed, on_episode)
 
 
 def choose_export(run_dir: Path, rule: str, variant: str, hmm_path: Path, scenarios: str,
